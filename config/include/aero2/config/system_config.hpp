@@ -1,0 +1,46 @@
+// The whole configuration of one aero2 process (aero2-eval, aero2d, aero2-train), read and checked at once
+// at start-up, and the factories that build the HAL backend and the controllers from it.
+//
+// Every section of the file is parsed here, also those the current process will not use, so an error
+// anywhere in the file is found before anything is powered. Not real-time safe.
+#pragma once
+
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/hal/backend.hpp"
+#include "aero2/hal/sim_backend.hpp"
+#include "aero2/rt/control_loop.hpp"
+#include "aero2/sim/plant_model.hpp"
+
+namespace aero2::config {
+
+struct SystemConfig {
+  std::filesystem::path file;
+  sim::PitchModel model;  // the identified model the controllers are designed on
+  rt::LoopConfig loop;
+  std::string backend = "sim";  // sim | aero2 | can
+  hal::SimBackendParams sim;
+  std::string controller = "lqi";  // selected at start
+  ctl::LqiParams lqi;
+};
+
+// Reads and checks a configuration file. Throws ConfigError (file:line:column: key: message).
+SystemConfig load_system_config(const std::filesystem::path& file);
+// The same from text, for tests.
+SystemConfig load_system_config_string(std::string_view text, const std::filesystem::path& pretend_file);
+
+// Names of the controllers this build can make, in the order of the paper's table.
+std::vector<std::string> controller_names();
+
+std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config);
+// A simulated-plant backend regardless of `backend:` (evaluation and training always use the model).
+std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config);
+// Throws ConfigError for an unknown name or a synthesis failure.
+std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name);
+
+}  // namespace aero2::config

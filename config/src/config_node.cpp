@@ -1,0 +1,299 @@
+#include "aero2/config/config_node.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+namespace aero2::config {
+
+struct DocumentState {
+  std::filesystem::path file;
+  YAML::Node root;
+  std::set<std::string> read_paths;  // "a.b.c" for every key an accessor asked for
+};
+
+namespace {
+
+std::string describe(const YAML::Node& n) {
+  if (n.IsScalar()) return "'" + n.Scalar() + "'";
+  if (n.IsSequence()) return "a list";
+  if (n.IsMap()) return "a mapping";
+  return "nothing";
+}
+
+std::string format_number(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+void walk_unknown(const YAML::Node& node, const std::string& path, const DocumentState& doc) {
+  if (!node.IsMap()) return;
+  for (const auto& kv : node) {
+    const std::string key = kv.first.as<std::string>();
+    const std::string full = path.empty() ? key : path + "." + key;
+    if (doc.read_paths.count(full) == 0) {
+      const auto mark = kv.first.Mark();
+      std::ostringstream msg;
+      msg << doc.file.string() << ":" << (mark.line + 1) << ":" << (mark.column + 1) << ": " << full
+          << ": unknown key";
+      throw ConfigError(msg.str());
+    }
+    walk_unknown(kv.second, full, doc);
+  }
+}
+
+}  // namespace
+
+ConfigNode::ConfigNode(YAML::Node node, std::shared_ptr<DocumentState> doc, std::string path)
+    : node_(std::move(node)), doc_(std::move(doc)), path_(std::move(path)) {}
+
+const std::filesystem::path& ConfigNode::file_path() const { return doc_->file; }
+
+std::string ConfigNode::key_path(std::string_view key) const {
+  return path_.empty() ? std::string(key) : path_ + "." + std::string(key);
+}
+
+std::string ConfigNode::where(const YAML::Node& node) const {
+  std::ostringstream s;
+  s << doc_->file.string();
+  const auto mark = node.Mark();
+  if (mark.line >= 0) s << ":" << (mark.line + 1) << ":" << (mark.column + 1);
+  return s.str();
+}
+
+void ConfigNode::fail(std::string_view key, std::string_view message) const {
+  const YAML::Node& self = node_;
+  YAML::Node at = self.IsMap() && self[std::string(key)] ? self[std::string(key)] : self;
+  throw ConfigError(where(at) + ": " + key_path(key) + ": " + std::string(message));
+}
+
+void ConfigNode::fail_here(std::string_view message) const {
+  throw ConfigError(where(node_) + ": " + (path_.empty() ? "(top level)" : path_) + ": " +
+                    std::string(message));
+}
+
+bool ConfigNode::has(std::string_view key) const {
+  const YAML::Node& self = node_;  // const: operator[] must never insert
+  return self.IsMap() && static_cast<bool>(self[std::string(key)]);
+}
+
+std::vector<std::string> ConfigNode::keys() const {
+  std::vector<std::string> out;
+  if (!node_.IsMap()) return out;
+  for (const auto& kv : node_) out.push_back(kv.first.as<std::string>());
+  return out;
+}
+
+YAML::Node ConfigNode::get(std::string_view key) const {
+  doc_->read_paths.insert(key_path(key));
+  const YAML::Node& self = node_;
+  if (!self.IsMap()) return YAML::Node(YAML::NodeType::Undefined);
+  return self[std::string(key)];
+}
+
+ConfigNode ConfigNode::child(std::string_view key) const {
+  auto n = get(key);
+  if (!n) fail_here("missing required section '" + std::string(key) + "'");
+  if (!n.IsMap()) fail(key, "expected a mapping, got " + describe(n));
+  return ConfigNode(n, doc_, key_path(key));
+}
+
+std::optional<ConfigNode> ConfigNode::optional_child(std::string_view key) const {
+  if (!has(key)) {
+    doc_->read_paths.insert(key_path(key));
+    return std::nullopt;
+  }
+  return child(key);
+}
+
+ConfigNode ConfigNode::child_or_empty(std::string_view key) const {
+  if (auto c = optional_child(key)) return *c;
+  return ConfigNode(YAML::Node(YAML::NodeType::Map), doc_, key_path(key));
+}
+
+double ConfigNode::number(std::string_view key) const {
+  auto n = get(key);
+  if (!n) fail_here("missing required key '" + std::string(key) + "'");
+  if (!n.IsScalar()) fail(key, "expected a number, got " + describe(n));
+  double v = 0.0;
+  if (!YAML::convert<double>::decode(n, v) || !std::isfinite(v)) {
+    fail(key, "expected a finite number, got " + describe(n));
+  }
+  return v;
+}
+
+double ConfigNode::number(std::string_view key, double fallback) const {
+  if (!has(key)) {
+    get(key);
+    return fallback;
+  }
+  return number(key);
+}
+
+double ConfigNode::number_in(std::string_view key, double fallback, double lo, double hi) const {
+  const double v = number(key, fallback);
+  if (v < lo || v > hi) {
+    fail(key, "must be within [" + format_number(lo) + ", " + format_number(hi) + "], got " + format_number(v));
+  }
+  return v;
+}
+
+double ConfigNode::positive(std::string_view key, double fallback) const {
+  const double v = number(key, fallback);
+  if (!(v > 0.0)) fail(key, "must be > 0, got " + format_number(v));
+  return v;
+}
+
+long long ConfigNode::integer(std::string_view key) const {
+  auto n = get(key);
+  if (!n) fail_here("missing required key '" + std::string(key) + "'");
+  long long v = 0;
+  if (!n.IsScalar() || !YAML::convert<long long>::decode(n, v)) {
+    fail(key, "expected an integer, got " + describe(n));
+  }
+  return v;
+}
+
+long long ConfigNode::integer_in(std::string_view key, long long fallback, long long lo, long long hi) const {
+  long long v = fallback;
+  if (has(key)) {
+    v = integer(key);
+  } else {
+    get(key);
+  }
+  if (v < lo || v > hi) {
+    fail(key, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(v));
+  }
+  return v;
+}
+
+bool ConfigNode::boolean(std::string_view key, bool fallback) const {
+  auto n = get(key);
+  if (!n) return fallback;
+  bool v = false;
+  if (!n.IsScalar() || !YAML::convert<bool>::decode(n, v)) {
+    fail(key, "expected true or false, got " + describe(n));
+  }
+  return v;
+}
+
+std::string ConfigNode::string(std::string_view key) const {
+  auto n = get(key);
+  if (!n) fail_here("missing required key '" + std::string(key) + "'");
+  if (!n.IsScalar()) fail(key, "expected a string, got " + describe(n));
+  return n.Scalar();
+}
+
+std::string ConfigNode::string(std::string_view key, std::string_view fallback) const {
+  if (!has(key)) {
+    get(key);
+    return std::string(fallback);
+  }
+  return string(key);
+}
+
+std::string ConfigNode::choice(std::string_view key, std::string_view fallback,
+                               const std::vector<std::string>& allowed) const {
+  const std::string v = string(key, fallback);
+  for (const auto& a : allowed) {
+    if (a == v) return v;
+  }
+  std::string list;
+  for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+  fail(key, "must be one of " + list + ", got '" + v + "'");
+}
+
+std::vector<double> ConfigNode::numbers(std::string_view key, std::size_t expected_size) const {
+  auto n = get(key);
+  if (!n) fail_here("missing required key '" + std::string(key) + "'");
+  if (!n.IsSequence()) fail(key, "expected a list of numbers, got " + describe(n));
+  std::vector<double> out;
+  for (const auto& e : n) {
+    double v = 0.0;
+    if (!e.IsScalar() || !YAML::convert<double>::decode(e, v) || !std::isfinite(v)) {
+      fail(key, "expected a list of finite numbers, found " + describe(e));
+    }
+    out.push_back(v);
+  }
+  if (expected_size != 0 && out.size() != expected_size) {
+    fail(key, "expected " + std::to_string(expected_size) + " numbers, got " + std::to_string(out.size()));
+  }
+  if (out.empty()) fail(key, "expected a non-empty list");
+  return out;
+}
+
+std::vector<double> ConfigNode::numbers(std::string_view key, const std::vector<double>& fallback,
+                                        std::size_t expected_size) const {
+  if (!has(key)) {
+    get(key);
+    return fallback;
+  }
+  return numbers(key, expected_size);
+}
+
+std::vector<std::string> ConfigNode::strings(std::string_view key, const std::vector<std::string>& fallback) const {
+  auto n = get(key);
+  if (!n) return fallback;
+  if (!n.IsSequence()) fail(key, "expected a list of strings, got " + describe(n));
+  std::vector<std::string> out;
+  for (const auto& e : n) {
+    if (!e.IsScalar()) fail(key, "expected a list of strings, found " + describe(e));
+    out.push_back(e.Scalar());
+  }
+  return out;
+}
+
+std::filesystem::path ConfigNode::file(std::string_view key, std::string_view fallback, bool must_exist) const {
+  const std::string raw = string(key, fallback);
+  if (raw.empty()) fail(key, "must name a file");
+  std::filesystem::path p(raw);
+  if (p.is_relative()) p = doc_->file.parent_path() / p;
+  if (must_exist) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(p, ec)) fail(key, "file not found: " + p.string());
+    std::ifstream probe(p);
+    if (!probe) fail(key, "file not readable: " + p.string());
+  }
+  return p;
+}
+
+std::filesystem::path ConfigNode::file(std::string_view key, bool must_exist) const {
+  if (!has(key)) fail_here("missing required key '" + std::string(key) + "'");
+  return file(key, "", must_exist);
+}
+
+ConfigDocument::ConfigDocument(std::shared_ptr<DocumentState> state) : state_(std::move(state)) {}
+
+ConfigDocument ConfigDocument::load_file(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  std::error_code ec;
+  if (!in || std::filesystem::is_directory(file, ec)) {
+    throw ConfigError(file.string() + ": cannot read configuration file");
+  }
+  std::stringstream text;
+  text << in.rdbuf();
+  return load_string(text.str(), file);
+}
+
+ConfigDocument ConfigDocument::load_string(std::string_view text, const std::filesystem::path& pretend_file) {
+  auto state = std::make_shared<DocumentState>();
+  state->file = pretend_file;
+  try {
+    state->root = YAML::Load(std::string(text));
+  } catch (const YAML::Exception& e) {
+    std::ostringstream msg;
+    msg << pretend_file.string() << ":" << (e.mark.line + 1) << ":" << (e.mark.column + 1)
+        << ": YAML syntax error: " << e.msg;
+    throw ConfigError(msg.str());
+  }
+  if (state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
+  if (!state->root.IsMap()) throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
+  return ConfigDocument(std::move(state));
+}
+
+ConfigNode ConfigDocument::root() const { return ConfigNode(state_->root, state_, ""); }
+
+void ConfigDocument::reject_unknown_keys() const { walk_unknown(state_->root, "", *state_); }
+
+}  // namespace aero2::config

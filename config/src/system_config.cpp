@@ -1,0 +1,75 @@
+#include "aero2/config/system_config.hpp"
+
+#include <numbers>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/controllers/linear_design.hpp"
+#include "aero2/sim/plant_config.hpp"
+
+namespace aero2::config {
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+rt::LoopConfig parse_loop(const ConfigNode& node) {
+  rt::LoopConfig c;
+  c.base_period_s = node.number_in("base_period_ms", c.base_period_s * 1e3, 0.1, 100.0) * 1e-3;
+  c.voltage_limit = node.number_in("voltage_limit", c.voltage_limit, 0.1, 24.0);
+  c.pitch_limit_rad = node.number_in("pitch_limit_deg", c.pitch_limit_rad / kDeg, 1.0, 180.0) * kDeg;
+  return c;
+}
+
+SystemConfig parse(const ConfigDocument& doc) {
+  const ConfigNode root = doc.root();
+  SystemConfig c;
+  c.model = sim::parse_pitch_model(root.child_or_empty("model"));
+  c.backend = root.choice("backend", "sim", {"sim", "aero2", "can"});
+  c.loop = parse_loop(root.child_or_empty("loop"));
+  c.sim.plant = sim::parse_plant(root.child_or_empty("plant"), c.model);
+  if (c.loop.voltage_limit > c.sim.plant.voltage_limit) {
+    root.child("loop").fail("voltage_limit", "the safety clamp must not exceed the amplifier's limit plant.voltage_limit");
+  }
+  const auto names = controller_names();
+  c.controller = root.choice("controller", "lqi", names);
+  const ConfigNode controllers = root.child_or_empty("controllers");
+  c.lqi = ctl::parse_lqi(controllers.child_or_empty("lqi"), c.model, c.loop.voltage_limit);
+  doc.reject_unknown_keys();
+  return c;
+}
+
+}  // namespace
+
+SystemConfig load_system_config(const std::filesystem::path& file) {
+  SystemConfig c = parse(ConfigDocument::load_file(file));
+  c.file = file;
+  return c;
+}
+
+SystemConfig load_system_config_string(std::string_view text, const std::filesystem::path& pretend_file) {
+  SystemConfig c = parse(ConfigDocument::load_string(text, pretend_file));
+  c.file = pretend_file;
+  return c;
+}
+
+std::vector<std::string> controller_names() { return {"lqi"}; }
+
+std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
+  return std::make_unique<hal::SimBackend>(config.sim);
+}
+
+std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config) {
+  if (config.backend == "sim") return make_sim_backend(config);
+  throw ConfigError(config.file.string() + ": backend: '" + config.backend + "' is not available in this build");
+}
+
+std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name) {
+  try {
+    if (name == "lqi") return std::make_unique<ctl::LqiController>(config.lqi);
+  } catch (const ctl::DesignError& e) {
+    throw ConfigError(config.file.string() + ": controllers." + std::string(name) + ": " + e.what());
+  }
+  throw ConfigError(config.file.string() + ": controller: unknown controller '" + std::string(name) + "'");
+}
+
+}  // namespace aero2::config

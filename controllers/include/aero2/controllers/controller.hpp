@@ -1,0 +1,64 @@
+// The controller interface. Controllers know nothing about the HAL: the loop gives them the measured pitch
+// and the reference at their own period and holds their output (zero-order hold) in between.
+//
+// Real-time rules: configure-time work (gain synthesis, solver set-up, loading a policy) happens in the
+// constructor or in prepare(); reset() and update() are real-time safe — no allocation, locking, logging or
+// syscalls — because the loop calls them on the RT thread (reset() at activation and when the operator
+// switches controllers).
+#pragma once
+
+#include <cstdint>
+#include <string_view>
+
+namespace aero2::ctl {
+
+// How the loop drives the controller. Controllers with a slow solve (MPC) use it to decide between solving
+// inline (virtual clock: deterministic) and solving on a worker thread (real clock); both apply the result at
+// the same point so that an evaluation measures what the daemon does.
+enum class ExecutionMode : std::uint8_t { virtual_clock, real_time };
+
+struct ControlInput {
+  double time_s = 0.0;          // loop time
+  double reference_rad = 0.0;   // r
+  double pitch_rad = 0.0;       // measured (quantised) pitch θ
+  double pitch_rate_rad_s = 0.0;  // a hardware rate channel, NaN when there is none
+  double applied_voltage = 0.0;   // what the loop actually applied last tick, after the safety clamp
+};
+
+enum class UpdateStatus : std::uint8_t {
+  ok,
+  fallback,  // a degraded but safe law was used (e.g. MPC's solver missed its deadline); counted, not fatal
+  fault,     // the controller cannot produce a safe output: the loop goes to the safe state
+};
+
+struct ControlOutput {
+  double voltage = 0.0;
+  UpdateStatus status = UpdateStatus::ok;
+};
+
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  Controller() = default;
+  Controller(const Controller&) = delete;
+  Controller& operator=(const Controller&) = delete;
+
+  virtual std::string_view name() const noexcept = 0;
+  // The controller's own update period; the loop runs it every round(period / base period) ticks.
+  virtual double period_s() const noexcept = 0;
+
+  // Not real-time safe: called once before activation (start worker threads, warm up the solver).
+  virtual void prepare(ExecutionMode /*mode*/) {}
+
+  // Re-initialises the internal state from the current situation, bumplessly: where the law allows, the
+  // first update after reset() reproduces input.applied_voltage. Real-time safe.
+  virtual void reset(const ControlInput& input) noexcept = 0;
+
+  // One update at the controller's period. Real-time safe.
+  virtual ControlOutput update(const ControlInput& input) noexcept = 0;
+
+  // Counters for the evaluation summary and telemetry.
+  virtual std::uint64_t fallback_count() const noexcept { return 0; }
+};
+
+}  // namespace aero2::ctl

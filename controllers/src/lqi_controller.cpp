@@ -1,0 +1,129 @@
+#include "aero2/controllers/lqi_controller.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "aero2/controllers/linear_design.hpp"
+
+namespace aero2::ctl {
+
+LqiParams parse_lqi(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit) {
+  LqiParams p;
+  p.model = model;
+  p.voltage_limit = voltage_limit;
+  p.period_s = node.number_in("period_ms", p.period_s * 1e3, 0.1, 1000.0) * 1e-3;
+  const auto q = node.numbers("Q", {p.q[0], p.q[1], p.q[2]}, 3);
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (q[i] < 0.0) node.fail("Q", "weights must be ≥ 0 (Q is the diagonal of a positive semidefinite matrix)");
+    p.q[i] = q[i];
+  }
+  if (q[2] <= 0.0) node.fail("Q", "the integral weight Q[2] must be > 0, or the integrator is unobservable in the cost");
+  p.r = node.number("R", p.r);
+  if (!(p.r > 0.0)) node.fail("R", "must be > 0 (R is positive definite)");
+  const std::string est = node.choice("rate_estimator", "observer", {"observer", "filtered_derivative"});
+  p.estimator = est == "observer" ? RateEstimator::observer : RateEstimator::filtered_derivative;
+  p.observer_poles = node.numbers("observer_poles", p.observer_poles, 3);
+  for (double pole : p.observer_poles) {
+    if (!(pole < 0.0)) node.fail("observer_poles", "poles must be real and < 0 rad/s (stable)");
+    if (pole * p.period_s < -1.0) node.fail("observer_poles", "poles faster than 1/period are not realisable at this rate");
+  }
+  p.derivative_cutoff_hz = node.number_in("derivative_cutoff_hz", p.derivative_cutoff_hz, 0.01, 0.45 / p.period_s);
+  return p;
+}
+
+LqiController::LqiController(const LqiParams& params) : params_(params) {
+  const StateSpace plant = linearised_pitch_model(params_.model);
+  a_aug_.setZero();
+  a_aug_.topLeftCorner<2, 2>() = plant.a;
+  a_aug_(2, 0) = -1.0;  // d x_i/dt = r − θ
+  b_aug_ << plant.b(0, 0), plant.b(1, 0), 0.0;
+  const Eigen::Matrix3d q = Eigen::Vector3d(params_.q[0], params_.q[1], params_.q[2]).asDiagonal();
+  Eigen::MatrixXd r(1, 1);
+  r(0, 0) = params_.r;
+  const Eigen::MatrixXd k = lqr_gain(a_aug_, b_aug_, q, r);
+  k_ = k.row(0);
+
+  // Observer on [θ, ω, d] with d a constant acceleration, discretised at the controller's period.
+  StateSpace obs;
+  obs.a = Eigen::MatrixXd::Zero(3, 3);
+  obs.a.topLeftCorner(2, 2) = plant.a;
+  obs.a(1, 2) = 1.0;
+  obs.b = Eigen::MatrixXd::Zero(3, 1);
+  obs.b(1, 0) = params_.model.input_gain;
+  obs.c = Eigen::MatrixXd::Zero(1, 3);
+  obs.c(0, 0) = 1.0;
+  const StateSpace obs_d = discretise_zoh(obs, params_.period_s);
+  std::vector<double> z_poles;
+  for (double p : params_.observer_poles) z_poles.push_back(std::exp(p * params_.period_s));
+  const Eigen::VectorXd l_pred = place_observer(obs_d.a, obs_d.c.row(0), z_poles);
+  // Current-estimator gain: same error eigenvalues, correction with the newest measurement.
+  observer_gain_ = obs_d.a.partialPivLu().solve(l_pred);
+
+  const double wc = 2.0 * std::numbers::pi * params_.derivative_cutoff_hz;
+  derivative_alpha_ = 1.0 - std::exp(-wc * params_.period_s);
+}
+
+Eigen::VectorXcd LqiController::closed_loop_poles() const {
+  const Eigen::Matrix3d acl = a_aug_ - b_aug_ * k_;
+  return acl.eigenvalues();
+}
+
+void LqiController::reset(const ControlInput& input) noexcept {
+  x_hat_ << input.pitch_rad, 0.0, 0.0;
+  rate_estimate_ = 0.0;
+  last_pitch_ = input.pitch_rad;
+  // Bumpless: choose x_i so that −K·[θ, 0, x_i] equals the voltage applied now.
+  integral_ = -(input.applied_voltage + k_(0) * input.pitch_rad) / k_(2);
+  first_update_ = true;
+}
+
+double LqiController::estimate_rate(double pitch, double applied_voltage) noexcept {
+  const double h = params_.period_s;
+  if (params_.estimator == RateEstimator::filtered_derivative) {
+    const double raw = (pitch - last_pitch_) / h;
+    rate_estimate_ += derivative_alpha_ * (raw - rate_estimate_);
+    last_pitch_ = pitch;
+    return rate_estimate_;
+  }
+  // Predict over one period with the nonlinear model (midpoint rule; the period is ≪ the plant's time
+  // constants), holding the voltage that was applied, then correct with the new pitch.
+  const auto& m = params_.model;
+  const double th = x_hat_(0);
+  const double om = x_hat_(1);
+  const double d = x_hat_(2);
+  auto accel = [&](double t, double w) { return -m.damping * w - m.gravity * std::sin(t) + m.input_gain * applied_voltage + d; };
+  const double a1 = accel(th, om);
+  const double th_mid = th + 0.5 * h * om;
+  const double om_mid = om + 0.5 * h * a1;
+  const double a2 = accel(th_mid, om_mid);
+  Eigen::Vector3d pred(th + h * om_mid, om + h * a2, d);
+  const double innovation = pitch - pred(0);
+  x_hat_ = pred + observer_gain_ * innovation;
+  rate_estimate_ = x_hat_(1);
+  return rate_estimate_;
+}
+
+ControlOutput LqiController::update(const ControlInput& input) noexcept {
+  const double pitch = input.pitch_rad;
+  double rate = 0.0;
+  if (first_update_) {
+    // The first update after reset has no history: use the reset state.
+    rate = rate_estimate_;
+    first_update_ = false;
+  } else {
+    rate = estimate_rate(pitch, input.applied_voltage);
+  }
+  const double error = input.reference_rad - pitch;
+  const double u_unsat = -(k_(0) * pitch + k_(1) * rate + k_(2) * integral_);
+  const double limit = params_.voltage_limit;
+  // Conditional integration: integrate unless saturated and the error would drive further into saturation.
+  const double du_from_integral = -k_(2) * error;  // sign of the change the integral would cause
+  const bool saturated_high = u_unsat > limit && du_from_integral > 0.0;
+  const bool saturated_low = u_unsat < -limit && du_from_integral < 0.0;
+  if (!saturated_high && !saturated_low) integral_ += error * params_.period_s;
+  const double u = std::clamp(u_unsat, -limit, limit);
+  return ControlOutput{u, std::isfinite(u) ? UpdateStatus::ok : UpdateStatus::fault};
+}
+
+}  // namespace aero2::ctl

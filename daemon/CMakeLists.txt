@@ -1,0 +1,1 @@
+# aero2d and aero2ctl (daemon issue).

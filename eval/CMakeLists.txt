@@ -1,0 +1,10 @@
+add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/png_plot.cpp)
+  target_sources(aero2_eval PRIVATE src/png_plot.cpp)
+endif()
+target_include_directories(aero2_eval PUBLIC include)
+target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PNG::PNG)
+
+add_executable(aero2-eval src/aero2_eval_main.cpp)
+target_link_libraries(aero2-eval PRIVATE aero2_eval aero2_warnings)
+install(TARGETS aero2-eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

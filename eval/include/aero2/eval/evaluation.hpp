@@ -1,0 +1,45 @@
+// The paper's evaluation protocol run on the loop core under the virtual clock: the 80-s profile and the eight
+// step tests, each from rest at 0° with a fresh plant and a fresh controller.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "aero2/config/system_config.hpp"
+#include "aero2/eval/metrics.hpp"
+#include "aero2/rt/virtual_run.hpp"
+
+namespace aero2::eval {
+
+struct RunRecord {
+  std::string name;         // "profile80" or "step_+5"
+  double target_deg = 0.0;  // step target (0 for the profile)
+  rt::VirtualRunResult result;
+};
+
+struct ControllerEvaluation {
+  std::string controller;
+  RunRecord profile;
+  double profile_mean_abs_error_deg = 0.0;
+  std::vector<RunRecord> steps;
+  std::vector<StepMetrics> step_metrics;  // in degrees, in the order of rt::paper_step_targets_deg()
+  Percentiles compute_us;                 // wall time of every controller update over all runs
+  std::uint64_t fallbacks = 0;
+  bool faulted = false;
+  std::string fault;  // first fault's cause, if any
+  double wall_s = 0.0;  // wall time of the whole protocol for this controller
+};
+
+struct EvaluationOptions {
+  unsigned threads = 0;  // 0: one per core
+};
+
+// Runs the protocol for each named controller. Runs are independent and spread over threads.
+std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config, const std::vector<std::string>& names,
+                                           const EvaluationOptions& options = {});
+
+// One run of one controller on a fresh simulated plant (used by evaluate and by tests).
+rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
+                                          const rt::ReferenceProfile& profile);
+
+}  // namespace aero2::eval

@@ -1,0 +1,36 @@
+// Writes the evaluation's results: summary.json, a CSV per run, table.md in the layout of the paper's Table I
+// with the paper's bench numbers beside ours, and PNG figures like the paper's.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "aero2/eval/evaluation.hpp"
+
+namespace aero2::eval {
+
+struct ReportOptions {
+  bool csv = true;
+  bool figures = true;
+};
+
+// The paper's Table I (real bench), for the comparison columns. Indexed like rt::paper_step_targets_deg().
+struct PaperColumn {
+  std::vector<double> steady_state_error_deg;
+  std::vector<double> overshoot_pct;
+  std::vector<double> rise_time_s;
+  double mean_abs_profile_error_deg = 0.0;
+  const char* effort = "";
+};
+// nullptr when the paper has no column for that controller name.
+const PaperColumn* paper_column(const std::string& controller);
+
+std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config);
+std::string table_markdown(const std::vector<ControllerEvaluation>& results);
+
+// Writes everything to dir (created if needed). Throws std::runtime_error naming the file on I/O failure.
+void write_report(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,
+                  const std::filesystem::path& dir, const ReportOptions& options = {});
+
+}  // namespace aero2::eval

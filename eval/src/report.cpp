@@ -1,0 +1,275 @@
+#include "aero2/eval/report.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <sstream>
+#include <stdexcept>
+
+#include "aero2/eval/png_plot.hpp"
+
+namespace aero2::eval {
+
+namespace {
+
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+// Steps in the order 5, 10, 20, 40, −5, −10, −20, −40 (rt::paper_step_targets_deg()).
+const std::map<std::string, PaperColumn>& paper_table() {
+  static const std::map<std::string, PaperColumn> table{
+      {"lqi",
+       {{-0.10, -0.02, 0.14, 0.10, -0.08, 0.20, -0.14, 0.08},
+        {6.90, 1.76, 1.77, 2.64, 10.71, 0.00, 2.65, 1.75},
+        {0.80, 0.80, 1.10, 1.10, 0.80, 0.90, 1.00, 1.10},
+        2.91,
+        "low"}},
+      {"mpc",
+       {{0.08, -0.20, -0.39, -0.43, 0.10, 0.20, 0.22, 0.08},
+        {10.71, 1.73, 0.86, 4.78, 6.90, 1.73, 0.87, 6.58},
+        {1.00, 1.30, 1.00, 1.40, 1.20, 1.30, 1.00, 1.40},
+        3.72,
+        "high"}},
+      {"ppo",
+       {{0.78, 0.68, 0.14, 0.45, -0.61, -0.51, 0.04, -0.45},
+        {45.83, 30.19, 21.24, 14.67, 48.00, 29.63, 20.18, 17.33},
+        {1.00, 0.50, 0.40, 0.50, 0.50, 0.40, 0.40, 0.50},
+        3.16,
+        "low"}},
+  };
+  return table;
+}
+
+double json_number(double v) { return std::isfinite(v) ? v : -1.0; }
+
+double mean_abs(const std::vector<double>& v) {
+  double s = 0.0;
+  for (double x : v) s += std::abs(x);
+  return v.empty() ? 0.0 : s / static_cast<double>(v.size());
+}
+
+// A number with a fixed number of decimals and a unit suffix; "n/a" for NaN (a rise never reached).
+struct Unit {
+  int decimals;
+  const char* suffix;
+  bool sign = false;
+};
+constexpr Unit kDegrees{2, "°"};
+constexpr Unit kPercent{2, " %"};
+constexpr Unit kSeconds{2, " s"};
+constexpr Unit kTarget{0, "°", true};
+
+std::string fmt(const Unit& unit, double v) {
+  if (!std::isfinite(v)) return "n/a";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, unit.sign ? "%+.*f%s" : "%.*f%s", unit.decimals, v, unit.suffix);
+  return buf;
+}
+
+void write_text(const std::filesystem::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
+  out << text;
+  if (!out) throw std::runtime_error(path.string() + ": write failed");
+}
+
+void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& run) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr) throw std::runtime_error(path.string() + ": cannot open for writing");
+  std::fputs("t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v\n", f);
+  for (const auto& s : run.samples) {
+    std::fprintf(f, "%.3f,%.4f,%.4f,%.5f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg, s.pitch_rad * kRadToDeg,
+                 s.truth_pitch_rad * kRadToDeg, s.voltage);
+  }
+  if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");
+}
+
+// Decimates a run to every n-th sample for plotting (figures need ~1 sample per pixel column, not 40,000).
+Series series_of(const std::string& label, const rt::VirtualRunResult& run, double t_from, double t_to,
+                 double (*value)(const rt::Sample&)) {
+  Series s;
+  s.label = label;
+  for (const auto& x : run.samples) {
+    if (x.time_s < t_from || x.time_s > t_to) continue;
+    s.x.push_back(x.time_s);
+    s.y.push_back(value(x));
+  }
+  return s;
+}
+
+double pitch_deg(const rt::Sample& s) { return s.pitch_rad * kRadToDeg; }
+double reference_deg(const rt::Sample& s) { return s.reference_rad * kRadToDeg; }
+double voltage(const rt::Sample& s) { return s.voltage; }
+
+void write_figures(const std::vector<ControllerEvaluation>& results, const std::filesystem::path& dir) {
+  if (results.empty()) return;
+  {
+    Figure fig;
+    fig.title = "80-s reference run (simulated plant)";
+    fig.x_label = "time [s]";
+    Panel pitch{"pitch", "pitch [deg]", {}, std::nullopt, std::nullopt};
+    Panel volts{"voltage", "u [V]", {}, std::nullopt, std::nullopt};
+    Series ref = series_of("reference r", results.front().profile.result, 0.0, 1e9, reference_deg);
+    ref.dashed = true;
+    ref.rgb = 0x404040;
+    pitch.series.push_back(ref);
+    for (const auto& ev : results) {
+      pitch.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, pitch_deg));
+      volts.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, voltage));
+    }
+    fig.panels = {pitch, volts};
+    write_png(fig, dir / "profile80.png");
+  }
+  {
+    Figure fig;
+    fig.title = "Step responses: 10 s at 0 deg, then the target (shown from 8 s to 25 s)";
+    fig.x_label = "time [s]";
+    fig.height_per_panel = 260;
+    for (std::size_t k = 0; k < results.front().steps.size(); ++k) {
+      const auto& first = results.front().steps[k];
+      Panel p{"target " + fmt(Unit{0, " deg", true}, first.target_deg), "pitch [deg]", {}, std::nullopt, std::nullopt};
+      Series ref = series_of("reference r", first.result, 8.0, 25.0, reference_deg);
+      ref.dashed = true;
+      ref.rgb = 0x404040;
+      p.series.push_back(ref);
+      for (const auto& ev : results) p.series.push_back(series_of(ev.controller, ev.steps[k].result, 8.0, 25.0, pitch_deg));
+      fig.panels.push_back(p);
+    }
+    write_png(fig, dir / "steps.png");
+  }
+}
+
+}  // namespace
+
+const PaperColumn* paper_column(const std::string& controller) {
+  const auto& t = paper_table();
+  auto it = t.find(controller);
+  return it == t.end() ? nullptr : &it->second;
+}
+
+std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config) {
+  nlohmann::json root;
+  root["config"] = config.file.string();
+  root["protocol"] = {{"profile", "paper 80-s run: 0,5,-5,20,-20,40,-40,0 deg, 10 s each"},
+                      {"steps", "10 s at 0 deg, then 60 s at the target; y_inf = mean of the last 5 s"},
+                      {"base_period_s", config.loop.base_period_s}};
+  nlohmann::json controllers = nlohmann::json::object();
+  for (const auto& ev : results) {
+    nlohmann::json c;
+    c["profile"] = {{"mean_abs_error_deg", ev.profile_mean_abs_error_deg}};
+    nlohmann::json steps = nlohmann::json::array();
+    std::vector<double> e, mp, tr;
+    for (const auto& m : ev.step_metrics) {
+      steps.push_back({{"target_deg", m.target},
+                       {"steady_state_error_deg", m.steady_state_error},
+                       {"overshoot_pct", m.overshoot_pct},
+                       {"rise_time_s", json_number(m.rise_time_s)},
+                       {"steady_voltage_std", m.steady_voltage_std}});
+      e.push_back(m.steady_state_error);
+      mp.push_back(m.overshoot_pct);
+      tr.push_back(m.rise_time_s);
+    }
+    c["steps"] = steps;
+    c["mean_abs_steady_state_error_deg"] = mean_abs(e);
+    c["mean_overshoot_pct"] = mean_abs(mp);
+    c["mean_rise_time_s"] = json_number(mean_abs(tr));
+    c["compute_time_us"] = {{"p50", ev.compute_us.p50},
+                            {"p99", ev.compute_us.p99},
+                            {"max", ev.compute_us.max},
+                            {"mean", ev.compute_us.mean},
+                            {"updates", ev.compute_us.count}};
+    c["fallbacks"] = ev.fallbacks;
+    c["faulted"] = ev.faulted;
+    if (ev.faulted) c["fault"] = ev.fault;
+    c["wall_s"] = ev.wall_s;
+    controllers[ev.controller] = c;
+  }
+  root["controllers"] = controllers;
+  return root.dump(2) + "\n";
+}
+
+std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
+  std::ostringstream t;
+  t << "| metric | r |";
+  for (const auto& ev : results) t << " " << ev.controller << " (sim) | paper (bench) |";
+  t << "\n|---|---|";
+  for (std::size_t i = 0; i < results.size(); ++i) t << "---|---|";
+  t << "\n";
+  const auto& targets = rt::paper_step_targets_deg();
+  auto block = [&](const char* metric, const Unit& unit_fmt, auto ours, auto paper) {
+    for (std::size_t k = 0; k < targets.size(); ++k) {
+      t << "| " << (k == 0 ? metric : "") << " | " << fmt(kTarget, targets[k]) << " |";
+      for (const auto& ev : results) {
+        const PaperColumn* p = paper_column(ev.controller);
+        t << " " << fmt(unit_fmt, ours(ev.step_metrics[k])) << " | " << (p ? fmt(unit_fmt, paper(*p, k)) : "–")
+          << " |";
+      }
+      t << "\n";
+    }
+  };
+  auto mean_row = [&](const char* label, const Unit& unit_fmt, auto ours, auto paper_vec) {
+    t << "| " << label << " | |";
+    for (const auto& ev : results) {
+      std::vector<double> v;
+      for (const auto& m : ev.step_metrics) v.push_back(ours(m));
+      const PaperColumn* p = paper_column(ev.controller);
+      t << " **" << fmt(unit_fmt, mean_abs(v)) << "** | " << (p ? fmt(unit_fmt, mean_abs(paper_vec(*p))) : "–")
+        << " |";
+    }
+    t << "\n";
+  };
+  block("e∞", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
+        [](const PaperColumn& p, std::size_t k) { return p.steady_state_error_deg[k]; });
+  mean_row("mean \\|e∞\\|", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
+           [](const PaperColumn& p) { return p.steady_state_error_deg; });
+  block("Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
+        [](const PaperColumn& p, std::size_t k) { return p.overshoot_pct[k]; });
+  mean_row("mean Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
+           [](const PaperColumn& p) { return p.overshoot_pct; });
+  block("t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
+        [](const PaperColumn& p, std::size_t k) { return p.rise_time_s[k]; });
+  mean_row("mean t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
+           [](const PaperColumn& p) { return p.rise_time_s; });
+  t << "| mean \\|Δ\\|, 80-s run | |";
+  for (const auto& ev : results) {
+    const PaperColumn* p = paper_column(ev.controller);
+    t << " **" << fmt(kDegrees, ev.profile_mean_abs_error_deg) << "** | "
+      << (p ? fmt(kDegrees, p->mean_abs_profile_error_deg) : "–") << " |";
+  }
+  t << "\n| steady-state u std (max over steps) | |";
+  for (const auto& ev : results) {
+    double mx = 0.0;
+    for (const auto& m : ev.step_metrics) mx = std::max(mx, m.steady_voltage_std);
+    t << " " << fmt(Unit{2, " V"}, mx) << " | – |";
+  }
+  t << "\n| compute per update p50 / p99 / max | |";
+  for (const auto& ev : results) {
+    const PaperColumn* p = paper_column(ev.controller);
+    t << " " << fmt(Unit{2, ""}, ev.compute_us.p50) << " / " << fmt(Unit{2, ""}, ev.compute_us.p99) << " / "
+      << fmt(Unit{1, " µs"}, ev.compute_us.max) << " | " << (p ? p->effort : "–") << " |";
+  }
+  t << "\n| solver fallbacks | |";
+  for (const auto& ev : results) t << " " << ev.fallbacks << " | – |";
+  t << "\n";
+  return t.str();
+}
+
+void write_report(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,
+                  const std::filesystem::path& dir, const ReportOptions& options) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create output folder: " + ec.message());
+  write_text(dir / "summary.json", summary_json(results, config));
+  write_text(dir / "table.md", table_markdown(results));
+  if (options.csv) {
+    for (const auto& ev : results) {
+      write_csv(dir / (ev.controller + "_" + ev.profile.name + ".csv"), ev.profile.result);
+      for (const auto& s : ev.steps) write_csv(dir / (ev.controller + "_" + s.name + ".csv"), s.result);
+    }
+  }
+  if (options.figures) write_figures(results, dir);
+}
+
+}  // namespace aero2::eval

@@ -1,0 +1,108 @@
+// The loop core shared by every entry point (aero2-eval, the trainer's checks, aero2d): one base tick that
+// reads the HAL, applies the safety layer, runs the selected controller when its period is due, holds its
+// output in between (zero-order hold), writes the HAL and records a Sample.
+//
+// The loop owns timing-independent logic only; a clock (virtual or real) decides when tick() is called.
+// tick() and the request_*() calls are real-time safe: no allocation, locking, logging or syscalls besides the
+// backend's own I/O. Everything is allocated in the constructor.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "aero2/controllers/controller.hpp"
+#include "aero2/hal/backend.hpp"
+
+namespace aero2::rt {
+
+struct LoopConfig {
+  double base_period_s = 0.002;
+  double voltage_limit = 24.0;      // safety clamp on |u| (≤ the amplifier's limit)
+  double pitch_limit_rad = 1.0472;  // |θ| beyond this → 0 V and fault (soft limit, default 60°)
+};
+
+enum class LoopState : std::uint8_t {
+  disarmed,  // amplifiers may be on, the loop writes 0 V, the controller does not run
+  armed,     // the controller runs
+  faulted,   // safe state reached: 0 V, backend deactivated; only a new configure leaves it
+};
+
+const char* to_string(LoopState s) noexcept;
+
+// One tick's record, handed to non-RT consumers (evaluation, telemetry, recording) by value.
+struct Sample {
+  std::uint64_t tick = 0;
+  double time_s = 0.0;
+  double reference_rad = 0.0;
+  double pitch_rad = 0.0;        // measured
+  double truth_pitch_rad = 0.0;  // NaN on hardware
+  double pitch_rate_rad_s = 0.0;  // hardware rate channel, NaN when absent
+  double voltage = 0.0;           // commanded, after the safety clamp
+  double controller_voltage = 0.0;  // the controller's output before the clamp (held between updates)
+  std::array<double, 2> motor_current_a{};
+  float read_us = 0.0F;     // compute time of backend.read()
+  float control_us = 0.0F;  // compute time of controller.update(), 0 when it did not run this tick
+  float write_us = 0.0F;    // compute time of backend.write()
+  std::uint8_t controller_slot = 0;
+  bool controller_ran = false;
+  ctl::UpdateStatus update_status = ctl::UpdateStatus::ok;
+  LoopState state = LoopState::disarmed;
+  hal::FaultCode fault = hal::FaultCode::none;
+};
+
+class ControlLoop {
+ public:
+  // controllers: every controller the operator may select, constructed and prepared by the caller; slot
+  // `active` runs first. The loop does not own them.
+  ControlLoop(const LoopConfig& config, hal::Backend& backend, std::span<ctl::Controller* const> controllers,
+              std::size_t active);
+
+  // One base tick at loop time tick·base_period. Returns the state after the tick. Real-time safe.
+  LoopState tick(std::uint64_t tick, double reference_rad) noexcept;
+
+  // Requests applied at the start of the next tick (any thread; lock-free).
+  void request_arm(bool armed) noexcept { arm_request_.store(armed ? 1 : 0, std::memory_order_release); }
+  void request_select(std::size_t slot) noexcept {
+    select_request_.store(static_cast<int>(slot), std::memory_order_release);
+  }
+  // An operator or supervisor fault (signal, lost telemetry thread, watchdog): safe state at the next tick.
+  void request_fault(hal::FaultCode code) noexcept {
+    fault_request_.store(static_cast<int>(code), std::memory_order_release);
+  }
+
+  const Sample& last() const noexcept { return last_; }
+  LoopState state() const noexcept { return state_; }
+  std::size_t active_slot() const noexcept { return active_; }
+  const ctl::Controller& controller(std::size_t slot) const { return *controllers_[slot]; }
+  std::size_t controller_count() const noexcept { return controllers_.size(); }
+  // The cause of a fault: the backend's, or the loop's own (pitch limit, controller error).
+  const hal::Fault& fault() const noexcept { return fault_; }
+  const LoopConfig& config() const noexcept { return config_; }
+  std::uint64_t fallback_count() const noexcept { return fallbacks_; }
+  std::uint64_t controller_period_ticks(std::size_t slot) const { return decimation_[slot]; }
+
+ private:
+  void enter_fault(hal::FaultCode code, const char* text) noexcept;
+  void apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept;
+
+  LoopConfig config_;
+  hal::Backend& backend_;
+  std::vector<ctl::Controller*> controllers_;
+  std::vector<std::uint64_t> decimation_;  // controller period in base ticks
+  std::size_t active_ = 0;
+  std::uint64_t phase_tick_ = 0;  // tick at which the active controller was (re)started
+  LoopState state_ = LoopState::disarmed;
+  hal::Measurement meas_;
+  hal::Fault fault_;
+  Sample last_;
+  double held_voltage_ = 0.0;  // controller output held between updates (before the clamp)
+  double applied_voltage_ = 0.0;
+  std::uint64_t fallbacks_ = 0;
+  std::atomic<int> arm_request_{-1};
+  std::atomic<int> select_request_{-1};
+  std::atomic<int> fault_request_{0};
+};
+
+}  // namespace aero2::rt

@@ -1,0 +1,159 @@
+#include "aero2/rt/control_loop.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace aero2::rt {
+
+namespace {
+
+// steady_clock reads CLOCK_MONOTONIC through the vDSO: no syscall, safe on the RT thread.
+using TimingClock = std::chrono::steady_clock;
+
+float micros_since(TimingClock::time_point start, TimingClock::time_point end) {
+  return std::chrono::duration<float, std::micro>(end - start).count();
+}
+
+}  // namespace
+
+const char* to_string(LoopState s) noexcept {
+  switch (s) {
+    case LoopState::disarmed: return "disarmed";
+    case LoopState::armed: return "armed";
+    case LoopState::faulted: return "faulted";
+  }
+  return "unknown";
+}
+
+ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
+                         std::span<ctl::Controller* const> controllers, std::size_t active)
+    : config_(config), backend_(backend), controllers_(controllers.begin(), controllers.end()), active_(active) {
+  if (controllers_.empty()) throw std::invalid_argument("control loop: no controller");
+  if (active_ >= controllers_.size()) throw std::invalid_argument("control loop: active slot out of range");
+  if (!(config_.base_period_s > 0.0)) throw std::invalid_argument("control loop: base period must be > 0");
+  for (const auto* c : controllers_) {
+    const double ratio = c->period_s() / config_.base_period_s;
+    const auto n = static_cast<std::uint64_t>(std::llround(ratio));
+    if (n < 1 || std::abs(ratio - static_cast<double>(n)) > 1e-6 * ratio) {
+      throw std::invalid_argument("controller '" + std::string(c->name()) + "': period " +
+                                  std::to_string(c->period_s()) + " s is not a whole multiple of the base period " +
+                                  std::to_string(config_.base_period_s) + " s");
+    }
+    decimation_.push_back(n);
+  }
+}
+
+void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {
+  if (state_ == LoopState::faulted) return;
+  fault_.set(code, "%s", text);
+  state_ = LoopState::faulted;
+  held_voltage_ = 0.0;
+  applied_voltage_ = 0.0;
+  // The safe state is reached in this tick: 0 V, then amplifiers off.
+  (void)backend_.write(hal::Command{0.0});
+  backend_.deactivate();
+}
+
+void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept {
+  const int select = select_request_.exchange(-1, std::memory_order_acq_rel);
+  if (select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
+      static_cast<std::size_t>(select) != active_) {
+    active_ = static_cast<std::size_t>(select);
+    if (state_ == LoopState::armed) {
+      // Bumpless: the new controller starts from the voltage being applied now.
+      controllers_[active_]->reset(input);
+      phase_tick_ = tick;  // the new controller updates in this very tick
+    }
+  }
+  const int arm = arm_request_.exchange(-1, std::memory_order_acq_rel);
+  if (arm == 1 && state_ == LoopState::disarmed) {
+    controllers_[active_]->reset(input);
+    state_ = LoopState::armed;
+    phase_tick_ = tick;  // the new controller updates in this very tick
+  } else if (arm == 0 && state_ == LoopState::armed) {
+    state_ = LoopState::disarmed;
+    held_voltage_ = 0.0;
+  }
+}
+
+LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
+  const double now = static_cast<double>(tick) * config_.base_period_s;
+  Sample s;
+  s.tick = tick;
+  s.time_s = now;
+  s.reference_rad = reference_rad;
+
+  const auto t0 = TimingClock::now();
+  const hal::IoStatus read_status = backend_.read(now, meas_);
+  const auto t1 = TimingClock::now();
+  s.read_us = micros_since(t0, t1);
+
+  if (state_ != LoopState::faulted) {
+    const int requested = fault_request_.exchange(0, std::memory_order_acq_rel);
+    if (read_status != hal::IoStatus::ok) {
+      enter_fault(backend_.fault().code, backend_.fault().message());
+    } else if (requested != 0) {
+      enter_fault(static_cast<hal::FaultCode>(requested), "stop requested: safe state");
+    } else if (!std::isfinite(meas_.pitch_rad) || std::abs(meas_.pitch_rad) > config_.pitch_limit_rad) {
+      char text[96];
+      std::snprintf(text, sizeof text, "pitch %.1f deg beyond the soft limit %.1f deg",
+                    meas_.pitch_rad * 180.0 / 3.141592653589793, config_.pitch_limit_rad * 180.0 / 3.141592653589793);
+      enter_fault(hal::FaultCode::pitch_limit, text);
+    }
+  }
+
+  ctl::ControlInput in;
+  in.time_s = now;
+  in.reference_rad = reference_rad;
+  in.pitch_rad = meas_.pitch_rad;
+  in.pitch_rate_rad_s = meas_.pitch_rate_rad_s;
+  in.applied_voltage = applied_voltage_;
+
+  auto t2 = t1;
+  if (state_ != LoopState::faulted) {
+    apply_requests(in, tick);
+    if (state_ == LoopState::armed) {
+      if ((tick - phase_tick_) % decimation_[active_] == 0) {
+        const ctl::ControlOutput out = controllers_[active_]->update(in);
+        t2 = TimingClock::now();
+        s.control_us = micros_since(t1, t2);
+        s.controller_ran = true;
+        s.update_status = out.status;
+        if (out.status == ctl::UpdateStatus::fault || !std::isfinite(out.voltage)) {
+          enter_fault(hal::FaultCode::controller_error, "controller returned a fault or a non-finite voltage");
+        } else {
+          if (out.status == ctl::UpdateStatus::fallback) ++fallbacks_;
+          held_voltage_ = out.voltage;
+        }
+      }
+    }
+  }
+
+  double command = 0.0;
+  if (state_ == LoopState::armed) command = std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit);
+  const auto t3 = TimingClock::now();
+  if (state_ != LoopState::faulted && backend_.write(hal::Command{command}) != hal::IoStatus::ok) {
+    enter_fault(backend_.fault().code, backend_.fault().message());
+    command = 0.0;
+  }
+  const auto t4 = TimingClock::now();
+  s.write_us = micros_since(t3, t4);
+  applied_voltage_ = command;
+
+  s.pitch_rad = meas_.pitch_rad;
+  s.truth_pitch_rad = meas_.truth_pitch_rad;
+  s.pitch_rate_rad_s = meas_.pitch_rate_rad_s;
+  s.motor_current_a = meas_.motor_current_a;
+  s.voltage = command;
+  s.controller_voltage = held_voltage_;
+  s.controller_slot = static_cast<std::uint8_t>(active_);
+  s.state = state_;
+  s.fault = fault_.code;
+  last_ = s;
+  return state_;
+}
+
+}  // namespace aero2::rt

@@ -1,0 +1,10 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
+
+# One Catch2 executable for the unit and integration tests; ctest sees each TEST_CASE separately.
+file(GLOB AERO2_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+add_executable(aero2_tests test_main.cpp ${AERO2_TEST_SOURCES})
+target_link_libraries(aero2_tests PRIVATE aero2_eval aero2_system Catch2::Catch2 aero2_warnings)
+target_compile_definitions(aero2_tests PRIVATE AERO2_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                               AERO2_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+catch_discover_tests(aero2_tests PROPERTIES TIMEOUT 300)
