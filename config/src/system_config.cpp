@@ -4,6 +4,9 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/linear_design.hpp"
+#include "aero2/hal/aero2_backend.hpp"
+#include "aero2/hal/can_backend.hpp"
+#include "aero2/hal/can_config.hpp"
 #include "aero2/sim/plant_config.hpp"
 
 namespace aero2::config {
@@ -27,8 +30,12 @@ SystemConfig parse(const ConfigDocument& doc) {
   c.backend = root.choice("backend", "sim", {"sim", "aero2", "can"});
   c.loop = parse_loop(root.child_or_empty("loop"));
   c.sim.plant = sim::parse_plant(root.child_or_empty("plant"), c.model);
+  c.aero2 = hal::parse_aero2(root.child_or_empty("aero2"), c.backend == "aero2", c.loop.base_period_s);
+  c.can = hal::parse_can(root.child_or_empty("can"), c.sim.plant.encoder_counts_per_rev, c.loop.base_period_s,
+                         c.loop.voltage_limit);
   if (c.loop.voltage_limit > c.sim.plant.voltage_limit) {
-    root.child("loop").fail("voltage_limit", "the safety clamp must not exceed the amplifier's limit plant.voltage_limit");
+    root.child_or_empty("plant").fail("voltage_limit",
+                                      "the amplifier's limit must not be below the safety clamp loop.voltage_limit");
   }
   const auto names = controller_names();
   c.controller = root.choice("controller", "lqi", names);
@@ -60,6 +67,8 @@ std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
 
 std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config) {
   if (config.backend == "sim") return make_sim_backend(config);
+  if (config.backend == "aero2") return std::make_unique<hal::Aero2Backend>(config.aero2);
+  if (config.backend == "can") return std::make_unique<hal::CanBackend>(config.can, config.loop.base_period_s);
   throw ConfigError(config.file.string() + ": backend: '" + config.backend + "' is not available in this build");
 }
 

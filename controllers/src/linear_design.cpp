@@ -56,7 +56,9 @@ Eigen::MatrixXd solve_riccati(char dico, const Eigen::MatrixXd& a, const Eigen::
   std::vector<double> dwork(ldwork);
   double rcond = 0.0;
   int info = 0;
-  const char hinv = 'D';
+  // For the discrete equation, SB02MD's 'I' builds the symplectic matrix whose stable eigenvalues give the
+  // stabilising solution ('D' yields the anti-stabilising one); it is ignored for the continuous equation.
+  const char hinv = 'I';
   const char uplo = 'U';
   const char scal = 'G';
   const char sort = 'S';
@@ -90,7 +92,10 @@ Eigen::MatrixXd lqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, con
                          const Eigen::MatrixXd& r, Eigen::MatrixXd* riccati) {
   const Eigen::MatrixXd x = solve_care(a, b, q, r);
   if (riccati != nullptr) *riccati = x;
-  return r.ldlt().solve(b.transpose() * x);
+  Eigen::MatrixXd k = r.ldlt().solve(b.transpose() * x);
+  // Defensive: the gain must stabilise the model, whatever the solver returned.
+  if ((a - b * k).eigenvalues().real().maxCoeff() >= 0.0) throw DesignError("LQR gain does not stabilise the model");
+  return k;
 }
 
 Eigen::MatrixXd dlqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, const Eigen::MatrixXd& q,
@@ -98,7 +103,11 @@ Eigen::MatrixXd dlqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, co
   const Eigen::MatrixXd x = solve_dare(a, b, q, r);
   if (riccati != nullptr) *riccati = x;
   const Eigen::MatrixXd lhs = r + b.transpose() * x * b;
-  return lhs.ldlt().solve(b.transpose() * x * a);
+  Eigen::MatrixXd k = lhs.ldlt().solve(b.transpose() * x * a);
+  if ((a - b * k).eigenvalues().cwiseAbs().maxCoeff() >= 1.0) {
+    throw DesignError("discrete LQR gain does not stabilise the model");
+  }
+  return k;
 }
 
 Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c, const std::vector<double>& poles) {

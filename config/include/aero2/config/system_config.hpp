@@ -12,7 +12,9 @@
 
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/hal/aero2_params.hpp"
 #include "aero2/hal/backend.hpp"
+#include "aero2/hal/can_params.hpp"
 #include "aero2/hal/sim_backend.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/sim/plant_model.hpp"
@@ -25,6 +27,8 @@ struct SystemConfig {
   rt::LoopConfig loop;
   std::string backend = "sim";  // sim | aero2 | can
   hal::SimBackendParams sim;
+  hal::CanParams can;  // `can:` (a plant or I/O node on a CAN bus, docs/can.md); parsed whatever the backend
+  hal::Aero2Params aero2;  // `aero2:` (the physical bench); parsed also when another backend is selected
   std::string controller = "lqi";  // selected at start
   ctl::LqiParams lqi;
 };

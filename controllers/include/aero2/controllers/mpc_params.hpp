@@ -1,0 +1,71 @@
+// Parameters of the paper's MPC (§III-B) and of its nonlinear variant, read from `controllers.mpc` in YAML.
+//
+// Everything the controller does is set here: the prediction model (linear ZOH, or the sin θ model for NMPC),
+// horizon and weights, the observer design (pole placement or a steady-state Kalman gain), optional soft state
+// constraints and the Ipopt set-up (formulation, limits, warm start). parse_mpc() checks every value and every
+// cross-field condition at start-up, so a bad MPC section is a ConfigError with file, line and key.
+// Not real-time safe (configuration only).
+#pragma once
+
+#include <Eigen/Dense>
+#include <array>
+#include <cstdint>
+#include <string>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/sim/plant_model.hpp"
+
+namespace aero2::ctl {
+
+// linear: the paper's MPC on the exact ZOH of the linearised model. nonlinear: NMPC on the sin θ model.
+enum class MpcModel : std::uint8_t { linear, nonlinear };
+// condensed: the inputs are the only decision variables (dense Hessian). sparse: inputs and states are
+// variables, the dynamics are equality constraints (banded KKT system). NMPC is always sparse.
+enum class MpcFormulation : std::uint8_t { condensed, sparse };
+// poles: Ackermann pole placement of the observer error dynamics. kalman: the steady-state Kalman predictor
+// gain for the given noise covariances (dual discrete Riccati equation).
+enum class ObserverMethod : std::uint8_t { poles, kalman };
+
+struct MpcParams {
+  sim::PitchModel model;  // design model (identified parameters)
+  MpcModel prediction = MpcModel::linear;
+  double period_s = 0.02;
+  int horizon = 60;
+  Eigen::Matrix2d q = Eigen::Vector2d(10.0, 1.0).asDiagonal();  // stage weight on x − x_ss
+  double r = 0.01;                                              // weight on (u − u_ss)²
+  double input_limit = 24.0;                                    // −input_limit ≤ u ≤ input_limit [V]
+
+  // Observer on [θ, ω, d] (d: output disturbance, b_D = 0, c_D = 1).
+  ObserverMethod observer = ObserverMethod::poles;
+  // Continuous-time equivalents [rad/s]: the discrete error poles are z = exp(p·period).
+  std::array<double, 3> observer_poles{-5.0, -6.0, -7.0};
+  std::array<double, 3> process_noise{1e-7, 1e-5, 1e-6};  // kalman: diag of the covariance of w on [θ, ω, d]
+  double measurement_noise = 3e-6;  // kalman: variance of the pitch measurement [rad²] (≈ 0.18° quantisation)
+
+  // Optional soft state constraints on the predicted output y = θ + d and on ω (slack, heavy penalty).
+  bool pitch_constrained = false;
+  double pitch_min_rad = 0.0;
+  double pitch_max_rad = 0.0;
+  bool rate_constrained = false;
+  double rate_limit_rad_s = 0.0;
+  double slack_linear = 1e3;     // ρ₁ Σ s  (exact penalty: the constraint holds whenever it can)
+  double slack_quadratic = 1e3;  // ρ₂ Σ s² (keeps the Hessian of the slack block positive definite)
+
+  // Ipopt.
+  MpcFormulation formulation = MpcFormulation::condensed;
+  int max_iter = 40;
+  double deadline_fraction = 0.5;  // solve budget (thread CPU time) as a fraction of the period
+  double tol = 1e-8;
+  bool warm_start = true;
+  std::string mu_strategy = "adaptive";  // monotone | adaptive
+  double warm_start_mu = 1e-4;           // mu_init and bound pushes used for a warm-started solve
+
+  double solve_budget_s() const { return deadline_fraction * period_s; }
+};
+
+// Reads controllers.mpc. voltage_limit is the loop's safety clamp (the input bound may not exceed it); the
+// pitch range may not reach the loop's soft pitch limit (beyond which the loop faults).
+MpcParams parse_mpc(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit,
+                    double loop_pitch_limit_rad);
+
+}  // namespace aero2::ctl

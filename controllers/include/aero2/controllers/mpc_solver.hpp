@@ -1,0 +1,84 @@
+// Ipopt, set up once for one MPC problem and then re-solved every period with a new initial state.
+//
+// The constructor builds the TNLP for the chosen formulation, sets the options (print_level 0, sb yes,
+// hessian/jacobian constant for the linear model, MUMPS, tolerances and the iteration and CPU-time limits
+// derived from the period) and runs one solve from rest so that the structure is declared and analysed
+// before the loop starts. solve() then calls ReOptimizeTNLP, warm-started from the previous solution shifted by
+// one step.
+//
+// MUMPS, Ipopt's only open-source linear solver, is not thread-safe, and Ipopt 3.11 does not serialise it: every
+// Ipopt call in the process goes through one mutex (the evaluation runs several controllers on parallel
+// threads). The time a solve waits for that mutex is not part of its measured solve time or its CPU budget.
+//
+// Nothing here is real-time safe: Ipopt allocates during a solve. The controller calls solve() on its worker
+// thread (real time) or inline (virtual clock).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "aero2/controllers/mpc_design.hpp"
+#include "aero2/controllers/mpc_params.hpp"
+
+namespace aero2::ctl {
+
+class MpcProblem;
+
+// What one solve is about: the initial state (the observer's one-step prediction), the steady-state target
+// and the current disturbance estimate (it shifts the output constraints).
+struct SolveRequest {
+  Eigen::Vector2d x0 = Eigen::Vector2d::Zero();
+  SteadyTarget target{Eigen::Vector2d::Zero(), 0.0};
+  double disturbance = 0.0;
+};
+
+enum class SolveStatus : std::uint8_t {
+  optimal,          // Ipopt: Solve_Succeeded
+  acceptable,       // Ipopt: Solved_To_Acceptable_Level (converged to acceptable_tol); used, counted apart
+  iteration_limit,  // max_iter reached: fallback
+  deadline,         // the CPU budget ran out (our own check, or Ipopt's max_cpu_time): fallback
+  failed,           // any other Ipopt status, or a non-finite answer: fallback
+};
+
+const char* to_string(SolveStatus s) noexcept;
+inline bool usable(SolveStatus s) noexcept { return s == SolveStatus::optimal || s == SolveStatus::acceptable; }
+
+struct SolveOutcome {
+  SolveStatus status = SolveStatus::failed;
+  double u0 = 0.0;          // the first input of the plan (clamped to the input bound)
+  int iterations = 0;
+  int ipopt_status = 0;     // Ipopt's ApplicationReturnStatus
+  double wall_us = 0.0;     // wall time of the solve (after taking the Ipopt mutex)
+  double cpu_us = 0.0;      // CPU time of the solving thread
+  bool warm = false;        // started from the shifted previous solution
+};
+
+class MpcSolver {
+ public:
+  // Not real-time safe. Throws DesignError when Ipopt cannot be set up or the first solve fails.
+  MpcSolver(const MpcParams& params, const MpcDesign& design);
+  ~MpcSolver();
+  MpcSolver(const MpcSolver&) = delete;
+  MpcSolver& operator=(const MpcSolver&) = delete;
+
+  SolveOutcome solve(const SolveRequest& request);
+  // The next solve starts cold (after a controller reset).
+  void forget_warm_start();
+
+  // The last solve's plan: u_0 … u_{N−1}, predicted x_1 … x_N (2N), and the largest slack (0 when the soft
+  // constraints hold along the whole plan).
+  void inputs(std::span<double> u) const;
+  void states(std::span<double> x) const;
+  double max_slack() const;
+  int variables() const;
+  int constraints() const;
+  const MpcProblem& problem() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace aero2::ctl

@@ -1,0 +1,217 @@
+#include "aero2/controllers/mpc_controller.hpp"
+
+#include <pthread.h>
+#include <sched.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace aero2::ctl {
+
+// ---------------------------------------------------------------------------------------------------------------
+// SolveTimeHistogram
+
+void SolveTimeHistogram::record(double us) noexcept {
+  if (!std::isfinite(us) || us < 0.0) us = 0.0;
+  const auto bucket = static_cast<std::size_t>(us / kBucketUs);
+  buckets_[std::min(bucket, kBuckets)].fetch_add(1, std::memory_order_relaxed);
+  count_.fetch_add(1, std::memory_order_relaxed);
+  sum_us_.fetch_add(us, std::memory_order_relaxed);
+  double prev = max_us_.load(std::memory_order_relaxed);
+  while (us > prev && !max_us_.compare_exchange_weak(prev, us, std::memory_order_relaxed)) {
+  }
+}
+
+double SolveTimeHistogram::mean_us() const noexcept {
+  const auto n = count();
+  return n == 0 ? 0.0 : sum_us_.load(std::memory_order_relaxed) / static_cast<double>(n);
+}
+
+double SolveTimeHistogram::percentile_us(double p) const noexcept {
+  std::uint64_t total = 0;
+  for (const auto& b : buckets_) total += b.load(std::memory_order_relaxed);
+  if (total == 0) return 0.0;
+  const auto rank = static_cast<std::uint64_t>(std::ceil(std::clamp(p, 0.0, 1.0) * static_cast<double>(total)));
+  std::uint64_t seen = 0;
+  for (std::size_t i = 0; i <= kBuckets; ++i) {
+    seen += buckets_[i].load(std::memory_order_relaxed);
+    if (seen >= std::max<std::uint64_t>(rank, 1)) {
+      return i == kBuckets ? max_us() : std::min(max_us(), static_cast<double>(i + 1) * kBucketUs);
+    }
+  }
+  return max_us();
+}
+
+void SolveTimeHistogram::merge_into(std::array<std::uint64_t, kBuckets + 1>& counts) const noexcept {
+  for (std::size_t i = 0; i <= kBuckets; ++i) counts[i] += buckets_[i].load(std::memory_order_relaxed);
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// MpcController
+
+MpcController::MpcController(const MpcParams& params) : params_(params), design_(design_mpc(params)) {
+  solver_ = std::make_unique<MpcSolver>(params_, design_);
+}
+
+MpcController::~MpcController() {
+  stop_.store(true, std::memory_order_release);
+  if (worker_.joinable()) worker_.join();
+}
+
+std::string_view MpcController::name() const noexcept {
+  return params_.prediction == MpcModel::linear ? "mpc" : "nmpc";
+}
+
+void MpcController::prepare(ExecutionMode mode) {
+  mode_ = mode;
+  if (mode_ == ExecutionMode::real_time && !worker_.joinable()) {
+    stop_.store(false, std::memory_order_release);
+    worker_ = std::thread([this] { worker_main(); });
+  }
+}
+
+void MpcController::worker_main() {
+  // Below the RT loop whatever the creating thread had: an ordinary time-shared thread.
+  sched_param sp{};
+  sp.sched_priority = 0;
+  (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+  using Clock = std::chrono::steady_clock;
+  const auto poll = std::chrono::microseconds(100);
+  const auto doze = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(0.8 * params_.period_s));
+  Request req;
+  while (!stop_.load(std::memory_order_acquire)) {
+    if (requests_.fetch(req)) {
+      const Clock::time_point posted{std::chrono::nanoseconds(req.posted_ns)};
+      if (req.cold) solver_->forget_warm_start();
+      SolveOutcome outcome;
+      try {
+        outcome = solver_->solve(req.solve);
+      } catch (...) {
+        outcome.status = SolveStatus::failed;
+      }
+      record(outcome);
+      results_.publish(Result{req.seq, usable(outcome.status), outcome.u0});
+      completed_seq_.store(req.seq, std::memory_order_release);
+      // The next request comes one period after this one: sleep most of it instead of polling.
+      std::this_thread::sleep_until(posted + doze);
+      continue;
+    }
+    std::this_thread::sleep_for(poll);
+  }
+}
+
+void MpcController::record(const SolveOutcome& o) noexcept {
+  wall_us_.record(o.wall_us);
+  cpu_us_.record(o.cpu_us);
+  status_counts_[static_cast<std::size_t>(o.status)].fetch_add(1, std::memory_order_relaxed);
+  if (o.warm) warm_count_.fetch_add(1, std::memory_order_relaxed);
+  iteration_sum_.fetch_add(static_cast<std::uint64_t>(std::max(o.iterations, 0)), std::memory_order_relaxed);
+  int prev = iteration_max_.load(std::memory_order_relaxed);
+  while (o.iterations > prev && !iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
+  }
+}
+
+void MpcController::reset(const ControlInput& input) noexcept {
+  const double limit = params_.input_limit;
+  const double u_applied = std::isfinite(input.applied_voltage) ? std::clamp(input.applied_voltage, -limit, limit) : 0.0;
+  // The model's equilibrium pitch for the voltage being applied; the disturbance explains the difference to the
+  // measurement, so the observer starts at rest in equilibrium and the first target reproduces u_applied.
+  double theta_eq = input.pitch_rad;
+  if (params_.prediction == MpcModel::linear) {
+    theta_eq = u_applied * design_.target_map(0) / design_.target_map(2);
+  } else if (std::abs(u_applied / design_.kappa) <= 1.0) {
+    theta_eq = std::asin(u_applied / design_.kappa);
+  }
+  const double d0 = input.pitch_rad - theta_eq;
+  x_hat_ << theta_eq, 0.0, d0;
+  target_ = steady_target(design_, params_, input.reference_rad, d0);
+  startup_u_ = u_applied;
+  first_update_ = true;
+  cold_next_ = true;
+}
+
+ControlOutput MpcController::update(const ControlInput& input) noexcept {
+  ControlOutput out;
+  double u = 0.0;
+  if (first_update_) {
+    u = startup_u_;  // no plan exists yet: hold what is applied (bumpless)
+    first_update_ = false;
+  } else {
+    Result r;
+    if (mode_ == ExecutionMode::virtual_clock) {
+      r = inline_result_;
+    } else {
+      (void)results_.fetch(r);
+      if (r.seq != seq_) late_.fetch_add(1, std::memory_order_relaxed);
+    }
+    if (r.seq == seq_ && r.usable) {
+      u = r.u;
+    } else {
+      // x̂_{k|k−1} and the target are exactly what the missing solve was for.
+      u = lqr_fallback(design_, params_, x_hat_.head<2>(), target_);
+      fallbacks_.fetch_add(1, std::memory_order_relaxed);
+      out.status = UpdateStatus::fallback;
+    }
+  }
+  u = std::clamp(u, -params_.input_limit, params_.input_limit);
+
+  x_hat_ = observer_step(design_, params_.prediction, x_hat_, u, input.pitch_rad);
+  target_ = steady_target(design_, params_, input.reference_rad, x_hat_(2));
+
+  Request req;
+  req.seq = ++seq_;
+  req.cold = cold_next_;
+  req.solve.x0 = x_hat_.head<2>();
+  req.solve.target = target_;
+  req.solve.disturbance = x_hat_(2);
+  cold_next_ = false;
+  if (mode_ == ExecutionMode::virtual_clock) {
+    SolveOutcome outcome;
+    try {
+      if (req.cold) solver_->forget_warm_start();
+      outcome = solver_->solve(req.solve);
+    } catch (...) {
+      outcome.status = SolveStatus::failed;
+    }
+    record(outcome);
+    inline_result_ = Result{req.seq, usable(outcome.status), outcome.u0};
+  } else {
+    // steady_clock reads CLOCK_MONOTONIC through the vDSO: no syscall.
+    req.posted_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                        std::chrono::steady_clock::now().time_since_epoch()).count();
+    requests_.publish(req);
+  }
+
+  out.voltage = u;
+  if (!std::isfinite(u) || !x_hat_.allFinite()) out.status = UpdateStatus::fault;
+  return out;
+}
+
+MpcSolveStats MpcController::solve_stats() const noexcept {
+  MpcSolveStats s;
+  s.solves = wall_us_.count();
+  s.optimal = status_counts_[static_cast<std::size_t>(SolveStatus::optimal)].load(std::memory_order_relaxed);
+  s.acceptable = status_counts_[static_cast<std::size_t>(SolveStatus::acceptable)].load(std::memory_order_relaxed);
+  s.iteration_limit = status_counts_[static_cast<std::size_t>(SolveStatus::iteration_limit)].load(std::memory_order_relaxed);
+  s.deadline = status_counts_[static_cast<std::size_t>(SolveStatus::deadline)].load(std::memory_order_relaxed);
+  s.failed = status_counts_[static_cast<std::size_t>(SolveStatus::failed)].load(std::memory_order_relaxed);
+  s.warm = warm_count_.load(std::memory_order_relaxed);
+  s.late = late_.load(std::memory_order_relaxed);
+  s.fallbacks = fallbacks_.load(std::memory_order_relaxed);
+  s.iterations = iteration_sum_.load(std::memory_order_relaxed);
+  s.max_iterations = iteration_max_.load(std::memory_order_relaxed);
+  return s;
+}
+
+bool MpcController::wait_for_solver(double timeout_s) const {
+  if (mode_ != ExecutionMode::real_time) return true;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (completed_seq_.load(std::memory_order_acquire) < seq_) {
+    if (std::chrono::steady_clock::now() > until) return false;
+    std::this_thread::sleep_for(std::chrono::microseconds(200));
+  }
+  return true;
+}
+
+}  // namespace aero2::ctl

@@ -1,0 +1,93 @@
+// The physical bench: a Quanser Aero 2 on USB, driven through Quanser's HIL C API (libhil, loaded at run time)
+// with a libusb presence check and hot-unplug stop. Channel map and scaling: REFERENCE §4 and hil_api.hpp.
+//
+// Safe sequencing, on every path:
+//   configure()  load libhil, check the USB device, open the board, 0 V, amplifiers off, zero the encoders,
+//                LED "armed", watchdog expiration states (0 V, amplifiers off, LED "fault"), start the
+//                hardware watchdog                                          (not real-time safe; throws)
+//   activate()   reload the watchdog (it must not have expired), 0 V, amplifiers on, LED "running"
+//   read()       read pitch, currents, rate; reload the watchdog; trip checks   (real-time safe)
+//   write()      u0 = u, u1 = −u (or 0 V in motor0_only mode)                   (real-time safe)
+//   any trip, deactivate(), cleanup(), the destructor, exit() and std::terminate:
+//                0 V, amplifiers off, LED "fault", watchdog stop and clear (then close, outside the RT path)
+//
+// Trips (each ends in the safe state inside the tick that saw it, with the cause in fault()): any HIL error
+// (Quanser's text and the failing call), a watchdog that had expired, pitch beyond aero2.pitch_limit_deg,
+// motor current beyond the peak or the continuous (RMS) limit, encoder/rate-channel disagreement, USB unplug.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <memory>
+
+#include "aero2/hal/aero2_hil_library.hpp"
+#include "aero2/hal/aero2_params.hpp"
+#include "aero2/hal/aero2_usb_monitor.hpp"
+#include "aero2/hal/backend.hpp"
+
+namespace aero2::hal {
+
+class Aero2Backend final : public Backend {
+ public:
+  enum class State : std::uint8_t {
+    closed,      // no board open
+    configured,  // open, 0 V, amplifiers off, watchdog running
+    active,      // amplifiers on
+    safe,        // after a trip or deactivate(): 0 V, amplifiers off, watchdog stopped; board still open
+  };
+
+  explicit Aero2Backend(const Aero2Params& params);
+  ~Aero2Backend() override;
+
+  std::string_view name() const noexcept override { return "aero2"; }
+  void configure() override;
+  void activate() override;
+  IoStatus read(double now_s, Measurement& out) noexcept override;
+  IoStatus write(const Command& command) noexcept override;
+  void deactivate() noexcept override;
+  void cleanup() noexcept override;
+  const Fault& fault() const noexcept override { return fault_; }
+  int pitch_counts_per_rev() const noexcept override { return params_.pitch_counts_per_rev; }
+
+  // The hot-unplug signal: the USB monitor's event thread calls it (tests call it in place of a real unplug).
+  // Lock-free, callable from any thread; the next read() trips with device_lost.
+  void notify_device_lost() noexcept { device_lost_.store(true, std::memory_order_release); }
+
+  State state() const noexcept { return state_; }
+  bool amplifiers_enabled() const noexcept { return state_ == State::active; }
+  const Aero2Params& params() const noexcept { return params_; }
+
+  // Brings every configured Aero2Backend of this process to the safe state and closes its board. Registered
+  // with atexit() and std::set_terminate() at the first configure(); best effort (not real-time safe).
+  static void emergency_stop_all() noexcept;
+
+ private:
+  IoStatus trip(FaultCode code, const char* format, ...) noexcept __attribute__((format(printf, 3, 4)));
+  IoStatus trip_hil(const char* call, hil::t_error rc) noexcept;
+  [[noreturn]] void fail_setup(const char* call, hil::t_error rc, const char* hint);
+  void safe_stop() noexcept;
+  void close_board() noexcept;
+  hil::t_error write_leds(const LedColour& colour) noexcept;
+  hil::t_error write_voltages(double u0, double u1) noexcept;
+  hil::t_error write_amplifiers(bool enable0, bool enable1) noexcept;
+
+  Aero2Params params_;
+  std::unique_ptr<HilLibrary> lib_;
+  std::unique_ptr<UsbDeviceMonitor> usb_;
+  hil::t_card card_ = nullptr;
+  State state_ = State::closed;
+  Fault fault_;
+  std::atomic<bool> device_lost_{false};
+  bool watchdog_expired_ = false;
+  char usb_text_[16] = {};
+
+  // Per-tick state of the trip checks (reset at configure).
+  bool have_last_ = false;
+  double last_time_s_ = 0.0;
+  hil::t_int32 last_counts_ = 0;
+  double last_rate_counts_s_ = 0.0;
+  double rate_residual_counts_ = 0.0;
+  std::array<double, 2> current_sq_filtered_{};
+};
+
+}  // namespace aero2::hal

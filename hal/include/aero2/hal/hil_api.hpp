@@ -1,0 +1,85 @@
+// The part of Quanser's HIL C API (libhil, Quanser's SDK for Linux) that the aero2 backend calls: its C types
+// and function signatures, written from the documented API shape (REFERENCE §4). No Quanser header is used or
+// needed: the backend loads libhil at run time with dlopen and calls it through these pointer types, and
+// tests/emulated_hil exports functions with exactly these signatures.
+//
+// Conventions of the API: every call returns t_error, negative = error (text via msg_get_error_messageA);
+// hil_watchdog_reload returns 1 when reloaded in time and 0 when the watchdog had expired.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+namespace aero2::hil {
+
+struct Card;  // opaque: libhil's own board state
+using t_card = Card*;
+using t_int = std::int32_t;
+using t_error = t_int;
+using t_int32 = std::int32_t;
+using t_uint32 = std::uint32_t;
+using t_uint = t_uint32;
+using t_boolean = char;  // 8-bit, 0 = false
+using t_double = double;
+
+// Digital output states for the watchdog's expiration state (a C enum: int-sized).
+enum t_digital_state : std::uint32_t {
+  DIGITAL_STATE_LOW = 0,
+  DIGITAL_STATE_HIGH = 1,
+  DIGITAL_STATE_TRISTATE = 2,
+};
+
+static_assert(sizeof(t_digital_state) == 4, "libhil passes t_digital_state as a 32-bit C enum");
+static_assert(sizeof(t_boolean) == 1, "libhil's t_boolean is 8-bit");
+
+extern "C" {
+using hil_open_fn = t_error (*)(const char* card_type, const char* card_identifier, t_card* card);
+using hil_close_fn = t_error (*)(t_card card);
+using hil_read_encoder_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                        t_int32 buffer[]);
+using hil_read_analog_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                       t_double buffer[]);
+using hil_read_other_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                      t_double buffer[]);
+using hil_write_analog_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                        const t_double buffer[]);
+using hil_write_digital_fn = t_error (*)(t_card card, const t_uint32 lines[], t_uint32 num_lines,
+                                         const t_boolean buffer[]);
+using hil_write_other_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                       const t_double buffer[]);
+using hil_set_encoder_counts_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
+                                              const t_int32 buffer[]);
+using hil_watchdog_set_analog_expiration_state_fn = t_error (*)(t_card card, const t_uint32 channels[],
+                                                                t_uint32 num_channels, const t_double voltages[]);
+using hil_watchdog_set_digital_expiration_state_fn = t_error (*)(t_card card, const t_uint32 lines[],
+                                                                 t_uint32 num_lines, const t_digital_state states[]);
+using hil_watchdog_set_other_expiration_state_fn = t_error (*)(t_card card, const t_uint32 channels[],
+                                                               t_uint32 num_channels, const t_double values[]);
+using hil_watchdog_start_fn = t_error (*)(t_card card, t_double timeout_s);
+using hil_watchdog_reload_fn = t_error (*)(t_card card);
+using hil_watchdog_stop_fn = t_error (*)(t_card card);
+using hil_watchdog_clear_fn = t_error (*)(t_card card);
+// Writes the text of an error code into buffer (length bytes, NUL-terminated); locale may be null.
+using msg_get_error_messageA_fn = t_int (*)(const char* locale, t_error error_code, char* buffer,
+                                            std::size_t length);
+}
+
+// The Aero 2's channel map (Aero 2 user manual; Quanser's pal/products/aero2.py).
+namespace aero2_channels {
+inline constexpr t_uint32 kMotorEncoder0 = 0;
+inline constexpr t_uint32 kMotorEncoder1 = 1;
+inline constexpr t_uint32 kPitchEncoder = 2;
+inline constexpr t_uint32 kYawEncoder = 3;
+inline constexpr t_uint32 kMotorVoltage0 = 0;  // analog out, volts
+inline constexpr t_uint32 kMotorVoltage1 = 1;
+inline constexpr t_uint32 kAmpEnable0 = 0;  // digital out, 1 = enabled
+inline constexpr t_uint32 kAmpEnable1 = 1;
+inline constexpr t_uint32 kMotorCurrent0 = 0;  // analog in, amps
+inline constexpr t_uint32 kMotorCurrent1 = 1;
+inline constexpr t_uint32 kPitchRate = 14002;  // other in, counts/s at the pitch encoder's scaling
+inline constexpr t_uint32 kLedRed = 11000;     // other out, 0..1
+inline constexpr t_uint32 kLedGreen = 11001;
+inline constexpr t_uint32 kLedBlue = 11002;
+}  // namespace aero2_channels
+
+}  // namespace aero2::hil

@@ -1,0 +1,351 @@
+#include "aero2/hal/aero2_backend.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdarg>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <mutex>
+#include <numbers>
+
+namespace aero2::hal {
+
+namespace {
+
+namespace ch = hil::aero2_channels;
+
+// The Aero 2 manual's absolute maximum per motor; the loop's clamp (loop.voltage_limit) is normally lower.
+constexpr double kMaxMotorVoltage = 24.0;
+
+constexpr hil::t_uint32 kMotorVoltageChannels[2] = {ch::kMotorVoltage0, ch::kMotorVoltage1};
+constexpr hil::t_uint32 kAmpEnableLines[2] = {ch::kAmpEnable0, ch::kAmpEnable1};
+constexpr hil::t_uint32 kCurrentChannels[2] = {ch::kMotorCurrent0, ch::kMotorCurrent1};
+constexpr hil::t_uint32 kAllEncoders[4] = {ch::kMotorEncoder0, ch::kMotorEncoder1, ch::kPitchEncoder, ch::kYawEncoder};
+constexpr hil::t_uint32 kPitchEncoder[1] = {ch::kPitchEncoder};
+constexpr hil::t_uint32 kPitchRate[1] = {ch::kPitchRate};
+constexpr hil::t_uint32 kLedChannels[3] = {ch::kLedRed, ch::kLedGreen, ch::kLedBlue};
+
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+// The process-wide safety net: every configured board, so exit() and std::terminate still reach the safe state.
+constexpr std::size_t kMaxBoards = 8;
+std::array<std::atomic<Aero2Backend*>, kMaxBoards> g_live_boards{};
+std::terminate_handler g_previous_terminate = nullptr;
+
+void register_board(Aero2Backend* b) noexcept {
+  for (auto& slot : g_live_boards) {
+    Aero2Backend* expected = nullptr;
+    if (slot.compare_exchange_strong(expected, b)) return;
+  }
+}
+
+void unregister_board(Aero2Backend* b) noexcept {
+  for (auto& slot : g_live_boards) {
+    Aero2Backend* expected = b;
+    if (slot.compare_exchange_strong(expected, nullptr)) return;
+  }
+}
+
+void on_terminate() {
+  Aero2Backend::emergency_stop_all();
+  if (g_previous_terminate != nullptr) g_previous_terminate();
+  std::abort();
+}
+
+void install_safety_net() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    std::atexit([] { Aero2Backend::emergency_stop_all(); });
+    g_previous_terminate = std::set_terminate(on_terminate);
+  });
+}
+
+}  // namespace
+
+void Aero2Backend::emergency_stop_all() noexcept {
+  for (auto& slot : g_live_boards) {
+    Aero2Backend* b = slot.exchange(nullptr);
+    if (b != nullptr) b->cleanup();
+  }
+}
+
+Aero2Backend::Aero2Backend(const Aero2Params& params) : params_(params) {}
+
+Aero2Backend::~Aero2Backend() { cleanup(); }
+
+hil::t_error Aero2Backend::write_leds(const LedColour& colour) noexcept {
+  return lib_->fn().write_other(card_, kLedChannels, 3, colour.data());
+}
+
+hil::t_error Aero2Backend::write_voltages(double u0, double u1) noexcept {
+  const double v[2] = {u0, u1};
+  return lib_->fn().write_analog(card_, kMotorVoltageChannels, 2, v);
+}
+
+hil::t_error Aero2Backend::write_amplifiers(bool enable0, bool enable1) noexcept {
+  const hil::t_boolean lines[2] = {static_cast<hil::t_boolean>(enable0 ? 1 : 0),
+                                   static_cast<hil::t_boolean>(enable1 ? 1 : 0)};
+  return lib_->fn().write_digital(card_, kAmpEnableLines, 2, lines);
+}
+
+void Aero2Backend::safe_stop() noexcept {
+  if (state_ != State::configured && state_ != State::active) return;
+  const auto& f = lib_->fn();
+  // 0 V first, then amplifiers off (Quanser's order), then the LED.
+  bool failed = write_voltages(0.0, 0.0) < 0;
+  failed = (write_amplifiers(false, false) < 0) || failed;
+  failed = (write_leds(params_.led_fault) < 0) || failed;
+  (void)f.watchdog_stop(card_);
+  (void)f.watchdog_clear(card_);
+  if (failed || watchdog_expired_) {
+    // An expired watchdog protects the outputs until cleared, so the writes above may have been refused;
+    // now that it is cleared, write the safe outputs again so they are ours and not only the expiration state.
+    (void)write_voltages(0.0, 0.0);
+    (void)write_amplifiers(false, false);
+    (void)write_leds(params_.led_fault);
+  }
+  state_ = State::safe;
+}
+
+void Aero2Backend::close_board() noexcept {
+  if (card_ != nullptr) {
+    safe_stop();
+    (void)lib_->fn().close(card_);
+    card_ = nullptr;
+  }
+  unregister_board(this);
+  usb_.reset();
+  state_ = State::closed;
+}
+
+IoStatus Aero2Backend::trip(FaultCode code, const char* format, ...) noexcept {
+  if (!fault_.active()) {
+    char text[sizeof fault_.text];
+    va_list args;
+    va_start(args, format);
+    std::vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    fault_.set(code, "%s", text);
+  }
+  safe_stop();
+  return IoStatus::fault;
+}
+
+IoStatus Aero2Backend::trip_hil(const char* call, hil::t_error rc) noexcept {
+  char message[128];
+  lib_->error_text(rc, message, sizeof message);
+  return trip(FaultCode::device_error, "aero2: %s failed: %s (HIL error %d)", call, message, static_cast<int>(rc));
+}
+
+void Aero2Backend::fail_setup(const char* call, hil::t_error rc, const char* hint) {
+  char message[160];
+  lib_->error_text(rc, message, sizeof message);
+  char text[512];
+  std::snprintf(text, sizeof text, "aero2: %s failed: %s (HIL error %d)%s", call, message, static_cast<int>(rc), hint);
+  close_board();
+  throw Error(text);
+}
+
+void Aero2Backend::configure() {
+  cleanup();
+  fault_.clear();
+  device_lost_.store(false, std::memory_order_release);
+  watchdog_expired_ = false;
+  have_last_ = false;
+  last_time_s_ = 0.0;
+  last_counts_ = 0;
+  last_rate_counts_s_ = 0.0;
+  rate_residual_counts_ = 0.0;
+  current_sq_filtered_ = {0.0, 0.0};
+  std::snprintf(usb_text_, sizeof usb_text_, "%04x:%04x", params_.usb.vendor, params_.usb.product);
+
+  // libhil first: without Quanser's SDK nothing else can work, and that is the message to give.
+  if (!lib_) lib_ = std::make_unique<HilLibrary>(params_.library);
+  if (params_.usb_check) usb_ = std::make_unique<UsbDeviceMonitor>(params_.usb, &device_lost_);
+
+  const auto& f = lib_->fn();
+  hil::t_card card = nullptr;
+  const hil::t_error rc = f.open(params_.board_type.c_str(), params_.identifier.c_str(), &card);
+  if (rc < 0 || card == nullptr) {
+    usb_.reset();
+    char message[160];
+    lib_->error_text(rc, message, sizeof message);
+    throw Error("aero2: hil_open(\"" + params_.board_type + "\", \"" + params_.identifier + "\") failed: " + message +
+                " (HIL error " + std::to_string(rc) +
+                "). Is the Aero 2 connected and switched on, and not held open by another process? (A process that "
+                "died without closing it can leave it unopenable until it is replugged.)");
+  }
+  card_ = card;
+  state_ = State::configured;
+  install_safety_net();
+  register_board(this);
+
+  hil::t_error e = write_voltages(0.0, 0.0);
+  if (e < 0) fail_setup("hil_write_analog (0 V)", e, "");
+  e = write_amplifiers(false, false);
+  if (e < 0) fail_setup("hil_write_digital (amplifiers off)", e, "");
+  const hil::t_int32 zeros[4] = {0, 0, 0, 0};
+  e = f.set_encoder_counts(card_, kAllEncoders, 4, zeros);
+  if (e < 0) fail_setup("hil_set_encoder_counts", e, ": the beam must rest at its start position when configuring");
+  e = write_leds(params_.led_armed);
+  if (e < 0) fail_setup("hil_write_other (LED)", e, "");
+  const double zero_volts[2] = {0.0, 0.0};
+  e = f.watchdog_set_analog_expiration_state(card_, kMotorVoltageChannels, 2, zero_volts);
+  if (e < 0) fail_setup("hil_watchdog_set_analog_expiration_state", e, "");
+  const hil::t_digital_state low[2] = {hil::DIGITAL_STATE_LOW, hil::DIGITAL_STATE_LOW};
+  e = f.watchdog_set_digital_expiration_state(card_, kAmpEnableLines, 2, low);
+  if (e < 0) fail_setup("hil_watchdog_set_digital_expiration_state", e, "");
+  e = f.watchdog_set_other_expiration_state(card_, kLedChannels, 3, params_.led_fault.data());
+  if (e < 0) fail_setup("hil_watchdog_set_other_expiration_state", e, "");
+  e = f.watchdog_start(card_, params_.watchdog_timeout_s);
+  if (e < 0) fail_setup("hil_watchdog_start", e, "");
+}
+
+void Aero2Backend::activate() {
+  if (state_ != State::configured) {
+    throw Error(state_ == State::active ? "aero2: activate() twice"
+                                        : "aero2: activate() needs a configured board: call configure() first");
+  }
+  const auto& f = lib_->fn();
+  const hil::t_error rc = f.watchdog_reload(card_);
+  if (rc < 0) fail_setup("hil_watchdog_reload", rc, "");
+  if (rc == 0) {
+    watchdog_expired_ = true;
+    close_board();
+    char text[200];
+    std::snprintf(text, sizeof text,
+                  "aero2: the hardware watchdog expired between configure() and activate() (timeout %.0f ms): "
+                  "start the loop sooner or raise aero2.watchdog_timeout_ms",
+                  params_.watchdog_timeout_s * 1e3);
+    throw Error(text);
+  }
+  // Amplifiers are enabled only after 0 V has been written.
+  hil::t_error e = write_voltages(0.0, 0.0);
+  if (e < 0) fail_setup("hil_write_analog (0 V)", e, "");
+  e = write_amplifiers(true, params_.motor_mode == MotorMode::opposed);
+  if (e < 0) fail_setup("hil_write_digital (amplifiers on)", e, "");
+  state_ = State::active;
+  e = write_leds(params_.led_running);
+  if (e < 0) fail_setup("hil_write_other (LED)", e, "");
+}
+
+IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
+  out.time_s = now_s;
+  out.truth_pitch_rad = kNotAvailable;
+  if (card_ == nullptr) {
+    if (!fault_.active()) fault_.set(FaultCode::device_error, "aero2: read() while the board is closed");
+    return IoStatus::fault;
+  }
+  const bool live = state_ == State::configured || state_ == State::active;
+  if (live && device_lost_.load(std::memory_order_acquire)) {
+    return trip(FaultCode::device_lost, "aero2: the Aero 2 (USB %s) was unplugged", usb_text_);
+  }
+  const auto& f = lib_->fn();
+  hil::t_int32 counts = 0;
+  double currents[2] = {kNotAvailable, kNotAvailable};
+  double rate_counts_s = 0.0;
+  hil::t_error rc = f.read_encoder(card_, kPitchEncoder, 1, &counts);
+  if (rc < 0) return live ? trip_hil("hil_read_encoder", rc) : IoStatus::fault;
+  rc = f.read_analog(card_, kCurrentChannels, 2, currents);
+  if (rc < 0) return live ? trip_hil("hil_read_analog", rc) : IoStatus::fault;
+  rc = f.read_other(card_, kPitchRate, 1, &rate_counts_s);
+  if (rc < 0) return live ? trip_hil("hil_read_other", rc) : IoStatus::fault;
+
+  const double counts_to_rad = 2.0 * std::numbers::pi / params_.pitch_counts_per_rev;
+  out.pitch_counts = counts;
+  out.pitch_rad = counts_to_rad * counts;
+  out.pitch_rate_rad_s = counts_to_rad * rate_counts_s;
+  out.motor_current_a = {currents[0], currents[1]};
+  if (!live) return IoStatus::ok;  // safe state: sensors for telemetry only
+
+  rc = f.watchdog_reload(card_);
+  if (rc < 0) return trip_hil("hil_watchdog_reload", rc);
+  if (rc == 0) {
+    watchdog_expired_ = true;
+    return trip(FaultCode::watchdog_expired,
+                "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
+                "stopped; the outputs went to 0 V, amplifiers off",
+                params_.watchdog_timeout_s * 1e3);
+  }
+
+  if (std::abs(out.pitch_rad) > params_.pitch_limit_rad) {
+    return trip(FaultCode::pitch_limit, "aero2: pitch %.1f deg beyond aero2.pitch_limit_deg %.1f deg",
+                out.pitch_rad * kRadToDeg, params_.pitch_limit_rad * kRadToDeg);
+  }
+  for (int m = 0; m < 2; ++m) {
+    if (!std::isfinite(currents[m]) || std::abs(currents[m]) > params_.current_peak_a) {
+      return trip(FaultCode::over_current, "aero2: motor %d current %.2f A beyond the peak limit %.2f A", m,
+                  currents[m], params_.current_peak_a);
+    }
+  }
+  const double dt = have_last_ ? now_s - last_time_s_ : 0.0;
+  if (dt > 0.0) {
+    // Thermal (RMS) limit: first-order low-pass of i² with the configured time constant.
+    const double a = 1.0 - std::exp(-dt / params_.current_time_constant_s);
+    for (int m = 0; m < 2; ++m) {
+      current_sq_filtered_[m] += a * (currents[m] * currents[m] - current_sq_filtered_[m]);
+      const double rms = std::sqrt(current_sq_filtered_[m]);
+      if (rms > params_.current_continuous_a) {
+        return trip(FaultCode::over_current,
+                    "aero2: motor %d RMS current %.2f A (time constant %.1f s) beyond the continuous limit %.2f A", m,
+                    rms, params_.current_time_constant_s, params_.current_continuous_a);
+      }
+    }
+    if (params_.rate_check_tolerance_rad > 0.0) {
+      // The rate channel integrated over the tick should match the encoder's change; a leaky sum of the
+      // difference stays within a count or two unless the encoder sticks or slips.
+      const double leak = std::exp(-dt / params_.rate_check_time_constant_s);
+      rate_residual_counts_ = leak * rate_residual_counts_ + 0.5 * (rate_counts_s + last_rate_counts_s_) * dt -
+                              static_cast<double>(counts - last_counts_);
+      const double residual_rad = std::abs(rate_residual_counts_) * counts_to_rad;
+      if (residual_rad > params_.rate_check_tolerance_rad) {
+        return trip(FaultCode::device_error,
+                    "aero2: the pitch encoder and the rate channel (other 14002) disagree by %.1f deg: stuck or "
+                    "slipping encoder?",
+                    residual_rad * kRadToDeg);
+      }
+    }
+  }
+  have_last_ = true;
+  last_time_s_ = now_s;
+  last_counts_ = counts;
+  last_rate_counts_s_ = rate_counts_s;
+  return IoStatus::ok;
+}
+
+IoStatus Aero2Backend::write(const Command& command) noexcept {
+  switch (state_) {
+    case State::active: {
+      if (!std::isfinite(command.voltage)) {
+        return trip(FaultCode::invalid_command, "aero2: non-finite voltage command");
+      }
+      const double u = std::clamp(command.voltage, -kMaxMotorVoltage, kMaxMotorVoltage);
+      const hil::t_error rc = write_voltages(u, params_.motor_mode == MotorMode::opposed ? -u : 0.0);
+      if (rc < 0) return trip_hil("hil_write_analog", rc);
+      return IoStatus::ok;
+    }
+    case State::configured: {
+      if (command.voltage != 0.0) {
+        return trip(FaultCode::invalid_command, "aero2: %.2f V commanded before activate()", command.voltage);
+      }
+      const hil::t_error rc = write_voltages(0.0, 0.0);
+      if (rc < 0) return trip_hil("hil_write_analog", rc);
+      return IoStatus::ok;
+    }
+    case State::safe:
+      // Outputs are already 0 V with amplifiers off; nothing is written after the safe stop.
+      if (command.voltage == 0.0) return IoStatus::ok;
+      if (!fault_.active()) fault_.set(FaultCode::invalid_command, "aero2: voltage commanded after deactivate()");
+      return IoStatus::fault;
+    case State::closed: break;
+  }
+  if (!fault_.active()) fault_.set(FaultCode::device_error, "aero2: write() while the board is closed");
+  return IoStatus::fault;
+}
+
+void Aero2Backend::deactivate() noexcept { safe_stop(); }
+
+void Aero2Backend::cleanup() noexcept { close_board(); }
+
+}  // namespace aero2::hal

@@ -1,0 +1,109 @@
+#include "aero2/hal/aero2_hil_library.hpp"
+
+#include <dlfcn.h>
+
+#include <cstdio>
+#include <cstring>
+
+#include "aero2/hal/backend.hpp"
+
+namespace aero2::hal {
+
+namespace {
+
+constexpr const char* kNames[] = {
+    "hil_open",
+    "hil_close",
+    "hil_read_encoder",
+    "hil_read_analog",
+    "hil_read_other",
+    "hil_write_analog",
+    "hil_write_digital",
+    "hil_write_other",
+    "hil_set_encoder_counts",
+    "hil_watchdog_set_analog_expiration_state",
+    "hil_watchdog_set_digital_expiration_state",
+    "hil_watchdog_set_other_expiration_state",
+    "hil_watchdog_start",
+    "hil_watchdog_reload",
+    "hil_watchdog_stop",
+    "hil_watchdog_clear",
+    "msg_get_error_messageA",
+};
+
+template <typename Fn>
+void resolve(void* handle, const std::string& path, const char* name, Fn& slot) {
+  dlerror();  // clear a stale error so the one read below belongs to this lookup
+  void* symbol = dlsym(handle, name);
+  if (symbol == nullptr) {
+    const char* why = dlerror();
+    throw Error("aero2: the HIL library '" + path + "' has no function " + name + " (" +
+                (why != nullptr ? why : "null symbol") +
+                "): it is not Quanser's libhil or its SDK is too old; install the current Quanser HIL SDK "
+                "for Linux");
+  }
+  // POSIX guarantees that a data pointer from dlsym converts to a function pointer.
+  slot = reinterpret_cast<Fn>(symbol);
+}
+
+}  // namespace
+
+const char* const* HilLibrary::function_names(std::size_t& count) noexcept {
+  count = sizeof kNames / sizeof kNames[0];
+  return kNames;
+}
+
+HilLibrary::HilLibrary(const std::string& path) : path_(path) {
+  // RTLD_NOW: a libhil whose own dependencies (libquanser_runtime, libquanser_common) are missing fails here,
+  // at configure time, rather than at the first call in the loop. RTLD_LOCAL keeps its symbols private.
+  handle_ = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+  if (handle_ == nullptr) {
+    const char* why = dlerror();
+    throw Error("aero2: cannot load libhil, Quanser's HIL library ('" + path + "': " +
+                (why != nullptr ? why : "unknown dlopen error") +
+                "). The aero2 backend needs Quanser's HIL SDK for Linux: install it on this machine (Quanser's "
+                "hil_sdk_linux package, its setup script run as root) and point aero2.library at its libhil.so, "
+                "or run with backend: sim. See docs/bench.md.");
+  }
+  try {
+    // dlsym on the handle searches libhil and its dependency tree, where msg_get_error_messageA lives.
+    resolve(handle_, path_, kNames[0], fn_.open);
+    resolve(handle_, path_, kNames[1], fn_.close);
+    resolve(handle_, path_, kNames[2], fn_.read_encoder);
+    resolve(handle_, path_, kNames[3], fn_.read_analog);
+    resolve(handle_, path_, kNames[4], fn_.read_other);
+    resolve(handle_, path_, kNames[5], fn_.write_analog);
+    resolve(handle_, path_, kNames[6], fn_.write_digital);
+    resolve(handle_, path_, kNames[7], fn_.write_other);
+    resolve(handle_, path_, kNames[8], fn_.set_encoder_counts);
+    resolve(handle_, path_, kNames[9], fn_.watchdog_set_analog_expiration_state);
+    resolve(handle_, path_, kNames[10], fn_.watchdog_set_digital_expiration_state);
+    resolve(handle_, path_, kNames[11], fn_.watchdog_set_other_expiration_state);
+    resolve(handle_, path_, kNames[12], fn_.watchdog_start);
+    resolve(handle_, path_, kNames[13], fn_.watchdog_reload);
+    resolve(handle_, path_, kNames[14], fn_.watchdog_stop);
+    resolve(handle_, path_, kNames[15], fn_.watchdog_clear);
+    resolve(handle_, path_, kNames[16], fn_.get_error_message);
+  } catch (...) {
+    dlclose(handle_);
+    handle_ = nullptr;
+    throw;
+  }
+}
+
+HilLibrary::~HilLibrary() {
+  if (handle_ != nullptr) dlclose(handle_);
+}
+
+void HilLibrary::error_text(hil::t_error code, char* buffer, std::size_t length) const noexcept {
+  if (length == 0) return;
+  buffer[0] = '\0';
+  if (fn_.get_error_message != nullptr) {
+    const hil::t_int rc = fn_.get_error_message(nullptr, code, buffer, length);
+    buffer[length - 1] = '\0';
+    if (rc >= 0 && buffer[0] != '\0') return;
+  }
+  std::snprintf(buffer, length, "HIL error %d (libhil gave no text)", static_cast<int>(code));
+}
+
+}  // namespace aero2::hal

@@ -1,0 +1,340 @@
+#include "aero2/rt/realtime_runner.hpp"
+
+#include <fcntl.h>
+#include <sched.h>
+#include <sys/eventfd.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <system_error>
+
+namespace aero2::rt {
+
+namespace {
+
+constexpr std::int64_t kNsPerS = 1'000'000'000;
+constexpr int kCapIpcLock = 14;
+constexpr int kCapSysNice = 23;
+
+std::int64_t monotonic_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);  // vDSO: no syscall
+  return static_cast<std::int64_t>(ts.tv_sec) * kNsPerS + ts.tv_nsec;
+}
+
+timespec to_timespec(std::int64_t ns) noexcept {
+  timespec ts{};
+  ts.tv_sec = static_cast<time_t>(ns / kNsPerS);
+  ts.tv_nsec = static_cast<long>(ns % kNsPerS);
+  return ts;
+}
+
+// The effective capability set of this process, from /proc (no libcap dependency).
+bool has_capability(int cap) {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("CapEff:", 0) == 0) {
+      const unsigned long long bits = std::stoull(line.substr(7), nullptr, 16);
+      return ((bits >> cap) & 1ULL) != 0;
+    }
+  }
+  return false;
+}
+
+std::string proc_status_field(const char* key) {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind(key, 0) == 0) {
+      const auto first = line.find_first_not_of(" \t", std::strlen(key));
+      return first == std::string::npos ? std::string() : line.substr(first);
+    }
+  }
+  return "?";
+}
+
+std::string limit_text(rlim_t v, bool kib) {
+  if (v == RLIM_INFINITY) return "unlimited";
+  return kib ? std::to_string(v / 1024) + " KiB" : std::to_string(v);
+}
+
+std::string explain_mlock_failure(int err) {
+  rlimit lim{};
+  getrlimit(RLIMIT_MEMLOCK, &lim);
+  std::string text = "mlockall(MCL_CURRENT|MCL_FUTURE) refused (" + std::string(std::strerror(err)) + "): ";
+  if (has_capability(kCapIpcLock)) {
+    text += "CAP_IPC_LOCK is held, so the system is out of lockable memory";
+  } else {
+    text += "RLIMIT_MEMLOCK is " + limit_text(lim.rlim_cur, true) + ", the process maps " +
+            proc_status_field("VmSize:") +
+            ", and it has no CAP_IPC_LOCK; set LimitMEMLOCK=infinity in the unit or `ulimit -l unlimited`";
+  }
+  return text + "; page faults may now delay the loop";
+}
+
+std::string explain_sched_failure(int err, int priority) {
+  rlimit lim{};
+  getrlimit(RLIMIT_RTPRIO, &lim);
+  std::string text = "SCHED_FIFO priority " + std::to_string(priority) + " refused (" + std::strerror(err) + "): ";
+  if (err == EPERM) {
+    if (has_capability(kCapSysNice)) {
+      text +=
+          "CAP_SYS_NICE is held, so the control group has no real-time budget (cpu.rt_runtime_us is 0 under "
+          "CONFIG_RT_GROUP_SCHED); run the daemon in a cgroup with an RT budget";
+    } else {
+      text += "no CAP_SYS_NICE and RLIMIT_RTPRIO is " + limit_text(lim.rlim_cur, false) +
+              "; set LimitRTPRIO=" + std::to_string(priority) + " in the unit or `ulimit -r " +
+              std::to_string(priority) + "`";
+    }
+  } else {
+    text += "priority outside the SCHED_FIFO range " + std::to_string(sched_get_priority_min(SCHED_FIFO)) + ".." +
+            std::to_string(sched_get_priority_max(SCHED_FIFO));
+  }
+  return text + "; the loop runs under SCHED_OTHER";
+}
+
+// Touches the loop thread's stack so that its pages are resident (and locked) before the first tick.
+__attribute__((noinline)) void prefault_stack(std::size_t bytes) noexcept {
+  constexpr std::size_t kChunk = 4096;
+  volatile unsigned char page[kChunk];
+  for (std::size_t i = 0; i < kChunk; i += 64) page[i] = 0;
+  if (bytes > kChunk) prefault_stack(bytes - kChunk);
+}
+
+}  // namespace
+
+const char* to_string(RunnerExit e) noexcept {
+  switch (e) {
+    case RunnerExit::running: return "running";
+    case RunnerExit::stopped: return "stopped";
+    case RunnerExit::duration: return "duration";
+    case RunnerExit::faulted: return "faulted";
+    case RunnerExit::aborted: return "aborted";
+  }
+  return "unknown";
+}
+
+RealtimeRunner::RealtimeRunner(ControlLoop& loop, ReferencePlayer& reference, const RealtimeParams& params,
+                               std::span<TickSink* const> sinks, std::uint64_t stop_tick)
+    : loop_(loop),
+      reference_(reference),
+      params_(params),
+      sinks_(sinks.begin(), sinks.end()),
+      stop_tick_(stop_tick),
+      period_s_(loop.config().base_period_s),
+      period_ns_(static_cast<std::int64_t>(std::llround(loop.config().base_period_s * 1e9))) {
+  if (period_ns_ <= 0) throw std::invalid_argument("RealtimeRunner: base period must be > 0");
+}
+
+RealtimeRunner::~RealtimeRunner() {
+  request_stop();
+  if (thread_started_ && !joined_) {
+    {
+      std::lock_guard lock(start_mutex_);
+      if (start_decision_ == 0) start_decision_ = -1;
+    }
+    start_cv_.notify_all();
+    join();
+  }
+  if (dma_latency_fd_ >= 0) ::close(dma_latency_fd_);  // releases the latency request
+  if (finished_fd_ >= 0) ::close(finished_fd_);
+}
+
+const RealtimeSetup& RealtimeRunner::start() {
+  if (thread_started_) throw std::logic_error("RealtimeRunner::start() called twice");
+
+  if (params_.lock_memory) {
+    if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) {
+      setup_.memory_locked = true;
+    } else {
+      setup_.problems.push_back(explain_mlock_failure(errno));
+    }
+  }
+
+  if (params_.hold_dma_latency) {
+    dma_latency_fd_ = ::open("/dev/cpu_dma_latency", O_RDWR | O_CLOEXEC);
+    if (dma_latency_fd_ >= 0) {
+      setup_.dma_latency_present = true;
+      const std::int32_t zero = 0;
+      if (::write(dma_latency_fd_, &zero, sizeof zero) == static_cast<ssize_t>(sizeof zero)) {
+        setup_.dma_latency_held = true;
+      } else {
+        setup_.problems.push_back(std::string("/dev/cpu_dma_latency: writing 0 failed: ") + std::strerror(errno));
+      }
+    } else if (errno != ENOENT) {
+      setup_.dma_latency_present = true;
+      setup_.problems.push_back(std::string("/dev/cpu_dma_latency cannot be held at 0 (") + std::strerror(errno) +
+                                "): deep C-states may add wake-up latency; the unit must not set "
+                                "PrivateDevices=yes and the daemon needs write access to the device");
+    }
+  }
+
+  finished_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  if (finished_fd_ < 0) throw std::system_error(errno, std::generic_category(), "eventfd");
+
+  pthread_attr_t attr;
+  pthread_attr_init(&attr);
+  pthread_attr_setstacksize(&attr, params_.stack_bytes + 64 * 1024);
+  const int rc = pthread_create(&thread_, &attr, &RealtimeRunner::thread_entry, this);
+  pthread_attr_destroy(&attr);
+  if (rc != 0) throw std::system_error(rc, std::generic_category(), "pthread_create (loop thread)");
+  thread_started_ = true;
+
+  std::unique_lock lock(start_mutex_);
+  start_cv_.wait(lock, [this] { return setup_done_; });
+  const bool fatal = params_.require && setup_.degraded();
+  start_decision_ = fatal ? -1 : 1;
+  lock.unlock();
+  start_cv_.notify_all();
+  if (fatal) {
+    join();
+    std::string text = "real-time set-up failed and rt.require is true:";
+    for (const auto& p : setup_.problems) text += "\n  " + p;
+    throw RealtimeSetupError(text);
+  }
+  return setup_;
+}
+
+void* RealtimeRunner::thread_entry(void* self) {
+  static_cast<RealtimeRunner*>(self)->thread_main();
+  return nullptr;
+}
+
+void RealtimeRunner::thread_setup() noexcept {
+  // Runs on the loop thread before it is released, so the set-up can still allocate (problem strings).
+  try {
+    pthread_setname_np(pthread_self(), "aero2-loop");
+    if (params_.cpu >= 0) {
+      cpu_set_t set;
+      CPU_ZERO(&set);
+      CPU_SET(static_cast<std::size_t>(params_.cpu), &set);
+      const int rc = pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+      if (rc == 0) {
+        setup_.affinity = true;
+        setup_.cpu = params_.cpu;
+      } else {
+        setup_.problems.push_back("CPU affinity to CPU " + std::to_string(params_.cpu) + " refused (" +
+                                  std::strerror(rc) + "): the CPU is not online or not in the allowed set (" +
+                                  std::to_string(sysconf(_SC_NPROCESSORS_ONLN)) + " CPUs online)");
+      }
+    }
+    if (params_.priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = params_.priority;
+      const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
+      if (rc == 0) {
+        setup_.sched_fifo = true;
+        setup_.priority = params_.priority;
+      } else {
+        setup_.problems.push_back(explain_sched_failure(rc, params_.priority));
+      }
+    } else {
+      setup_.problems.push_back("rt.priority is 0: the loop runs under SCHED_OTHER, not real-time");
+    }
+  } catch (...) {
+    setup_.problems.push_back("real-time set-up: out of memory while reporting");
+  }
+  prefault_stack(params_.stack_bytes / 2);
+}
+
+void RealtimeRunner::thread_main() noexcept {
+  thread_setup();
+  int decision = 0;
+  {
+    std::unique_lock lock(start_mutex_);
+    setup_done_ = true;
+    start_cv_.notify_all();
+    start_cv_.wait(lock, [this] { return start_decision_ != 0; });
+    decision = start_decision_;
+  }
+  if (decision > 0) {
+    run_loop();
+  } else {
+    exit_.store(RunnerExit::aborted, std::memory_order_release);
+  }
+  finished_.store(true, std::memory_order_release);
+  const std::uint64_t one = 1;
+  (void)!::write(finished_fd_, &one, sizeof one);
+}
+
+void RealtimeRunner::run_loop() noexcept {
+  std::uint64_t k = 0;
+  std::uint64_t seq = 0;
+  std::uint64_t overruns = 0;
+  std::int64_t deadline = monotonic_ns() + period_ns_;
+  for (;;) {
+    const timespec ts = to_timespec(deadline);
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    }
+    const std::int64_t woke = monotonic_ns();
+    const std::int64_t latency = woke - deadline;
+
+    const bool stop = stop_requested_.load(std::memory_order_acquire) || k >= stop_tick_;
+    if (stop) loop_.request_arm(false);  // applied within this tick: it commands 0 V
+    const double reference = reference_.reference_at(k);
+    const LoopState state = loop_.tick(k, reference);
+
+    TickRecord rec;
+    rec.sample = loop_.last();
+    rec.seq = seq;
+    rec.wakeup_latency_us = static_cast<float>(static_cast<double>(latency) * 1e-3);
+    rec.overruns = overruns;
+    rec.final = stop || state == LoopState::faulted;
+
+    stats_.wakeup.record(latency);
+    stats_.read.record(std::llround(static_cast<double>(rec.sample.read_us) * 1e3));
+    if (rec.sample.controller_ran) stats_.control.record(std::llround(static_cast<double>(rec.sample.control_us) * 1e3));
+    stats_.write.record(std::llround(static_cast<double>(rec.sample.write_us) * 1e3));
+    const std::int64_t worked = monotonic_ns();
+    rec.tick_us = static_cast<float>(static_cast<double>(worked - woke) * 1e-3);
+    stats_.tick.record(worked - woke);
+
+    latest_.publish(rec);
+    for (TickSink* sink : sinks_) sink->on_tick(rec);
+    stats_.ticks.store(seq + 1, std::memory_order_release);
+
+    if (state == LoopState::faulted) {
+      exit_.store(RunnerExit::faulted, std::memory_order_release);
+      return;
+    }
+    if (stop) {
+      exit_.store(k >= stop_tick_ && !stop_requested_.load(std::memory_order_acquire) ? RunnerExit::duration
+                                                                                        : RunnerExit::stopped,
+                  std::memory_order_release);
+      return;
+    }
+
+    ++seq;
+    ++k;
+    deadline += period_ns_;
+    const std::int64_t done = monotonic_ns();
+    if (done >= deadline) {
+      // Late: skip the periods whose deadlines have passed, keep the index in step with the clock.
+      const auto missed = static_cast<std::uint64_t>((done - deadline) / period_ns_) + 1;
+      deadline += static_cast<std::int64_t>(missed) * period_ns_;
+      k += missed;
+      ++overruns;
+      stats_.overruns.store(overruns, std::memory_order_relaxed);
+      stats_.skipped_periods.store(stats_.skipped_periods.load(std::memory_order_relaxed) + missed,
+                                   std::memory_order_relaxed);
+    }
+  }
+}
+
+RunnerExit RealtimeRunner::join() {
+  if (thread_started_ && !joined_) {
+    pthread_join(thread_, nullptr);
+    joined_ = true;
+  }
+  return exit_reason();
+}
+
+}  // namespace aero2::rt
