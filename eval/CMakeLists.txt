@@ -1,7 +1,4 @@
-add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/png_plot.cpp)
-  target_sources(aero2_eval PRIVATE src/png_plot.cpp)
-endif()
+add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/png_plot.cpp)
 target_include_directories(aero2_eval PUBLIC include)
 target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PNG::PNG)
 

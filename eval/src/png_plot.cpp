@@ -45,9 +45,13 @@ constexpr double kMaxPixels = 100e6;
 // integer rasteriser; the visible part of such a segment is then vertical to within a pixel anyway.
 constexpr double kCoordLimit = 1e7;
 
-bool contains(const PixelRect& r, int x, int y) { return x >= r.x0 && x <= r.x1 && y >= r.y0 && y <= r.y1; }
+bool contains(const PixelRect& r, int x, int y) {
+  return x >= r.x0 && x <= r.x1 && y >= r.y0 && y <= r.y1;
+}
 
-PixelRect grow(const PixelRect& r, int by) { return {r.x0 - by, r.y0 - by, r.x1 + by, r.y1 + by}; }
+PixelRect grow(const PixelRect& r, int by) {
+  return {r.x0 - by, r.y0 - by, r.x1 + by, r.y1 + by};
+}
 
 class Canvas {
  public:
@@ -73,9 +77,9 @@ class Canvas {
 
   void put(int x, int y, Rgb c) {
     if (!contains(clip_, x, y)) return;
-    std::uint8_t* p = &rgb_[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width_) +
-                             static_cast<std::size_t>(x)) *
-                            3U];
+    std::uint8_t* p =
+        &rgb_[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width_) + static_cast<std::size_t>(x)) *
+              3U];
     p[0] = c.r;
     p[1] = c.g;
     p[2] = c.b;
@@ -129,7 +133,11 @@ std::u32string decode_utf8(std::string_view s) {
   std::size_t i = 0;
   while (i < s.size()) {
     const auto b = static_cast<unsigned char>(s[i]);
-    const std::size_t len = b < 0x80 ? 1 : (b >> 5) == 0x6 ? 2 : (b >> 4) == 0xE ? 3 : (b >> 3) == 0x1E ? 4 : 0;
+    const std::size_t len = b < 0x80           ? 1
+                            : (b >> 5) == 0x6  ? 2
+                            : (b >> 4) == 0xE  ? 3
+                            : (b >> 3) == 0x1E ? 4
+                                               : 0;
     bool ok = len != 0 && i + len <= s.size();
     char32_t cp = len == 1 ? b : (b & (0x7FU >> len));
     for (std::size_t k = 1; ok && k < len; ++k) {
@@ -303,10 +311,10 @@ std::string format_tick(double v, double step) {
     // Enough significant digits to tell neighbouring ticks apart.
     const int digits =
         std::clamp(static_cast<int>(std::floor(std::log10(mag)) - std::floor(std::log10(step))) + 1, 1, 15);
-    std::snprintf(buf.data(), buf.size(), "%.*g", digits, v);
+    (void)std::snprintf(buf.data(), buf.size(), "%.*g", digits, v);
   } else {
     const int decimals = std::max(0, static_cast<int>(-std::floor(std::log10(step) + 1e-9)));
-    std::snprintf(buf.data(), buf.size(), "%.*f", decimals, v);
+    (void)std::snprintf(buf.data(), buf.size(), "%.*f", decimals, v);
   }
   return buf.data();
 }
@@ -316,9 +324,10 @@ struct Ticks {
   std::vector<std::string> labels;
 };
 
-// Ticks inside the range only: the axis limits follow the data, not the tick grid.
-Ticks make_ticks(const Range& r, int max_ticks) {
-  const std::vector<double> all = nice_ticks(r.lo, r.hi, max_ticks);
+// Ticks inside the range only: the axis limits follow the data, not the tick grid. The covering set usually
+// has one tick beyond each end, hence the two extra.
+Ticks make_ticks(const Range& r, int max_inside) {
+  const std::vector<double> all = nice_ticks(r.lo, r.hi, max_inside + 2);
   Ticks t;
   if (all.size() < 2) return t;
   const double step = all[1] - all[0];
@@ -558,10 +567,13 @@ std::vector<double> nice_ticks(double lo, double hi, int max_ticks) {
       const double k0 = std::floor(r.lo / step + 1e-9);
       const double k1 = std::ceil(r.hi / step - 1e-9);
       if (k1 - k0 + 1.0 > max_ticks) continue;
+      const int count = static_cast<int>(k1 - k0) + 1;
       std::vector<double> ticks;
-      for (double k = k0; k <= k1; k += 1.0) {
+      ticks.reserve(static_cast<std::size_t>(count));
+      for (int i = 0; i < count; ++i) {
         // k * m is an exact integer; one multiplication or division by an exact power of ten then gives
         // the double nearest to the decimal tick, so labels print without residue.
+        const double k = k0 + i;
         ticks.push_back(e >= 0 ? k * m * decade : k * m / decade);
       }
       return ticks;
@@ -598,7 +610,8 @@ Image render(const Figure& figure) {
   // Title: as large as 1.5x the body text allows, shrunk until it fits the width.
   int title_scale = st.scale + 1;
   while (title_scale > 1 && text_width(figure.title, title_scale) > width - 2 * st.pad) --title_scale;
-  const int title_h = figure.title.empty() ? st.pad / 2 : st.pad + title_scale * font::kCellHeight + st.pad / 2;
+  const int title_h =
+      figure.title.empty() ? st.pad / 2 : st.pad + title_scale * font::kCellHeight + st.pad / 2;
   const int xlabel_h = figure.x_label.empty() ? 0 : st.line_h + st.pad / 2;
   const int height = title_h + static_cast<int>(panels.size()) * hpp + xlabel_h + st.pad / 2;
   if (static_cast<double>(width) * height > kMaxPixels) {
@@ -617,7 +630,7 @@ Image render(const Figure& figure) {
   bool any_y_title = false;
   for (const auto& p : panels) {
     y_ranges.push_back(y_range_of(p));
-    y_ticks.push_back(make_ticks(y_ranges.back(), std::clamp(plot_h / (20 * st.scale), 2, 10)));
+    y_ticks.push_back(make_ticks(y_ranges.back(), std::clamp(2 * plot_h / (5 * st.cap_h), 2, 12)));
     y_label_w = std::max(y_label_w, widest(y_ticks.back().labels, st.scale));
     any_y_title = any_y_title || !p.y_label.empty();
   }
@@ -669,7 +682,8 @@ Image render(const Figure& figure) {
     canvas.set_mask(&mask, area);
     for (std::size_t si = 0; si < panel.series.size(); ++si) {
       const Series& s = panel.series[si];
-      draw_series(canvas, s, map, Pen{colours[pi][si], st.line_width, s.dashed, st.dash_on, st.dash_off, 0.0});
+      draw_series(canvas, s, map,
+                  Pen{colours[pi][si], st.line_width, s.dashed, st.dash_on, st.dash_off, 0.0});
     }
     canvas.set_mask(nullptr, area);
     canvas.reset_clip();
@@ -704,8 +718,8 @@ Image render(const Figure& figure) {
   if (!figure.x_label.empty()) {
     const PixelRect& last = meta.plot_areas.back();
     const int w = text_width(figure.x_label, st.scale);
-    draw_text(canvas, std::max(0, (last.x0 + last.x1 - w) / 2), title_h + static_cast<int>(panels.size()) * hpp,
-              figure.x_label, st.scale, kText);
+    draw_text(canvas, std::max(0, (last.x0 + last.x1 - w) / 2),
+              title_h + static_cast<int>(panels.size()) * hpp, figure.x_label, st.scale, kText);
   }
 
   Image img = std::move(canvas).release();
