@@ -15,14 +15,15 @@ TEST_CASE("LQI on the default simulated plant meets the paper's bands", "[lqi][c
   REQUIRE_FALSE(ev.faulted);
   double mp = 0.0, tr = 0.0, e = 0.0;
   for (const auto& m : ev.step_metrics) {
-    std::printf("target %+5.0f: e=%+.3f Mp=%.2f tr=%.3f ustd=%.3f\n", m.target, m.steady_state_error, m.overshoot_pct,
-                m.rise_time_s, m.steady_voltage_std);
+    std::printf("target %+5.0f: e=%+.3f Mp=%.2f tr=%.3f ustd=%.3f\n", m.target, m.steady_state_error,
+                m.overshoot_pct, m.rise_time_s, m.steady_voltage_std);
     mp += m.overshoot_pct / 8.0;
     tr += m.rise_time_s / 8.0;
     e += std::abs(m.steady_state_error) / 8.0;
     CHECK(m.steady_voltage_std <= 1.0);
   }
-  std::printf("profile mae %.3f  mean Mp %.2f  mean tr %.3f  mean |e| %.3f\n", ev.profile_mean_abs_error_deg, mp, tr, e);
+  std::printf("profile mae %.3f  mean Mp %.2f  mean tr %.3f  mean |e| %.3f\n", ev.profile_mean_abs_error_deg,
+              mp, tr, e);
   CHECK(ev.profile_mean_abs_error_deg >= 2.6);
   CHECK(ev.profile_mean_abs_error_deg <= 3.2);
   CHECK(mp <= 6.0);

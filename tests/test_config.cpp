@@ -41,9 +41,11 @@ TEST_CASE("an empty file means all defaults", "[config]") {
 }
 
 TEST_CASE("unknown keys are errors with file, line and key", "[config]") {
-  CHECK(error_for("loop:\n  base_period_ms: 2\n  voltage_limt: 20\n") == "test.yaml:3:3: loop.voltage_limt: unknown key");
+  CHECK(error_for("loop:\n  base_period_ms: 2\n  voltage_limt: 20\n") ==
+        "test.yaml:3:3: loop.voltage_limt: unknown key");
   CHECK(error_for("model: {gravity: 0.8}\ncontrolers: {}\n") == "test.yaml:2:1: controlers: unknown key");
-  CHECK(error_for("controllers:\n  lqi:\n    Qq: [1, 2, 3]\n") == "test.yaml:3:5: controllers.lqi.Qq: unknown key");
+  CHECK(error_for("controllers:\n  lqi:\n    Qq: [1, 2, 3]\n") ==
+        "test.yaml:3:5: controllers.lqi.Qq: unknown key");
 }
 
 TEST_CASE("wrong types are errors", "[config]") {
@@ -54,22 +56,25 @@ TEST_CASE("wrong types are errors", "[config]") {
   CHECK(error_for("controllers:\n  lqi:\n    Q: 10\n") ==
         "test.yaml:3:8: controllers.lqi.Q: expected a list of numbers, got '10'");
   CHECK(error_for("loop: 5\n") == "test.yaml:1:7: loop: expected a mapping, got '5'");
-  CHECK(error_for("model:\n  gravity: .nan\n") == "test.yaml:2:12: model.gravity: expected a finite number, got '.nan'");
+  CHECK(error_for("model:\n  gravity: .nan\n") ==
+        "test.yaml:2:12: model.gravity: expected a finite number, got '.nan'");
 }
 
 TEST_CASE("out-of-range values are errors", "[config]") {
   CHECK(error_for("loop:\n  voltage_limit: 30\n") ==
         "test.yaml:2:18: loop.voltage_limit: must be within [0.1, 24], got 30");
-  CHECK(error_for("controllers:\n  lqi:\n    R: 0\n") == "test.yaml:3:8: controllers.lqi.R: must be > 0 (R is positive definite)");
-  CHECK(error_for("controllers:\n  lqi:\n    Q: [10, 1]\n") == "test.yaml:3:8: controllers.lqi.Q: expected 3 numbers, got 2");
-  CHECK(error_for("controllers:\n  lqi:\n    observer_poles: [-4, 5, -6]\n").find(
-            "controllers.lqi.observer_poles: poles must be real and < 0") != std::string::npos);
-  CHECK(error_for("plant:\n  stops_deg: [-30, 62]\n").find("plant.stops_deg: the mechanical stops must lie outside") !=
-        std::string::npos);
+  CHECK(error_for("controllers:\n  lqi:\n    R: 0\n") ==
+        "test.yaml:3:8: controllers.lqi.R: must be > 0 (R is positive definite)");
+  CHECK(error_for("controllers:\n  lqi:\n    Q: [10, 1]\n") ==
+        "test.yaml:3:8: controllers.lqi.Q: expected 3 numbers, got 2");
+  CHECK(error_for("controllers:\n  lqi:\n    observer_poles: [-4, 5, -6]\n")
+            .find("controllers.lqi.observer_poles: poles must be real and < 0") != std::string::npos);
+  CHECK(error_for("plant:\n  stops_deg: [-30, 62]\n")
+            .find("plant.stops_deg: the mechanical stops must lie outside") != std::string::npos);
   CHECK(error_for("backend: usb\n") == "test.yaml:1:10: backend: must be one of sim, aero2, can, got 'usb'");
   CHECK(error_for("controller: pid\n").find("test.yaml:1:13: controller: must be one of lqi") == 0);
-  CHECK(error_for("plant:\n  voltage_limit: 12\n").find("plant.voltage_limit: the amplifier's limit must not be below") !=
-        std::string::npos);
+  CHECK(error_for("plant:\n  voltage_limit: 12\n")
+            .find("plant.voltage_limit: the amplifier's limit must not be below") != std::string::npos);
 }
 
 TEST_CASE("YAML syntax errors carry the line", "[config]") {
@@ -79,7 +84,8 @@ TEST_CASE("YAML syntax errors carry the line", "[config]") {
 }
 
 TEST_CASE("missing and unreadable configuration files are errors", "[config]") {
-  CHECK_THROWS_WITH(load_system_config("/nonexistent/aero2.yaml"), "/nonexistent/aero2.yaml: cannot read configuration file");
+  CHECK_THROWS_WITH(load_system_config("/nonexistent/aero2.yaml"),
+                    "/nonexistent/aero2.yaml: cannot read configuration file");
   CHECK_THROWS_AS(load_system_config("/tmp"), ConfigError);
   const auto dir = std::filesystem::temp_directory_path();
   const auto path = dir / "aero2_test_top_level_list.yaml";
@@ -93,5 +99,6 @@ TEST_CASE("missing and unreadable configuration files are errors", "[config]") {
 
 TEST_CASE("file keys resolve relative to the configuration file and must exist", "[config]") {
   auto doc = aero2::config::ConfigDocument::load_string("policy: missing.bin\n", "/etc/aero2/x.yaml");
-  CHECK_THROWS_WITH(doc.root().file("policy", true), "/etc/aero2/x.yaml:1:9: policy: file not found: /etc/aero2/missing.bin");
+  CHECK_THROWS_WITH(doc.root().file("policy", true),
+                    "/etc/aero2/x.yaml:1:9: policy: file not found: /etc/aero2/missing.bin");
 }

@@ -1,5 +1,5 @@
-// The loop core: safety clamp, soft pitch limit, controller decimation and zero-order hold, bumpless switching,
-// faults ending in the safe state within the tick.
+// The loop core: safety clamp, soft pitch limit, controller decimation and zero-order hold, bumpless
+// switching, faults ending in the safe state within the tick.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <limits>
@@ -40,7 +40,9 @@ class ScriptedController final : public ctl::Controller {
   ctl::UpdateStatus status = ctl::UpdateStatus::ok;
 };
 
-hal::SimBackendParams sim_params() { return hal::SimBackendParams{}; }
+hal::SimBackendParams sim_params() {
+  return hal::SimBackendParams{};
+}
 
 }  // namespace
 
@@ -186,7 +188,8 @@ TEST_CASE("a controller period that is not a multiple of the base period is refu
   hal::SimBackend backend(sim_params());
   ScriptedController c(0.003, 0.0);
   ctl::Controller* slots[] = {&c};
-  CHECK_THROWS_WITH(rt::ControlLoop(rt::LoopConfig{}, backend, slots, 0), Catch::Contains("not a whole multiple"));
+  CHECK_THROWS_WITH(rt::ControlLoop(rt::LoopConfig{}, backend, slots, 0),
+                    Catch::Contains("not a whole multiple"));
 }
 
 TEST_CASE("the SPSC queue keeps order, refuses when full and wraps", "[rt][queue]") {

@@ -5,7 +5,6 @@
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 
-
 TEST_CASE("LQI gain matches the reference for the paper's weights within 0.5 %", "[lqi]") {
   aero2::ctl::LqiParams p;
   aero2::ctl::LqiController c(p);

@@ -11,7 +11,8 @@ namespace {
 struct Signal {
   std::vector<double> t, y, u;
 };
-// 10 s at 0, then a linear ramp from 0 to `final` over ramp_s, then constant; u = 2 with a ±1 square wave at the end.
+// 10 s at 0, then a linear ramp from 0 to `final` over ramp_s, then constant; u = 2 with a ±1 square wave at
+// the end.
 Signal ramp_step(double final, double ramp_s, double overshoot_to = NAN) {
   Signal s;
   for (int k = 0; k <= 70000; ++k) {
@@ -51,7 +52,8 @@ TEST_CASE("overshoot and steady-state error, positive and negative steps", "[met
   const auto down = ramp_step(-9.5, 1.0, -11.0);
   const auto md = step_metrics(down.t, down.y, down.u, -10.0, 10.0);
   CHECK(md.steady_state_error == Approx(-0.5));
-  CHECK(md.overshoot_pct == Approx((11.0 - 9.5) / 9.5 * 100.0));  // positive for overshoot in either direction
+  CHECK(md.overshoot_pct ==
+        Approx((11.0 - 9.5) / 9.5 * 100.0));  // positive for overshoot in either direction
   CHECK(md.rise_time_s == Approx(0.8).margin(0.002));
 }
 

@@ -28,12 +28,13 @@ TEST_CASE("small-angle free response matches the analytic solution of the linear
   for (int k = 1; k <= 10000; ++k) {  // 20 s in 2 ms steps
     plant.advance(0.0, 0.002);
     const double t = k * 0.002;
-    const double exact = theta0 * std::exp(-zeta * wn * t) * (std::cos(wd * t) + zeta * wn / wd * std::sin(wd * t));
+    const double exact =
+        theta0 * std::exp(-zeta * wn * t) * (std::cos(wd * t) + zeta * wn / wd * std::sin(wd * t));
     max_err = std::max(max_err, std::abs(plant.state().pitch_rad - exact));
   }
-  // The nonlinear pendulum's frequency is lower by ≈ θ0²/16 (relative), so the phase drifts by θ0²/16·ωn·t and
-  // the deviation from the linear solution is at most about θ0·θ0²/16·ωn·t (≈ 6e-10 rad here); RK4's own error
-  // at 1-ms sub-steps is orders of magnitude below. Twice that bound must hold.
+  // The nonlinear pendulum's frequency is lower by ≈ θ0²/16 (relative), so the phase drifts by θ0²/16·ωn·t
+  // and the deviation from the linear solution is at most about θ0·θ0²/16·ωn·t (≈ 6e-10 rad here); RK4's own
+  // error at 1-ms sub-steps is orders of magnitude below. Twice that bound must hold.
   const double bound = 2.0 * theta0 * theta0 * theta0 / 16.0 * wn * 20.0;
   CHECK(max_err < bound);
 }
@@ -56,7 +57,9 @@ TEST_CASE("without damping the pendulum conserves energy at large angles", "[pla
   SimPlant plant(p);
   const double theta0 = 50.0 * kDeg;
   plant.reset(PlantState{theta0, 0.0});
-  auto energy = [&](const PlantState& s) { return 0.5 * s.rate_rad_s * s.rate_rad_s + p.model.gravity * (1.0 - std::cos(s.pitch_rad)); };
+  auto energy = [&](const PlantState& s) {
+    return 0.5 * s.rate_rad_s * s.rate_rad_s + p.model.gravity * (1.0 - std::cos(s.pitch_rad));
+  };
   const double e0 = energy(plant.state());
   double max_rel = 0.0;
   for (int k = 0; k < 30000; ++k) {
@@ -111,7 +114,8 @@ TEST_CASE("encoder quantisation: counts truncate to the resolution", "[plant][qu
     p.encoder_counts_per_rev = cpr;
     SimPlant plant(p);
     const double res = 2.0 * kPi / cpr;
-    for (double theta : {0.0, 0.4 * res, 0.999 * res, 1.001 * res, 10.5 * res, -0.5 * res, -10.2 * res, 0.7}) {
+    for (double theta :
+         {0.0, 0.4 * res, 0.999 * res, 1.001 * res, 10.5 * res, -0.5 * res, -10.2 * res, 0.7}) {
       plant.reset(PlantState{theta, 0.0});
       const auto c = plant.encoder_counts();
       CHECK(c == static_cast<std::int32_t>(std::floor(theta / res)));

@@ -48,7 +48,9 @@ void walk_unknown(const YAML::Node& node, const std::string& path, const Documen
 ConfigNode::ConfigNode(YAML::Node node, std::shared_ptr<DocumentState> doc, std::string path)
     : node_(std::move(node)), doc_(std::move(doc)), path_(std::move(path)) {}
 
-const std::filesystem::path& ConfigNode::file_path() const { return doc_->file; }
+const std::filesystem::path& ConfigNode::file_path() const {
+  return doc_->file;
+}
 
 std::string ConfigNode::key_path(std::string_view key) const {
   return path_.empty() ? std::string(key) : path_ + "." + std::string(key);
@@ -134,7 +136,8 @@ double ConfigNode::number(std::string_view key, double fallback) const {
 double ConfigNode::number_in(std::string_view key, double fallback, double lo, double hi) const {
   const double v = number(key, fallback);
   if (v < lo || v > hi) {
-    fail(key, "must be within [" + format_number(lo) + ", " + format_number(hi) + "], got " + format_number(v));
+    fail(key,
+         "must be within [" + format_number(lo) + ", " + format_number(hi) + "], got " + format_number(v));
   }
   return v;
 }
@@ -163,7 +166,8 @@ long long ConfigNode::integer_in(std::string_view key, long long fallback, long 
     get(key);
   }
   if (v < lo || v > hi) {
-    fail(key, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(v));
+    fail(key,
+         "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(v));
   }
   return v;
 }
@@ -232,7 +236,8 @@ std::vector<double> ConfigNode::numbers(std::string_view key, const std::vector<
   return numbers(key, expected_size);
 }
 
-std::vector<std::string> ConfigNode::strings(std::string_view key, const std::vector<std::string>& fallback) const {
+std::vector<std::string> ConfigNode::strings(std::string_view key,
+                                             const std::vector<std::string>& fallback) const {
   auto n = get(key);
   if (!n) return fallback;
   if (!n.IsSequence()) fail(key, "expected a list of strings, got " + describe(n));
@@ -244,7 +249,8 @@ std::vector<std::string> ConfigNode::strings(std::string_view key, const std::ve
   return out;
 }
 
-std::filesystem::path ConfigNode::file(std::string_view key, std::string_view fallback, bool must_exist) const {
+std::filesystem::path ConfigNode::file(std::string_view key, std::string_view fallback,
+                                       bool must_exist) const {
   const std::string raw = string(key, fallback);
   if (raw.empty()) fail(key, "must name a file");
   std::filesystem::path p(raw);
@@ -288,12 +294,17 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     throw ConfigError(msg.str());
   }
   if (state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
-  if (!state->root.IsMap()) throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
+  if (!state->root.IsMap())
+    throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
   return ConfigDocument(std::move(state));
 }
 
-ConfigNode ConfigDocument::root() const { return ConfigNode(state_->root, state_, ""); }
+ConfigNode ConfigDocument::root() const {
+  return ConfigNode(state_->root, state_, "");
+}
 
-void ConfigDocument::reject_unknown_keys() const { walk_unknown(state_->root, "", *state_); }
+void ConfigDocument::reject_unknown_keys() const {
+  walk_unknown(state_->root, "", *state_);
+}
 
 }  // namespace aero2::config

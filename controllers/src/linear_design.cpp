@@ -1,16 +1,17 @@
 #include "aero2/controllers/linear_design.hpp"
 
-#include <unsupported/Eigen/MatrixFunctions>
 #include <cmath>
 #include <string>
+#include <unsupported/Eigen/MatrixFunctions>
 
 // SLICOT (Fortran 77): SB02MD solves continuous- and discrete-time algebraic Riccati equations by the Schur
 // vector method. gfortran passes the length of each CHARACTER argument as a trailing size_t.
-extern "C" void sb02md_(const char* dico, const char* hinv, const char* uplo, const char* scal, const char* sort,
-                        const int* n, double* a, const int* lda, double* g, const int* ldg, double* q,
-                        const int* ldq, double* rcond, double* wr, double* wi, double* s, const int* lds,
-                        double* u, const int* ldu, int* iwork, double* dwork, const int* ldwork, int* bwork,
-                        int* info, std::size_t, std::size_t, std::size_t, std::size_t, std::size_t);
+extern "C" void sb02md_(const char* dico, const char* hinv, const char* uplo, const char* scal,
+                        const char* sort, const int* n, double* a, const int* lda, double* g, const int* ldg,
+                        double* q, const int* ldq, double* rcond, double* wr, double* wi, double* s,
+                        const int* lds, double* u, const int* ldu, int* iwork, double* dwork,
+                        const int* ldwork, int* bwork, int* info, std::size_t, std::size_t, std::size_t,
+                        std::size_t, std::size_t);
 
 namespace aero2::ctl {
 
@@ -50,7 +51,8 @@ Eigen::MatrixXd solve_riccati(char dico, const Eigen::MatrixXd& a, const Eigen::
   Eigen::MatrixXd g = b * r.ldlt().solve(b.transpose());
   Eigen::MatrixXd x = 0.5 * (q + q.transpose());
   const int n2 = 2 * n;
-  std::vector<double> wr(n2), wi(n2), s(static_cast<std::size_t>(n2 * n2)), u(static_cast<std::size_t>(n2 * n2));
+  std::vector<double> wr(n2), wi(n2), s(static_cast<std::size_t>(n2 * n2)),
+      u(static_cast<std::size_t>(n2 * n2));
   std::vector<int> iwork(n2), bwork(n2);
   const int ldwork = std::max(3, 6 * n) * 4;
   std::vector<double> dwork(ldwork);
@@ -62,9 +64,9 @@ Eigen::MatrixXd solve_riccati(char dico, const Eigen::MatrixXd& a, const Eigen::
   const char uplo = 'U';
   const char scal = 'G';
   const char sort = 'S';
-  sb02md_(&dico, &hinv, &uplo, &scal, &sort, &n, a_work.data(), &n, g.data(), &n, x.data(), &n, &rcond, wr.data(),
-          wi.data(), s.data(), &n2, u.data(), &n2, iwork.data(), dwork.data(), &ldwork, bwork.data(), &info, 1, 1, 1,
-          1, 1);
+  sb02md_(&dico, &hinv, &uplo, &scal, &sort, &n, a_work.data(), &n, g.data(), &n, x.data(), &n, &rcond,
+          wr.data(), wi.data(), s.data(), &n2, u.data(), &n2, iwork.data(), dwork.data(), &ldwork,
+          bwork.data(), &info, 1, 1, 1, 1, 1);
   if (info != 0) {
     throw DesignError(std::string("Riccati equation has no stabilising solution (SLICOT SB02MD info=") +
                       std::to_string(info) + "): check that the model is stabilisable and the weights");
@@ -94,7 +96,8 @@ Eigen::MatrixXd lqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, con
   if (riccati != nullptr) *riccati = x;
   Eigen::MatrixXd k = r.ldlt().solve(b.transpose() * x);
   // Defensive: the gain must stabilise the model, whatever the solver returned.
-  if ((a - b * k).eigenvalues().real().maxCoeff() >= 0.0) throw DesignError("LQR gain does not stabilise the model");
+  if ((a - b * k).eigenvalues().real().maxCoeff() >= 0.0)
+    throw DesignError("LQR gain does not stabilise the model");
   return k;
 }
 
@@ -110,7 +113,8 @@ Eigen::MatrixXd dlqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, co
   return k;
 }
 
-Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c, const std::vector<double>& poles) {
+Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c,
+                               const std::vector<double>& poles) {
   const Eigen::Index n = a.rows();
   if (static_cast<Eigen::Index>(poles.size()) != n) {
     throw DesignError("observer: need " + std::to_string(n) + " poles, got " + std::to_string(poles.size()));

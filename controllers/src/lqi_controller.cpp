@@ -15,10 +15,12 @@ LqiParams parse_lqi(const config::ConfigNode& node, const sim::PitchModel& model
   p.period_s = node.number_in("period_ms", p.period_s * 1e3, 0.1, 1000.0) * 1e-3;
   const auto q = node.numbers("Q", {p.q[0], p.q[1], p.q[2]}, 3);
   for (std::size_t i = 0; i < 3; ++i) {
-    if (q[i] < 0.0) node.fail("Q", "weights must be ≥ 0 (Q is the diagonal of a positive semidefinite matrix)");
+    if (q[i] < 0.0)
+      node.fail("Q", "weights must be ≥ 0 (Q is the diagonal of a positive semidefinite matrix)");
     p.q[i] = q[i];
   }
-  if (q[2] <= 0.0) node.fail("Q", "the integral weight Q[2] must be > 0, or the integrator is unobservable in the cost");
+  if (q[2] <= 0.0)
+    node.fail("Q", "the integral weight Q[2] must be > 0, or the integrator is unobservable in the cost");
   p.r = node.number("R", p.r);
   if (!(p.r > 0.0)) node.fail("R", "must be > 0 (R is positive definite)");
   const std::string est = node.choice("rate_estimator", "observer", {"observer", "filtered_derivative"});
@@ -26,9 +28,11 @@ LqiParams parse_lqi(const config::ConfigNode& node, const sim::PitchModel& model
   p.observer_poles = node.numbers("observer_poles", p.observer_poles, 3);
   for (double pole : p.observer_poles) {
     if (!(pole < 0.0)) node.fail("observer_poles", "poles must be real and < 0 rad/s (stable)");
-    if (pole * p.period_s < -1.0) node.fail("observer_poles", "poles faster than 1/period are not realisable at this rate");
+    if (pole * p.period_s < -1.0)
+      node.fail("observer_poles", "poles faster than 1/period are not realisable at this rate");
   }
-  p.derivative_cutoff_hz = node.number_in("derivative_cutoff_hz", p.derivative_cutoff_hz, 0.01, 0.45 / p.period_s);
+  p.derivative_cutoff_hz =
+      node.number_in("derivative_cutoff_hz", p.derivative_cutoff_hz, 0.01, 0.45 / p.period_s);
   return p;
 }
 
@@ -92,7 +96,9 @@ double LqiController::estimate_rate(double pitch, double applied_voltage) noexce
   const double th = x_hat_(0);
   const double om = x_hat_(1);
   const double d = x_hat_(2);
-  auto accel = [&](double t, double w) { return -m.damping * w - m.gravity * std::sin(t) + m.input_gain * applied_voltage + d; };
+  auto accel = [&](double t, double w) {
+    return -m.damping * w - m.gravity * std::sin(t) + m.input_gain * applied_voltage + d;
+  };
   const double a1 = accel(th, om);
   const double th_mid = th + 0.5 * h * om;
   const double om_mid = om + 0.5 * h * a1;

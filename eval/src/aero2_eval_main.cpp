@@ -17,11 +17,12 @@
 namespace {
 
 void usage(std::FILE* to) {
-  std::fprintf(to,
-               "usage: aero2-eval --config FILE --controller NAME|all --out DIR [--no-csv] [--no-figures] "
-               "[--threads N]\n"
-               "Runs the paper's protocol (80-s profile and eight step tests) on the simulated plant and writes\n"
-               "summary.json, table.md, a CSV per run and PNG figures to DIR.\n");
+  std::fprintf(
+      to,
+      "usage: aero2-eval --config FILE --controller NAME|all --out DIR [--no-csv] [--no-figures] "
+      "[--threads N]\n"
+      "Runs the paper's protocol (80-s profile and eight step tests) on the simulated plant and writes\n"
+      "summary.json, table.md, a CSV per run and PNG figures to DIR.\n");
 }
 
 }  // namespace

@@ -35,7 +35,8 @@ rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, co
   return result;
 }
 
-std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config, const std::vector<std::string>& names,
+std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
+                                           const std::vector<std::string>& names,
                                            const EvaluationOptions& options) {
   const auto& targets = rt::paper_step_targets_deg();
   const std::size_t runs_per = 1 + targets.size();
@@ -76,7 +77,8 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config, c
       }
     }
   };
-  unsigned threads = options.threads != 0 ? options.threads : std::max(1U, std::thread::hardware_concurrency());
+  unsigned threads =
+      options.threads != 0 ? options.threads : std::max(1U, std::thread::hardware_concurrency());
   std::vector<std::thread> pool;
   for (unsigned i = 0; i < threads; ++i) pool.emplace_back(worker);
   for (auto& t : pool) t.join();
@@ -92,7 +94,8 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config, c
       ev.fallbacks += rec.result.fallbacks;
       if (rec.result.faulted && !ev.faulted) {
         ev.faulted = true;
-        ev.fault = rec.name + ": " + hal::to_string(rec.result.fault.code) + ": " + rec.result.fault.message();
+        ev.fault =
+            rec.name + ": " + hal::to_string(rec.result.fault.code) + ": " + rec.result.fault.message();
       }
     };
     {

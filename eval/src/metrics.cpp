@@ -32,7 +32,8 @@ double mean_abs_error(std::span<const double> y, std::span<const double> r) {
 
 StepMetrics step_metrics(std::span<const double> t, std::span<const double> y, std::span<const double> u,
                          double target, double step_time, double settle_window_s) {
-  if (t.size() != y.size() || t.size() != u.size()) throw std::invalid_argument("step_metrics: signals differ in length");
+  if (t.size() != y.size() || t.size() != u.size())
+    throw std::invalid_argument("step_metrics: signals differ in length");
   if (t.empty()) throw std::invalid_argument("step_metrics: empty signals");
   StepMetrics m;
   m.target = target;

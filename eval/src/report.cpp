@@ -42,7 +42,9 @@ const std::map<std::string, PaperColumn>& paper_table() {
   return table;
 }
 
-double json_number(double v) { return std::isfinite(v) ? v : -1.0; }
+double json_number(double v) {
+  return std::isfinite(v) ? v : -1.0;
+}
 
 double mean_abs(const std::vector<double>& v) {
   double s = 0.0;
@@ -80,8 +82,8 @@ void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& ru
   if (f == nullptr) throw std::runtime_error(path.string() + ": cannot open for writing");
   std::fputs("t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v\n", f);
   for (const auto& s : run.samples) {
-    std::fprintf(f, "%.3f,%.4f,%.4f,%.5f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg, s.pitch_rad * kRadToDeg,
-                 s.truth_pitch_rad * kRadToDeg, s.voltage);
+    std::fprintf(f, "%.3f,%.4f,%.4f,%.5f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg,
+                 s.pitch_rad * kRadToDeg, s.truth_pitch_rad * kRadToDeg, s.voltage);
   }
   if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");
 }
@@ -99,9 +101,15 @@ Series series_of(const std::string& label, const rt::VirtualRunResult& run, doub
   return s;
 }
 
-double pitch_deg(const rt::Sample& s) { return s.pitch_rad * kRadToDeg; }
-double reference_deg(const rt::Sample& s) { return s.reference_rad * kRadToDeg; }
-double voltage(const rt::Sample& s) { return s.voltage; }
+double pitch_deg(const rt::Sample& s) {
+  return s.pitch_rad * kRadToDeg;
+}
+double reference_deg(const rt::Sample& s) {
+  return s.reference_rad * kRadToDeg;
+}
+double voltage(const rt::Sample& s) {
+  return s.voltage;
+}
 
 void write_figures(const std::vector<ControllerEvaluation>& results, const std::filesystem::path& dir) {
   if (results.empty()) return;
@@ -129,12 +137,17 @@ void write_figures(const std::vector<ControllerEvaluation>& results, const std::
     fig.height_per_panel = 260;
     for (std::size_t k = 0; k < results.front().steps.size(); ++k) {
       const auto& first = results.front().steps[k];
-      Panel p{"target " + fmt(Unit{0, " deg", true}, first.target_deg), "pitch [deg]", {}, std::nullopt, std::nullopt};
+      Panel p{"target " + fmt(Unit{0, " deg", true}, first.target_deg),
+              "pitch [deg]",
+              {},
+              std::nullopt,
+              std::nullopt};
       Series ref = series_of("reference r", first.result, 8.0, 25.0, reference_deg);
       ref.dashed = true;
       ref.rgb = 0x404040;
       p.series.push_back(ref);
-      for (const auto& ev : results) p.series.push_back(series_of(ev.controller, ev.steps[k].result, 8.0, 25.0, pitch_deg));
+      for (const auto& ev : results)
+        p.series.push_back(series_of(ev.controller, ev.steps[k].result, 8.0, 25.0, pitch_deg));
       fig.panels.push_back(p);
     }
     write_png(fig, dir / "steps.png");
@@ -149,7 +162,8 @@ const PaperColumn* paper_column(const std::string& controller) {
   return it == t.end() ? nullptr : &it->second;
 }
 
-std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config) {
+std::string summary_json(const std::vector<ControllerEvaluation>& results,
+                         const config::SystemConfig& config) {
   nlohmann::json root;
   root["config"] = config.file.string();
   root["protocol"] = {{"profile", "paper 80-s run: 0,5,-5,20,-20,40,-40,0 deg, 10 s each"},
@@ -203,8 +217,8 @@ std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
       t << "| " << (k == 0 ? metric : "") << " | " << fmt(kTarget, targets[k]) << " |";
       for (const auto& ev : results) {
         const PaperColumn* p = paper_column(ev.controller);
-        t << " " << fmt(unit_fmt, ours(ev.step_metrics[k])) << " | " << (p ? fmt(unit_fmt, paper(*p, k)) : "–")
-          << " |";
+        t << " " << fmt(unit_fmt, ours(ev.step_metrics[k])) << " | "
+          << (p ? fmt(unit_fmt, paper(*p, k)) : "–") << " |";
       }
       t << "\n";
     }
@@ -215,23 +229,29 @@ std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
       std::vector<double> v;
       for (const auto& m : ev.step_metrics) v.push_back(ours(m));
       const PaperColumn* p = paper_column(ev.controller);
-      t << " **" << fmt(unit_fmt, mean_abs(v)) << "** | " << (p ? fmt(unit_fmt, mean_abs(paper_vec(*p))) : "–")
-        << " |";
+      t << " **" << fmt(unit_fmt, mean_abs(v)) << "** | "
+        << (p ? fmt(unit_fmt, mean_abs(paper_vec(*p))) : "–") << " |";
     }
     t << "\n";
   };
-  block("e∞", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
-        [](const PaperColumn& p, std::size_t k) { return p.steady_state_error_deg[k]; });
-  mean_row("mean \\|e∞\\|", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
-           [](const PaperColumn& p) { return p.steady_state_error_deg; });
-  block("Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
-        [](const PaperColumn& p, std::size_t k) { return p.overshoot_pct[k]; });
-  mean_row("mean Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
-           [](const PaperColumn& p) { return p.overshoot_pct; });
-  block("t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
-        [](const PaperColumn& p, std::size_t k) { return p.rise_time_s[k]; });
-  mean_row("mean t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
-           [](const PaperColumn& p) { return p.rise_time_s; });
+  block(
+      "e∞", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
+      [](const PaperColumn& p, std::size_t k) { return p.steady_state_error_deg[k]; });
+  mean_row(
+      "mean \\|e∞\\|", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
+      [](const PaperColumn& p) { return p.steady_state_error_deg; });
+  block(
+      "Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
+      [](const PaperColumn& p, std::size_t k) { return p.overshoot_pct[k]; });
+  mean_row(
+      "mean Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
+      [](const PaperColumn& p) { return p.overshoot_pct; });
+  block(
+      "t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
+      [](const PaperColumn& p, std::size_t k) { return p.rise_time_s[k]; });
+  mean_row(
+      "mean t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
+      [](const PaperColumn& p) { return p.rise_time_s; });
   t << "| mean \\|Δ\\|, 80-s run | |";
   for (const auto& ev : results) {
     const PaperColumn* p = paper_column(ev.controller);

@@ -21,16 +21,22 @@ float micros_since(TimingClock::time_point start, TimingClock::time_point end) {
 
 const char* to_string(LoopState s) noexcept {
   switch (s) {
-    case LoopState::disarmed: return "disarmed";
-    case LoopState::armed: return "armed";
-    case LoopState::faulted: return "faulted";
+    case LoopState::disarmed:
+      return "disarmed";
+    case LoopState::armed:
+      return "armed";
+    case LoopState::faulted:
+      return "faulted";
   }
   return "unknown";
 }
 
 ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
                          std::span<ctl::Controller* const> controllers, std::size_t active)
-    : config_(config), backend_(backend), controllers_(controllers.begin(), controllers.end()), active_(active) {
+    : config_(config),
+      backend_(backend),
+      controllers_(controllers.begin(), controllers.end()),
+      active_(active) {
   if (controllers_.empty()) throw std::invalid_argument("control loop: no controller");
   if (active_ >= controllers_.size()) throw std::invalid_argument("control loop: active slot out of range");
   if (!(config_.base_period_s > 0.0)) throw std::invalid_argument("control loop: base period must be > 0");
@@ -38,9 +44,9 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
     const double ratio = c->period_s() / config_.base_period_s;
     const auto n = static_cast<std::uint64_t>(std::llround(ratio));
     if (n < 1 || std::abs(ratio - static_cast<double>(n)) > 1e-6 * ratio) {
-      throw std::invalid_argument("controller '" + std::string(c->name()) + "': period " +
-                                  std::to_string(c->period_s()) + " s is not a whole multiple of the base period " +
-                                  std::to_string(config_.base_period_s) + " s");
+      throw std::invalid_argument(
+          "controller '" + std::string(c->name()) + "': period " + std::to_string(c->period_s()) +
+          " s is not a whole multiple of the base period " + std::to_string(config_.base_period_s) + " s");
     }
     decimation_.push_back(n);
   }
@@ -100,7 +106,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
     } else if (!std::isfinite(meas_.pitch_rad) || std::abs(meas_.pitch_rad) > config_.pitch_limit_rad) {
       char text[96];
       std::snprintf(text, sizeof text, "pitch %.1f deg beyond the soft limit %.1f deg",
-                    meas_.pitch_rad * 180.0 / 3.141592653589793, config_.pitch_limit_rad * 180.0 / 3.141592653589793);
+                    meas_.pitch_rad * 180.0 / 3.141592653589793,
+                    config_.pitch_limit_rad * 180.0 / 3.141592653589793);
       enter_fault(hal::FaultCode::pitch_limit, text);
     }
   }
@@ -123,7 +130,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
         s.controller_ran = true;
         s.update_status = out.status;
         if (out.status == ctl::UpdateStatus::fault || !std::isfinite(out.voltage)) {
-          enter_fault(hal::FaultCode::controller_error, "controller returned a fault or a non-finite voltage");
+          enter_fault(hal::FaultCode::controller_error,
+                      "controller returned a fault or a non-finite voltage");
         } else {
           if (out.status == ctl::UpdateStatus::fallback) ++fallbacks_;
           held_voltage_ = out.voltage;
@@ -133,7 +141,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   }
 
   double command = 0.0;
-  if (state_ == LoopState::armed) command = std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit);
+  if (state_ == LoopState::armed)
+    command = std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit);
   const auto t3 = TimingClock::now();
   if (state_ != LoopState::faulted && backend_.write(hal::Command{command}) != hal::IoStatus::ok) {
     enter_fault(backend_.fault().code, backend_.fault().message());

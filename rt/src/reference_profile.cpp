@@ -10,7 +10,8 @@ ReferenceProfile::ReferenceProfile(std::string name, std::vector<ReferenceSegmen
     : name_(std::move(name)), segments_(std::move(segments)) {
   if (segments_.empty()) throw std::invalid_argument("reference profile '" + name_ + "' has no segments");
   for (const auto& s : segments_) {
-    if (!(s.duration_s > 0.0)) throw std::invalid_argument("reference profile segment with non-positive duration");
+    if (!(s.duration_s > 0.0))
+      throw std::invalid_argument("reference profile segment with non-positive duration");
     total_s_ += s.duration_s;
     ends_.push_back(total_s_);
   }

@@ -16,7 +16,9 @@ void SimPlant::reset(const PlantState& state, double pitch_offset_rad) {
   noise_.reset();
 }
 
-double SimPlant::saturate(double u) const { return std::clamp(u, -params_.voltage_limit, params_.voltage_limit); }
+double SimPlant::saturate(double u) const {
+  return std::clamp(u, -params_.voltage_limit, params_.voltage_limit);
+}
 
 double SimPlant::thrust_voltage(double u) const {
   const double s = saturate(u);

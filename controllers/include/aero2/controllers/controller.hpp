@@ -18,9 +18,9 @@ namespace aero2::ctl {
 enum class ExecutionMode : std::uint8_t { virtual_clock, real_time };
 
 struct ControlInput {
-  double time_s = 0.0;          // loop time
-  double reference_rad = 0.0;   // r
-  double pitch_rad = 0.0;       // measured (quantised) pitch θ
+  double time_s = 0.0;            // loop time
+  double reference_rad = 0.0;     // r
+  double pitch_rad = 0.0;         // measured (quantised) pitch θ
   double pitch_rate_rad_s = 0.0;  // a hardware rate channel, NaN when there is none
   double applied_voltage = 0.0;   // what the loop actually applied last tick, after the safety clamp
 };

@@ -22,7 +22,8 @@ struct StateSpace {
   Eigen::MatrixXd c;
 };
 
-// The paper's linearisation at u = 0 (eq. 2): A = [[0, 1], [−gravity, −damping]], b = [0, input_gain], c = [1, 0].
+// The paper's linearisation at u = 0 (eq. 2): A = [[0, 1], [−gravity, −damping]], b = [0, input_gain], c =
+// [1, 0].
 StateSpace linearised_pitch_model(const sim::PitchModel& model);
 
 // Exact ZOH: [A_d B_d; 0 I] = expm([A B; 0 0]·T).
@@ -43,7 +44,8 @@ Eigen::MatrixXd dlqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, co
 
 // Observer gain L (n×1) for a single-output pair (A, c) such that eig(A − L·c) are the given real poles
 // (Ackermann's formula). Throws DesignError when (A, c) is not observable.
-Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c, const std::vector<double>& poles);
+Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c,
+                               const std::vector<double>& poles);
 
 // Whether a symmetric matrix is positive (semi)definite, for configuration checks.
 bool is_positive_definite(const Eigen::MatrixXd& m);

@@ -27,11 +27,11 @@ namespace aero2::ctl {
 enum class RateEstimator : std::uint8_t { observer, filtered_derivative };
 
 struct LqiParams {
-  sim::PitchModel model;                // design model
+  sim::PitchModel model;  // design model
   double period_s = 0.002;
   std::array<double, 3> q{10.0, 1.0, 100.0};  // diag(Q) for [θ, ω, x_i]
   double r = 0.001;
-  double voltage_limit = 24.0;          // the saturation the anti-windup knows about
+  double voltage_limit = 24.0;  // the saturation the anti-windup knows about
   RateEstimator estimator = RateEstimator::observer;
   std::vector<double> observer_poles{-4.0, -5.0, -6.0};  // continuous-time, rad/s
   double derivative_cutoff_hz = 3.0;

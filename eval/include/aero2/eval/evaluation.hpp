@@ -1,5 +1,5 @@
-// The paper's evaluation protocol run on the loop core under the virtual clock: the 80-s profile and the eight
-// step tests, each from rest at 0° with a fresh plant and a fresh controller.
+// The paper's evaluation protocol run on the loop core under the virtual clock: the 80-s profile and the
+// eight step tests, each from rest at 0° with a fresh plant and a fresh controller.
 #pragma once
 
 #include <string>
@@ -26,7 +26,7 @@ struct ControllerEvaluation {
   Percentiles compute_us;                 // wall time of every controller update over all runs
   std::uint64_t fallbacks = 0;
   bool faulted = false;
-  std::string fault;  // first fault's cause, if any
+  std::string fault;    // first fault's cause, if any
   double wall_s = 0.0;  // wall time of the whole protocol for this controller
 };
 
@@ -35,7 +35,8 @@ struct EvaluationOptions {
 };
 
 // Runs the protocol for each named controller. Runs are independent and spread over threads.
-std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config, const std::vector<std::string>& names,
+std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
+                                           const std::vector<std::string>& names,
                                            const EvaluationOptions& options = {});
 
 // One run of one controller on a fresh simulated plant (used by evaluate and by tests).

@@ -11,11 +11,11 @@ double mean_abs_error(std::span<const double> y, std::span<const double> r);
 
 struct StepMetrics {
   double target = 0.0;
-  double y_final = 0.0;              // y∞: mean of y over the settling window
-  double steady_state_error = 0.0;   // e∞ = r − y∞
-  double overshoot_pct = 0.0;        // Mp = (y_peak − y∞)/y∞·100, y_peak the extreme in the step's direction
-  double rise_time_s = 0.0;          // first 10 % crossing of y∞ to first 90 % crossing; NaN if never reached
-  double steady_voltage_std = 0.0;   // std of u over the settling window
+  double y_final = 0.0;             // y∞: mean of y over the settling window
+  double steady_state_error = 0.0;  // e∞ = r − y∞
+  double overshoot_pct = 0.0;  // Mp = (y_peak − y∞)/y∞·100, y_peak the extreme in the step's direction
+  double rise_time_s = 0.0;    // first 10 % crossing of y∞ to first 90 % crossing; NaN if never reached
+  double steady_voltage_std = 0.0;  // std of u over the settling window
 };
 
 // t, y, u sampled together; the step happens at step_time (y starts from y(step_time) ≈ 0) to target.

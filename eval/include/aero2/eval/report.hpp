@@ -26,7 +26,8 @@ struct PaperColumn {
 // nullptr when the paper has no column for that controller name.
 const PaperColumn* paper_column(const std::string& controller);
 
-std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config);
+std::string summary_json(const std::vector<ControllerEvaluation>& results,
+                         const config::SystemConfig& config);
 std::string table_markdown(const std::vector<ControllerEvaluation>& results);
 
 // Writes everything to dir (created if needed). Throws std::runtime_error naming the file on I/O failure.

@@ -29,9 +29,9 @@ inline constexpr double kNotAvailable = std::numeric_limits<double>::quiet_NaN()
 
 // What the loop gets each tick. Optional channels are NaN when the backend has none.
 struct Measurement {
-  double time_s = 0.0;                    // loop time the measurement belongs to
-  std::int32_t pitch_counts = 0;          // raw encoder counts (zeroed at configure)
-  double pitch_rad = 0.0;                 // counts scaled by the backend's counts per revolution
+  double time_s = 0.0;                      // loop time the measurement belongs to
+  std::int32_t pitch_counts = 0;            // raw encoder counts (zeroed at configure)
+  double pitch_rad = 0.0;                   // counts scaled by the backend's counts per revolution
   double pitch_rate_rad_s = kNotAvailable;  // a rate channel where the hardware has one
   double truth_pitch_rad = kNotAvailable;   // simulated plants only: the exact pitch, for evaluation
   std::array<double, 2> motor_current_a{kNotAvailable, kNotAvailable};
@@ -53,7 +53,7 @@ enum class FaultCode : std::uint8_t {
   pitch_limit,
   invalid_command,
   controller_error,
-  requested,         // an operator's stop that must still end in the safe state
+  requested,  // an operator's stop that must still end in the safe state
 };
 
 const char* to_string(FaultCode code) noexcept;

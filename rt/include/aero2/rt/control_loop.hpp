@@ -3,8 +3,8 @@
 // output in between (zero-order hold), writes the HAL and records a Sample.
 //
 // The loop owns timing-independent logic only; a clock (virtual or real) decides when tick() is called.
-// tick() and the request_*() calls are real-time safe: no allocation, locking, logging or syscalls besides the
-// backend's own I/O. Everything is allocated in the constructor.
+// tick() and the request_*() calls are real-time safe: no allocation, locking, logging or syscalls besides
+// the backend's own I/O. Everything is allocated in the constructor.
 #pragma once
 
 #include <atomic>
@@ -36,10 +36,10 @@ struct Sample {
   std::uint64_t tick = 0;
   double time_s = 0.0;
   double reference_rad = 0.0;
-  double pitch_rad = 0.0;        // measured
-  double truth_pitch_rad = 0.0;  // NaN on hardware
-  double pitch_rate_rad_s = 0.0;  // hardware rate channel, NaN when absent
-  double voltage = 0.0;           // commanded, after the safety clamp
+  double pitch_rad = 0.0;           // measured
+  double truth_pitch_rad = 0.0;     // NaN on hardware
+  double pitch_rate_rad_s = 0.0;    // hardware rate channel, NaN when absent
+  double voltage = 0.0;             // commanded, after the safety clamp
   double controller_voltage = 0.0;  // the controller's output before the clamp (held between updates)
   std::array<double, 2> motor_current_a{};
   float read_us = 0.0F;     // compute time of backend.read()

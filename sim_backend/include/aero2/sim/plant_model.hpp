@@ -1,6 +1,6 @@
-// The paper's nonlinear 1-DOF pitch model of the Quanser Aero 2 (Schäfer et al., eq. 1) with the bench effects
-// that matter for control: voltage saturation, encoder quantisation, measurement noise, beam imbalance,
-// mechanical pitch stops and an optional thrust dead-zone.
+// The paper's nonlinear 1-DOF pitch model of the Quanser Aero 2 (Schäfer et al., eq. 1) with the bench
+// effects that matter for control: voltage saturation, encoder quantisation, measurement noise, beam
+// imbalance, mechanical pitch stops and an optional thrust dead-zone.
 //
 //   dθ/dt = ω
 //   dω/dt = -damping·ω - gravity·sin θ + input_gain·thrust(u) + imbalance
@@ -19,8 +19,8 @@ namespace aero2::sim {
 
 // Linear model parameters as identified in the paper (REFERENCE §1); also what the controllers design on.
 struct PitchModel {
-  double gravity = 0.8185;    // d_S·m·g/J_p [1/s²]
-  double damping = 0.0503;    // k_d/J_p [1/s]
+  double gravity = 0.8185;     // d_S·m·g/J_p [1/s²]
+  double damping = 0.0503;     // k_d/J_p [1/s]
   double input_gain = 0.0682;  // 2·k_u [rad/(s²·V)]
 };
 
@@ -32,10 +32,10 @@ struct PlantParams {
   double imbalance = 0.0;             // constant angular acceleration from unbalanced masses [rad/s²]
   double stop_min_rad = -1.0821;      // mechanical stops (default ±62°), outside the ±40° range of use
   double stop_max_rad = 1.0821;
-  double stop_restitution = 0.2;      // fraction of |ω| kept (reversed) when the beam hits a stop
-  double dead_zone_v = 0.0;           // |u| below this produces no thrust; above, thrust ∝ (|u| − dead_zone)
-  double max_substep_s = 1e-3;        // RK4 internal step bound
-  std::uint64_t seed = 1;             // noise seed: a run is reproducible for a given seed
+  double stop_restitution = 0.2;  // fraction of |ω| kept (reversed) when the beam hits a stop
+  double dead_zone_v = 0.0;       // |u| below this produces no thrust; above, thrust ∝ (|u| − dead_zone)
+  double max_substep_s = 1e-3;    // RK4 internal step bound
+  std::uint64_t seed = 1;         // noise seed: a run is reproducible for a given seed
 };
 
 struct PlantState {
