@@ -33,3 +33,56 @@ controllers:
     R: 0.001
     rate_estimator: observer
     observer_poles: [-4, -5, -6]
+  # The paper's MPC (§III-B), solved with Ipopt every 20 ms (docs/mpc.md).
+  mpc:
+    period_ms: 20
+    model: linear            # linear: the paper's MPC | nonlinear: NMPC on the sin θ model (configs/sim-nmpc.yaml)
+    horizon: 60              # 1.2 s
+    Q: [10, 1]
+    R: 0.01
+    observer:                # Luenberger observer for [θ, ω, d], d an output disturbance (b_D = 0, c_D = 1)
+      method: poles          # poles | kalman (process_noise, measurement_noise)
+      poles: [-5, -6, -7]    # continuous-time equivalents [rad/s]: z = exp(p·Ts)
+    constraints:             # optional soft state constraints: pitch_range_deg: [min, max], pitch_rate_limit_deg_s
+      slack_weights: [1000, 1000]  # linear, quadratic penalty on the slacks
+    solver:
+      formulation: auto      # auto (condensed without, sparse with state constraints) | condensed | sparse
+      max_iter: 40
+      deadline_fraction: 0.5 # CPU budget of one solve = 0.5 × period
+      tol: 1.0e-8
+      warm_start: true
+      mu_strategy: adaptive
+  # The paper's PPO agent (§III-C): a frozen policy every 100 ms, trained by aero2-train (docs/ppo.md,
+  # policies/README.md for the command that reproduces it).
+  ppo:
+    policy: ../policies/ppo_paper.safetensors
+    period_ms: 100
+
+# aero2d, the real-time daemon (docs/daemon.md, docs/protocol.md). Other processes check these keys too.
+rt:
+  priority: 80          # SCHED_FIFO priority of the loop thread (1..99; 0: SCHED_OTHER, degraded)
+  cpu: -1               # pin the loop thread to this CPU (-1: no affinity)
+  require: false        # true: a refused real-time set-up (privilege, RLIMIT_MEMLOCK) is fatal
+  lock_memory: true     # mlockall(MCL_CURRENT | MCL_FUTURE)
+  dma_latency: true     # hold /dev/cpu_dma_latency at 0 while running
+
+telemetry:              # UDP JSON datagrams, PlotJuggler-compatible
+  enabled: true
+  host: 127.0.0.1       # loopback by default
+  port: 9870            # PlotJuggler's default UDP port
+  decimation: 1         # a datagram every tick (500/s)
+
+control_socket:
+  path: /run/aero2/aero2d.sock   # aero2d --control-socket overrides it
+  mode: "0660"
+  max_clients: 16
+  max_reference_deg: 45
+
+record:
+  path: ""              # a file to record every tick to from the start ("" : none)
+  format: csv           # csv | binary (docs/protocol.md)
+  directory: /var/lib/aero2/recordings   # where `aero2ctl record FILE` writes
+
+daemon:
+  arm_at_start: true    # the simulated bench: run the controller at once
+  start_profile: ""     # e.g. paper_80s: play it from the first tick

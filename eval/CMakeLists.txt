@@ -5,3 +5,7 @@ target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warn
 add_executable(aero2-eval src/aero2_eval_main.cpp)
 target_link_libraries(aero2-eval PRIVATE aero2_eval aero2_warnings)
 install(TARGETS aero2-eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# MPC solve-time and tick-cost benchmark (docs/mpc.md).
+add_executable(aero2-mpc-bench src/mpc_bench_main.cpp)
+target_link_libraries(aero2-mpc-bench PRIVATE aero2_eval aero2_warnings)

@@ -6,7 +6,7 @@ packages=(
   build-essential cmake pkg-config
   libeigen3-dev coinor-libipopt-dev libslicot-dev
   libusb-1.0-0-dev libspdlog-dev libyaml-cpp-dev catch2 libsystemd-dev libpng-dev nlohmann-json3-dev
-  rt-tests stress-ng systemd iproute2
+  rt-tests stress-ng systemd iproute2 jq
 )
 missing=()
 for p in "${packages[@]}"; do

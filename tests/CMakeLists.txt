@@ -5,6 +5,13 @@ include(Catch)
 file(GLOB AERO2_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(aero2_tests test_main.cpp ${AERO2_TEST_SOURCES})
 target_link_libraries(aero2_tests PRIVATE aero2_eval aero2_system Catch2::Catch2 aero2_warnings)
+# The PPO trainer's pieces (tests/test_ppo*.cpp).
+target_link_libraries(aero2_tests PRIVATE aero2_train)
+add_dependencies(aero2_tests aero2-train)  # the CLI test runs it
+# The daemon's pieces (tests/test_daemon*.cpp, test_control_socket*.cpp run the real aero2d and aero2ctl).
+target_link_libraries(aero2_tests PRIVATE aero2_daemon)
+add_dependencies(aero2_tests aero2d aero2ctl)
 target_compile_definitions(aero2_tests PRIVATE AERO2_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                AERO2_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 catch_discover_tests(aero2_tests PROPERTIES TIMEOUT 300)
+add_subdirectory(emulated_hil)

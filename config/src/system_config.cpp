@@ -4,6 +4,7 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/linear_design.hpp"
+#include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/hal/aero2_backend.hpp"
 #include "aero2/hal/can_backend.hpp"
 #include "aero2/hal/can_config.hpp"
@@ -41,6 +42,10 @@ SystemConfig parse(const ConfigDocument& doc) {
   c.controller = root.choice("controller", "lqi", names);
   const ConfigNode controllers = root.child_or_empty("controllers");
   c.lqi = ctl::parse_lqi(controllers.child_or_empty("lqi"), c.model, c.loop.voltage_limit);
+  c.mpc = ctl::parse_mpc(controllers.child_or_empty("mpc"), c.model, c.loop.voltage_limit, c.loop.pitch_limit_rad);
+  if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
+  if (c.controller == "ppo" && !c.ppo.policy) root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
+  c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg);
   doc.reject_unknown_keys();
   return c;
 }
@@ -59,7 +64,7 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
   return c;
 }
 
-std::vector<std::string> controller_names() { return {"lqi"}; }
+std::vector<std::string> controller_names() { return {"lqi", "mpc", "ppo"}; }
 
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
   return std::make_unique<hal::SimBackend>(config.sim);
@@ -75,6 +80,13 @@ std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config) {
 std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name) {
   try {
     if (name == "lqi") return std::make_unique<ctl::LqiController>(config.lqi);
+    if (name == "mpc") return std::make_unique<ctl::MpcController>(config.mpc);
+    if (name == "ppo") {
+      if (!config.ppo.policy) {
+        throw ConfigError(config.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");
+      }
+      return std::make_unique<ctl::PpoController>(config.ppo);
+    }
   } catch (const ctl::DesignError& e) {
     throw ConfigError(config.file.string() + ": controllers." + std::string(name) + ": " + e.what());
   }

@@ -32,7 +32,8 @@ double SolveTimeHistogram::percentile_us(double p) const noexcept {
   std::uint64_t total = 0;
   for (const auto& b : buckets_) total += b.load(std::memory_order_relaxed);
   if (total == 0) return 0.0;
-  const auto rank = static_cast<std::uint64_t>(std::ceil(std::clamp(p, 0.0, 1.0) * static_cast<double>(total)));
+  const auto rank =
+      static_cast<std::uint64_t>(std::ceil(std::clamp(p, 0.0, 1.0) * static_cast<double>(total)));
   std::uint64_t seen = 0;
   for (std::size_t i = 0; i <= kBuckets; ++i) {
     seen += buckets_[i].load(std::memory_order_relaxed);
@@ -78,7 +79,8 @@ void MpcController::worker_main() {
   (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
   using Clock = std::chrono::steady_clock;
   const auto poll = std::chrono::microseconds(100);
-  const auto doze = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(0.8 * params_.period_s));
+  const auto doze =
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(0.8 * params_.period_s));
   Request req;
   while (!stop_.load(std::memory_order_acquire)) {
     if (requests_.fetch(req)) {
@@ -86,7 +88,7 @@ void MpcController::worker_main() {
       if (req.cold) solver_->forget_warm_start();
       SolveOutcome outcome;
       try {
-        outcome = solver_->solve(req.solve);
+        outcome = solver_->solve(to_solve_request(req));
       } catch (...) {
         outcome.status = SolveStatus::failed;
       }
@@ -101,6 +103,15 @@ void MpcController::worker_main() {
   }
 }
 
+SolveRequest MpcController::to_solve_request(const Request& r) noexcept {
+  SolveRequest s;
+  s.x0 = Eigen::Vector2d(r.x0[0], r.x0[1]);
+  s.target.x = Eigen::Vector2d(r.x_ss[0], r.x_ss[1]);
+  s.target.u = r.u_ss;
+  s.disturbance = r.disturbance;
+  return s;
+}
+
 void MpcController::record(const SolveOutcome& o) noexcept {
   wall_us_.record(o.wall_us);
   cpu_us_.record(o.cpu_us);
@@ -108,15 +119,17 @@ void MpcController::record(const SolveOutcome& o) noexcept {
   if (o.warm) warm_count_.fetch_add(1, std::memory_order_relaxed);
   iteration_sum_.fetch_add(static_cast<std::uint64_t>(std::max(o.iterations, 0)), std::memory_order_relaxed);
   int prev = iteration_max_.load(std::memory_order_relaxed);
-  while (o.iterations > prev && !iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
+  while (o.iterations > prev &&
+         !iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
   }
 }
 
 void MpcController::reset(const ControlInput& input) noexcept {
   const double limit = params_.input_limit;
-  const double u_applied = std::isfinite(input.applied_voltage) ? std::clamp(input.applied_voltage, -limit, limit) : 0.0;
-  // The model's equilibrium pitch for the voltage being applied; the disturbance explains the difference to the
-  // measurement, so the observer starts at rest in equilibrium and the first target reproduces u_applied.
+  const double u_applied =
+      std::isfinite(input.applied_voltage) ? std::clamp(input.applied_voltage, -limit, limit) : 0.0;
+  // The model's equilibrium pitch for the voltage being applied; the disturbance explains the difference to
+  // the measurement, so the observer starts at rest in equilibrium and the first target reproduces u_applied.
   double theta_eq = input.pitch_rad;
   if (params_.prediction == MpcModel::linear) {
     theta_eq = u_applied * design_.target_map(0) / design_.target_map(2);
@@ -162,15 +175,18 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
   Request req;
   req.seq = ++seq_;
   req.cold = cold_next_;
-  req.solve.x0 = x_hat_.head<2>();
-  req.solve.target = target_;
-  req.solve.disturbance = x_hat_(2);
+  req.x0[0] = x_hat_(0);
+  req.x0[1] = x_hat_(1);
+  req.x_ss[0] = target_.x(0);
+  req.x_ss[1] = target_.x(1);
+  req.u_ss = target_.u;
+  req.disturbance = x_hat_(2);
   cold_next_ = false;
   if (mode_ == ExecutionMode::virtual_clock) {
     SolveOutcome outcome;
     try {
       if (req.cold) solver_->forget_warm_start();
-      outcome = solver_->solve(req.solve);
+      outcome = solver_->solve(to_solve_request(req));
     } catch (...) {
       outcome.status = SolveStatus::failed;
     }
@@ -179,7 +195,8 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
   } else {
     // steady_clock reads CLOCK_MONOTONIC through the vDSO: no syscall.
     req.posted_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                        std::chrono::steady_clock::now().time_since_epoch()).count();
+                        std::chrono::steady_clock::now().time_since_epoch())
+                        .count();
     requests_.publish(req);
   }
 
@@ -192,9 +209,12 @@ MpcSolveStats MpcController::solve_stats() const noexcept {
   MpcSolveStats s;
   s.solves = wall_us_.count();
   s.optimal = status_counts_[static_cast<std::size_t>(SolveStatus::optimal)].load(std::memory_order_relaxed);
-  s.acceptable = status_counts_[static_cast<std::size_t>(SolveStatus::acceptable)].load(std::memory_order_relaxed);
-  s.iteration_limit = status_counts_[static_cast<std::size_t>(SolveStatus::iteration_limit)].load(std::memory_order_relaxed);
-  s.deadline = status_counts_[static_cast<std::size_t>(SolveStatus::deadline)].load(std::memory_order_relaxed);
+  s.acceptable =
+      status_counts_[static_cast<std::size_t>(SolveStatus::acceptable)].load(std::memory_order_relaxed);
+  s.iteration_limit =
+      status_counts_[static_cast<std::size_t>(SolveStatus::iteration_limit)].load(std::memory_order_relaxed);
+  s.deadline =
+      status_counts_[static_cast<std::size_t>(SolveStatus::deadline)].load(std::memory_order_relaxed);
   s.failed = status_counts_[static_cast<std::size_t>(SolveStatus::failed)].load(std::memory_order_relaxed);
   s.warm = warm_count_.load(std::memory_order_relaxed);
   s.late = late_.load(std::memory_order_relaxed);

@@ -18,8 +18,10 @@ Eigen::Vector3d observer_gain_from_poles(const Eigen::Matrix3d& a, const Eigen::
 }
 
 // Steady-state Kalman predictor gain: the dual DARE on (Ã', c̃), L = Ã Σ c̃' (c̃ Σ c̃' + V)⁻¹.
-Eigen::Vector3d observer_gain_kalman(const Eigen::Matrix3d& a, const Eigen::RowVector3d& c, const MpcParams& params) {
-  const Eigen::MatrixXd w = Eigen::Vector3d(params.process_noise[0], params.process_noise[1], params.process_noise[2]).asDiagonal();
+Eigen::Vector3d observer_gain_kalman(const Eigen::Matrix3d& a, const Eigen::RowVector3d& c,
+                                     const MpcParams& params) {
+  const Eigen::MatrixXd w =
+      Eigen::Vector3d(params.process_noise[0], params.process_noise[1], params.process_noise[2]).asDiagonal();
   Eigen::MatrixXd v(1, 1);
   v(0, 0) = params.measurement_noise;
   const Eigen::MatrixXd sigma = solve_dare(a.transpose(), c.transpose(), w, v);
@@ -60,7 +62,8 @@ MpcDesign design_mpc(const MpcParams& params) {
   std::sort(moduli.begin(), moduli.end());
   d.observer_poles = Eigen::Vector3d(moduli[0], moduli[1], moduli[2]);
   if (!(moduli[2] < 1.0) || !d.observer_gain.allFinite()) {
-    throw DesignError("observer: the error dynamics are not stable (|z| = " + std::to_string(moduli[2]) + ")");
+    throw DesignError("observer: the error dynamics are not stable (|z| = " + std::to_string(moduli[2]) +
+                      ")");
   }
 
   // Steady-state target: [[I − A_d, −b_d], [c', 0]] [x_ss; u_ss] = [0; r − d].
@@ -70,7 +73,8 @@ MpcDesign design_mpc(const MpcParams& params) {
   m(2, 0) = 1.0;
   Eigen::FullPivLU<Eigen::Matrix3d> lu(m);
   if (!lu.isInvertible()) {
-    throw DesignError("steady-state target: [[I − A_d, −b_d], [c', 0]] is singular (the model has an integrator)");
+    throw DesignError(
+        "steady-state target: [[I − A_d, −b_d], [c', 0]] is singular (the model has an integrator)");
   }
   d.target_map = lu.solve(Eigen::Vector3d(0.0, 0.0, 1.0));
   d.kappa = params.model.gravity / params.model.input_gain;
@@ -88,14 +92,14 @@ MpcDesign design_mpc(const MpcParams& params) {
     a_pow_b[static_cast<std::size_t>(i)] = ab;
     ab = d.a * ab;
   }
-  for (Eigen::Index i = 0; i < n; ++i) {      // x_{i+1}
-    for (Eigen::Index j = 0; j <= i; ++j) {   // u_j
+  for (Eigen::Index i = 0; i < n; ++i) {     // x_{i+1}
+    for (Eigen::Index j = 0; j <= i; ++j) {  // u_j
       d.gamma.block<2, 1>(2 * i, j) = a_pow_b[static_cast<std::size_t>(i - j)];
     }
   }
-  Eigen::MatrixXd qbar_gamma(2 * n, n);      // Q̄ Γ
-  Eigen::MatrixXd qbar_phi(2 * n, 2);        // Q̄ Φ
-  Eigen::MatrixXd qbar_ones(2 * n, 2);       // Q̄ (1 ⊗ I)
+  Eigen::MatrixXd qbar_gamma(2 * n, n);  // Q̄ Γ
+  Eigen::MatrixXd qbar_phi(2 * n, 2);    // Q̄ Φ
+  Eigen::MatrixXd qbar_ones(2 * n, 2);   // Q̄ (1 ⊗ I)
   for (Eigen::Index i = 0; i < n; ++i) {
     const Eigen::Matrix2d& w = i + 1 < n ? d.q : d.p;
     qbar_gamma.middleRows(2 * i, 2) = w * d.gamma.middleRows(2 * i, 2);
@@ -113,7 +117,10 @@ MpcDesign design_mpc(const MpcParams& params) {
 SteadyTarget steady_target(const MpcDesign& design, const MpcParams& params, double reference,
                            double disturbance) noexcept {
   double r = reference;
-  if (params.pitch_constrained) r = std::clamp(r, params.pitch_min_rad, params.pitch_max_rad);
+  if (params.pitch_constrained) {
+    r = std::clamp(r, params.pitch_min_rad + params.target_margin_rad,
+                   params.pitch_max_rad - params.target_margin_rad);
+  }
   SteadyTarget t;
   if (params.prediction == MpcModel::linear) {
     const Eigen::Vector3d v = design.target_map * (r - disturbance);
@@ -127,7 +134,8 @@ SteadyTarget steady_target(const MpcDesign& design, const MpcParams& params, dou
   return t;
 }
 
-Eigen::Vector2d predict_state(const MpcDesign& design, MpcModel model, const Eigen::Vector2d& x, double u) noexcept {
+Eigen::Vector2d predict_state(const MpcDesign& design, MpcModel model, const Eigen::Vector2d& x,
+                              double u) noexcept {
   double v = u;
   if (model == MpcModel::nonlinear) v += design.kappa * (x(0) - std::sin(x(0)));
   return design.a * x + design.b * v;

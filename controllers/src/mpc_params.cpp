@@ -19,7 +19,8 @@ void parse_observer(const config::ConfigNode& node, MpcParams& p) {
   for (std::size_t i = 0; i < 3; ++i) {
     if (!(poles[i] < 0.0)) node.fail("poles", "poles must be real and < 0 rad/s (a stable observer)");
     if (poles[i] * p.period_s < -5.0) {
-      node.fail("poles", "poles faster than 5/period put the discrete poles at ≈ 0: not meaningful at this rate");
+      node.fail("poles",
+                "poles faster than 5/period put the discrete poles at ≈ 0: not meaningful at this rate");
     }
     for (std::size_t j = 0; j < i; ++j) {
       // Ackermann's formula is exact for repeated poles too, but coincident poles make the gain sensitive.
@@ -52,8 +53,13 @@ void parse_constraints(const config::ConfigNode& node, MpcParams& p, double loop
     if (std::max(-p.pitch_min_rad, p.pitch_max_rad) >= loop_pitch_limit_rad) {
       node.fail("pitch_range_deg", "must lie inside the loop's soft limit loop.pitch_limit_deg");
     }
+    p.target_margin_rad = node.number_in("target_margin_deg", p.target_margin_rad / kDeg, 0.0, 10.0) * kDeg;
+    if (2.0 * p.target_margin_rad >= p.pitch_max_rad - p.pitch_min_rad) {
+      node.fail("target_margin_deg", "the margin leaves no admissible target inside pitch_range_deg");
+    }
     // Holding the beam at the edge of the range must be possible within the input bound.
-    const double hold = p.model.gravity * std::sin(std::max(-p.pitch_min_rad, p.pitch_max_rad)) / p.model.input_gain;
+    const double hold =
+        p.model.gravity * std::sin(std::max(-p.pitch_min_rad, p.pitch_max_rad)) / p.model.input_gain;
     if (hold > p.input_limit) {
       node.fail("pitch_range_deg", "holding the beam at the range's edge needs " + std::to_string(hold) +
                                        " V, beyond the input limit: the bounds are infeasible");
@@ -62,7 +68,8 @@ void parse_constraints(const config::ConfigNode& node, MpcParams& p, double loop
   if (node.has("pitch_rate_limit_deg_s")) {
     p.rate_constrained = true;
     p.rate_limit_rad_s = node.number("pitch_rate_limit_deg_s") * kDeg;
-    if (!(p.rate_limit_rad_s > 0.0)) node.fail("pitch_rate_limit_deg_s", "must be > 0 (a symmetric |ω| bound)");
+    if (!(p.rate_limit_rad_s > 0.0))
+      node.fail("pitch_rate_limit_deg_s", "must be > 0 (a symmetric |ω| bound)");
   }
   const auto slack = node.numbers("slack_weights", {p.slack_linear, p.slack_quadratic}, 2);
   if (!(slack[0] > 0.0 && slack[1] > 0.0)) {
@@ -73,9 +80,18 @@ void parse_constraints(const config::ConfigNode& node, MpcParams& p, double loop
 }
 
 void parse_solver(const config::ConfigNode& node, MpcParams& p) {
-  const std::string form = node.choice("formulation", "condensed", {"condensed", "sparse"});
-  p.formulation = form == "condensed" ? MpcFormulation::condensed : MpcFormulation::sparse;
-  if (p.prediction == MpcModel::nonlinear && p.formulation == MpcFormulation::condensed && node.has("formulation")) {
+  // auto: condensed for the paper's input-only problem, sparse as soon as a state constraint is on (the
+  // condensed form needs a dense row per constrained step; measured in docs/mpc.md).
+  const std::string form = node.choice("formulation", "auto", {"auto", "condensed", "sparse"});
+  const bool state_constraints = p.pitch_constrained || p.rate_constrained;
+  if (form == "auto") {
+    p.formulation = state_constraints || p.prediction == MpcModel::nonlinear ? MpcFormulation::sparse
+                                                                             : MpcFormulation::condensed;
+  } else {
+    p.formulation = form == "condensed" ? MpcFormulation::condensed : MpcFormulation::sparse;
+  }
+  if (p.prediction == MpcModel::nonlinear && p.formulation == MpcFormulation::condensed &&
+      node.has("formulation")) {
     node.fail("formulation", "the nonlinear model (NMPC) needs the sparse formulation (states as variables)");
   }
   if (p.prediction == MpcModel::nonlinear) p.formulation = MpcFormulation::sparse;
@@ -85,6 +101,8 @@ void parse_solver(const config::ConfigNode& node, MpcParams& p) {
   p.warm_start = node.boolean("warm_start", p.warm_start);
   p.mu_strategy = node.choice("mu_strategy", p.mu_strategy, {"monotone", "adaptive"});
   p.warm_start_mu = node.number_in("warm_start_mu", p.warm_start_mu, 1e-12, 1.0);
+  p.restart_target_change_v = node.number_in("restart_target_change_v", p.restart_target_change_v, 0.0, 1e3);
+  p.cached_ipopt_timers = node.choice("ipopt_timers", "cached", {"cached", "real"}) == "cached";
 }
 
 }  // namespace
@@ -109,11 +127,13 @@ MpcParams parse_mpc(const config::ConfigNode& node, const sim::PitchModel& model
   if (!is_positive_semidefinite(p.q) || (p.q - p.q.transpose()).cwiseAbs().maxCoeff() > 1e-12) {
     node.fail("Q", "must be symmetric positive semidefinite");
   }
-  if (!(p.q(0, 0) > 0.0)) node.fail("Q", "the pitch weight Q[0][0] must be > 0, or tracking is not in the cost");
+  if (!(p.q(0, 0) > 0.0))
+    node.fail("Q", "the pitch weight Q[0][0] must be > 0, or tracking is not in the cost");
   p.r = node.number("R", p.r);
   if (!(p.r > 0.0)) node.fail("R", "must be > 0 (R is positive definite)");
   p.input_limit = node.number("input_limit", voltage_limit);
-  if (!(p.input_limit > 0.0)) node.fail("input_limit", "must be > 0 V: −limit ≤ u ≤ limit would be infeasible");
+  if (!(p.input_limit > 0.0))
+    node.fail("input_limit", "must be > 0 V: −limit ≤ u ≤ limit would be infeasible");
   if (p.input_limit > voltage_limit) {
     node.fail("input_limit", "must not exceed the loop's safety clamp loop.voltage_limit");
   }

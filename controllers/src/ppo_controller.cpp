@@ -18,7 +18,8 @@ PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit) {
   p.period_s = node.number_in("period_ms", m.period_s * 1e3, 0.1, 10000.0) * 1e-3;
   if (std::abs(p.period_s - m.period_s) > 1e-9 * m.period_s) {
     char buf[160];
-    std::snprintf(buf, sizeof buf, "%.6g ms differs from the policy's period %.6g ms (it was trained at that rate)",
+    std::snprintf(buf, sizeof buf,
+                  "%.6g ms differs from the policy's period %.6g ms (it was trained at that rate)",
                   p.period_s * 1e3, m.period_s * 1e3);
     node.fail("period_ms", buf);
   }
@@ -26,10 +27,11 @@ PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit) {
   const double v_max = m.action_scale_v * std::max(std::abs(m.action_low), std::abs(m.action_high));
   if (v_max > voltage_limit * (1.0 + 1e-12) && !allow_clamping) {
     char buf[200];
-    std::snprintf(buf, sizeof buf,
-                  "the policy commands up to %.4g V but loop.voltage_limit is %.4g V; set allow_clamping: true "
-                  "to run it clamped",
-                  v_max, voltage_limit);
+    std::snprintf(
+        buf, sizeof buf,
+        "the policy commands up to %.4g V but loop.voltage_limit is %.4g V; set allow_clamping: true "
+        "to run it clamped",
+        v_max, voltage_limit);
     node.fail("policy", buf);
   }
   return p;

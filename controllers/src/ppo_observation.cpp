@@ -64,10 +64,12 @@ std::vector<ObservationTerm> paper_observation() {
   return {ObservationTerm::delta_rad, ObservationTerm::pitch_step_rad, ObservationTerm::pitch_rad};
 }
 
-PpoObservation::PpoObservation(std::span<const ObservationTerm> terms, double period_s, double integral_limit_rad_s)
+PpoObservation::PpoObservation(std::span<const ObservationTerm> terms, double period_s,
+                               double integral_limit_rad_s)
     : period_s_(period_s), integral_limit_(integral_limit_rad_s) {
   if (terms.empty() || terms.size() > kMaxTerms) throw std::invalid_argument("observation: 1 to 8 terms");
-  if (!(period_s > 0.0) || !std::isfinite(period_s)) throw std::invalid_argument("observation: period must be > 0");
+  if (!(period_s > 0.0) || !std::isfinite(period_s))
+    throw std::invalid_argument("observation: period must be > 0");
   count_ = terms.size();
   std::copy(terms.begin(), terms.end(), terms_.begin());
   has_integral_ = std::find(terms.begin(), terms.end(), ObservationTerm::integral_rad_s) != terms.end();
@@ -85,13 +87,22 @@ void PpoObservation::peek(double pitch_rad, double reference_rad, double integra
                           std::span<double> out) const noexcept {
   const double delta = pitch_rad - reference_rad;
   const double integral =
-      has_integral_ ? std::clamp(integral_before + delta * period_s_, -integral_limit_, integral_limit_) : 0.0;
+      has_integral_ ? std::clamp(integral_before + delta * period_s_, -integral_limit_, integral_limit_)
+                    : 0.0;
   for (std::size_t i = 0; i < count_ && i < out.size(); ++i) {
     switch (terms_[i]) {
-      case ObservationTerm::delta_rad: out[i] = delta; break;
-      case ObservationTerm::pitch_step_rad: out[i] = pitch_rad - previous_pitch_; break;
-      case ObservationTerm::pitch_rad: out[i] = pitch_rad; break;
-      case ObservationTerm::integral_rad_s: out[i] = integral; break;
+      case ObservationTerm::delta_rad:
+        out[i] = delta;
+        break;
+      case ObservationTerm::pitch_step_rad:
+        out[i] = pitch_rad - previous_pitch_;
+        break;
+      case ObservationTerm::pitch_rad:
+        out[i] = pitch_rad;
+        break;
+      case ObservationTerm::integral_rad_s:
+        out[i] = integral;
+        break;
     }
   }
 }
@@ -99,7 +110,8 @@ void PpoObservation::peek(double pitch_rad, double reference_rad, double integra
 void PpoObservation::observe(double pitch_rad, double reference_rad, std::span<double> out) noexcept {
   peek(pitch_rad, reference_rad, integral_, out);
   if (has_integral_) {
-    integral_ = std::clamp(integral_ + (pitch_rad - reference_rad) * period_s_, -integral_limit_, integral_limit_);
+    integral_ =
+        std::clamp(integral_ + (pitch_rad - reference_rad) * period_s_, -integral_limit_, integral_limit_);
   }
   previous_pitch_ = pitch_rad;
 }

@@ -9,7 +9,9 @@ namespace aero2::ctl {
 
 namespace {
 
-[[noreturn]] void fail(const std::string& message) { throw PolicyError(message); }
+[[noreturn]] void fail(const std::string& message) {
+  throw PolicyError(message);
+}
 
 double metadata_number(const std::map<std::string, std::string>& e, const std::string& key) {
   const auto it = e.find(key);
@@ -30,18 +32,20 @@ std::string shape_text(const std::vector<std::uint64_t>& shape) {
 }
 
 // Reads one tensor of an expected shape as doubles, refusing other dtypes and non-finite values.
-std::vector<double> tensor(const SafetensorsFile& f, const std::string& name, const std::vector<std::uint64_t>& shape,
-                           std::set<std::string>& used) {
+std::vector<double> tensor(const SafetensorsFile& f, const std::string& name,
+                           const std::vector<std::uint64_t>& shape, std::set<std::string>& used) {
   const TensorInfo* t = f.find(name);
   if (t == nullptr) fail("missing tensor \"" + name + "\"");
   used.insert(name);
   if (t->dtype != Dtype::f32 && t->dtype != Dtype::f64) {
     fail("tensor \"" + name + "\" has dtype " + std::string(dtype_name(t->dtype)) + "; expected F32 or F64");
   }
-  if (t->shape != shape) fail("tensor \"" + name + "\" has shape " + shape_text(t->shape) + "; expected " + shape_text(shape));
+  if (t->shape != shape)
+    fail("tensor \"" + name + "\" has shape " + shape_text(t->shape) + "; expected " + shape_text(shape));
   auto v = f.values(*t);
   for (std::size_t i = 0; i < v.size(); ++i) {
-    if (!std::isfinite(v[i])) fail("tensor \"" + name + "\" holds a non-finite value at element " + std::to_string(i));
+    if (!std::isfinite(v[i]))
+      fail("tensor \"" + name + "\" holds a non-finite value at element " + std::to_string(i));
   }
   return v;
 }
@@ -54,10 +58,13 @@ std::vector<DenseLayer> read_mlp(const SafetensorsFile& f, const std::string& pr
     const std::string w = prefix + "." + std::to_string(2 * k) + ".weight";
     const TensorInfo* t = f.find(w);
     if (t == nullptr) break;
-    if (layers.size() == kMaxHiddenLayers) fail(prefix + ": more than " + std::to_string(kMaxHiddenLayers) + " hidden layers");
+    if (layers.size() == kMaxHiddenLayers)
+      fail(prefix + ": more than " + std::to_string(kMaxHiddenLayers) + " hidden layers");
     if (t->shape.size() != 2) fail("tensor \"" + w + "\" must be 2-D [out, in]");
     const auto out = t->shape[0];
-    if (out == 0 || out > kMaxLayerWidth) fail("tensor \"" + w + "\": width " + std::to_string(out) + " outside 1.." + std::to_string(kMaxLayerWidth));
+    if (out == 0 || out > kMaxLayerWidth)
+      fail("tensor \"" + w + "\": width " + std::to_string(out) + " outside 1.." +
+           std::to_string(kMaxLayerWidth));
     DenseLayer l;
     l.in = in;
     l.out = static_cast<std::size_t>(out);
@@ -79,12 +86,14 @@ PolicyMetadata parse_policy_metadata(const std::map<std::string, std::string>& e
   PolicyMetadata m;
   m.entries = entries;
   const auto format = entries.find("format");
-  if (format == entries.end()) fail("metadata: missing \"format\" (expected \"" + std::string(kPolicyFormat) + "\")");
+  if (format == entries.end())
+    fail("metadata: missing \"format\" (expected \"" + std::string(kPolicyFormat) + "\")");
   if (format->second != kPolicyFormat) {
     fail("metadata: format \"" + format->second + "\" is not \"" + std::string(kPolicyFormat) + "\"");
   }
   const auto obs = entries.find("observation");
-  if (obs == entries.end()) fail("metadata: missing \"observation\" (e.g. \"delta_rad,pitch_step_rad,pitch_rad\")");
+  if (obs == entries.end())
+    fail("metadata: missing \"observation\" (e.g. \"delta_rad,pitch_step_rad,pitch_rad\")");
   try {
     m.observation = parse_terms(obs->second);
   } catch (const std::invalid_argument& e) {
@@ -97,9 +106,10 @@ PolicyMetadata parse_policy_metadata(const std::map<std::string, std::string>& e
   m.action_high = metadata_number(entries, "action_high");
   if (!(m.action_low < m.action_high)) fail("metadata: action_low must be < action_high");
   m.action_scale_v = metadata_number(entries, "action_scale_v");
-  if (!(m.action_scale_v > 0.0 && m.action_scale_v <= 1000.0)) fail("metadata: action_scale_v must be in (0, 1000] V");
-  const bool integral = std::find(m.observation.begin(), m.observation.end(), ObservationTerm::integral_rad_s) !=
-                        m.observation.end();
+  if (!(m.action_scale_v > 0.0 && m.action_scale_v <= 1000.0))
+    fail("metadata: action_scale_v must be in (0, 1000] V");
+  const bool integral = std::find(m.observation.begin(), m.observation.end(),
+                                  ObservationTerm::integral_rad_s) != m.observation.end();
   if (integral) {
     m.integral_limit_rad_s = metadata_number(entries, "integral_limit_rad_s");
     if (!(m.integral_limit_rad_s > 0.0)) fail("metadata: integral_limit_rad_s must be > 0");
@@ -156,7 +166,8 @@ PpoPolicy PpoPolicy::from_safetensors(const SafetensorsFile& file) {
     p.has_critic_ = true;
   }
   for (const auto& t : file.tensors()) {
-    if (used.count(t.name) == 0) fail("unexpected tensor \"" + t.name + "\" (not part of an SB3 MlpPolicy with this layout)");
+    if (used.count(t.name) == 0)
+      fail("unexpected tensor \"" + t.name + "\" (not part of an SB3 MlpPolicy with this layout)");
   }
   p.max_width_ = std::max<std::size_t>(1, obs);
   for (const auto& l : p.hidden_) p.max_width_ = std::max(p.max_width_, l.out);

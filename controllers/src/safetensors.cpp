@@ -25,13 +25,15 @@ struct DtypeEntry {
 };
 
 constexpr DtypeEntry kDtypes[] = {
-    {Dtype::boolean, "BOOL", 1}, {Dtype::u8, "U8", 1},     {Dtype::i8, "I8", 1},   {Dtype::u16, "U16", 2},
-    {Dtype::i16, "I16", 2},      {Dtype::f16, "F16", 2},   {Dtype::bf16, "BF16", 2}, {Dtype::u32, "U32", 4},
-    {Dtype::i32, "I32", 4},      {Dtype::f32, "F32", 4},   {Dtype::u64, "U64", 8}, {Dtype::i64, "I64", 8},
+    {Dtype::boolean, "BOOL", 1}, {Dtype::u8, "U8", 1},   {Dtype::i8, "I8", 1},     {Dtype::u16, "U16", 2},
+    {Dtype::i16, "I16", 2},      {Dtype::f16, "F16", 2}, {Dtype::bf16, "BF16", 2}, {Dtype::u32, "U32", 4},
+    {Dtype::i32, "I32", 4},      {Dtype::f32, "F32", 4}, {Dtype::u64, "U64", 8},   {Dtype::i64, "I64", 8},
     {Dtype::f64, "F64", 8},
 };
 
-[[noreturn]] void fail(const std::string& message) { throw SafetensorsError(message); }
+[[noreturn]] void fail(const std::string& message) {
+  throw SafetensorsError(message);
+}
 
 // Nesting depth of a JSON text, counting brackets outside strings. Run before nlohmann sees the text, so a
 // hostile "[[[[..." cannot exhaust the stack.
@@ -146,13 +148,15 @@ TensorInfo parse_tensor_entry(const std::string& name, const json& entry, const 
   const auto dt = entry.find("dtype");
   if (dt == entry.end() || !dt->is_string()) fail(where + "dtype missing or not a string");
   const auto& dname = dt->get_ref<const std::string&>();
-  const auto known = std::find_if(std::begin(kDtypes), std::end(kDtypes), [&](const DtypeEntry& e) { return e.name == dname; });
+  const auto known = std::find_if(std::begin(kDtypes), std::end(kDtypes),
+                                  [&](const DtypeEntry& e) { return e.name == dname; });
   if (known == std::end(kDtypes)) fail(where + "unknown dtype \"" + dname + "\"");
   t.dtype = known->dtype;
 
   const auto shape = entry.find("shape");
   if (shape == entry.end() || !shape->is_array()) fail(where + "shape missing or not an array");
-  if (shape->size() > limits.max_rank) fail(where + "rank " + std::to_string(shape->size()) + " exceeds " + std::to_string(limits.max_rank));
+  if (shape->size() > limits.max_rank)
+    fail(where + "rank " + std::to_string(shape->size()) + " exceeds " + std::to_string(limits.max_rank));
   t.elements = 1;
   for (const auto& d : *shape) {
     std::uint64_t dim = 0;
@@ -195,25 +199,32 @@ std::string_view dtype_name(Dtype dtype) noexcept {
 }
 
 SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, const SafetensorsLimits& limits) {
-  if (bytes.size() > limits.max_file_bytes) fail("file of " + std::to_string(bytes.size()) + " bytes exceeds the limit");
-  if (bytes.size() < 8) fail("file too short for the 8-byte header length (" + std::to_string(bytes.size()) + " bytes)");
+  if (bytes.size() > limits.max_file_bytes)
+    fail("file of " + std::to_string(bytes.size()) + " bytes exceeds the limit");
+  if (bytes.size() < 8)
+    fail("file too short for the 8-byte header length (" + std::to_string(bytes.size()) + " bytes)");
   const std::uint64_t n = read_u64_le(bytes.data());
-  if (n > limits.max_header_bytes) fail("header length " + std::to_string(n) + " exceeds the limit of " + std::to_string(limits.max_header_bytes));
+  if (n > limits.max_header_bytes)
+    fail("header length " + std::to_string(n) + " exceeds the limit of " +
+         std::to_string(limits.max_header_bytes));
   if (n > bytes.size() - 8) {
-    fail("header length " + std::to_string(n) + " runs past the end of the file (" + std::to_string(bytes.size()) +
-         " bytes): truncated?");
+    fail("header length " + std::to_string(n) + " runs past the end of the file (" +
+         std::to_string(bytes.size()) + " bytes): truncated?");
   }
   if (n < 2) fail("header too short to be a JSON object");
   const std::string_view text(reinterpret_cast<const char*>(bytes.data() + 8), static_cast<std::size_t>(n));
   if (text.front() != '{') fail("header must start with '{'");
-  if (json_depth(text) > limits.max_json_depth) fail("header nesting deeper than " + std::to_string(limits.max_json_depth));
+  if (json_depth(text) > limits.max_json_depth)
+    fail("header nesting deeper than " + std::to_string(limits.max_json_depth));
 
   json header;
   StrictSax sax(header);
   const bool ok = json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true);
-  if (!ok || !sax.error().empty()) fail(sax.error().empty() ? std::string("header is not valid JSON") : sax.error());
+  if (!ok || !sax.error().empty())
+    fail(sax.error().empty() ? std::string("header is not valid JSON") : sax.error());
   if (!header.is_object()) fail("header must be a JSON object");
-  if (header.size() > limits.max_tensors + 1) fail("header lists more than " + std::to_string(limits.max_tensors) + " tensors");
+  if (header.size() > limits.max_tensors + 1)
+    fail("header lists more than " + std::to_string(limits.max_tensors) + " tensors");
 
   SafetensorsFile file;
   const std::uint64_t buffer_size = bytes.size() - 8 - n;
@@ -234,14 +245,14 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   std::uint64_t cursor = 0;
   for (const auto& t : file.tensors_) {
     if (t.begin != cursor) {
-      fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) + " but the previous data ends at " +
-           std::to_string(cursor) + " (gap or overlap)");
+      fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) +
+           " but the previous data ends at " + std::to_string(cursor) + " (gap or overlap)");
     }
     cursor = t.end;
   }
   if (cursor != buffer_size) {
-    fail("tensor data ends at byte " + std::to_string(cursor) + " but the buffer holds " + std::to_string(buffer_size) +
-         " bytes (truncated file or trailing data)");
+    fail("tensor data ends at byte " + std::to_string(cursor) + " but the buffer holds " +
+         std::to_string(buffer_size) + " bytes (truncated file or trailing data)");
   }
   file.buffer_.assign(bytes.begin() + static_cast<std::ptrdiff_t>(8 + n), bytes.end());
   return file;
@@ -284,7 +295,8 @@ std::vector<double> SafetensorsFile::values(const TensorInfo& t) const {
   } else if (t.dtype == Dtype::f64) {
     for (std::size_t i = 0; i < out.size(); ++i) std::memcpy(&out[i], p + 8 * i, 8);
   } else {
-    fail("tensor \"" + t.name + "\" has dtype " + std::string(dtype_name(t.dtype)) + "; only F32 and F64 are supported");
+    fail("tensor \"" + t.name + "\" has dtype " + std::string(dtype_name(t.dtype)) +
+         "; only F32 and F64 are supported");
   }
   return out;
 }

@@ -21,14 +21,16 @@ constexpr double kMaxMotorVoltage = 24.0;
 constexpr hil::t_uint32 kMotorVoltageChannels[2] = {ch::kMotorVoltage0, ch::kMotorVoltage1};
 constexpr hil::t_uint32 kAmpEnableLines[2] = {ch::kAmpEnable0, ch::kAmpEnable1};
 constexpr hil::t_uint32 kCurrentChannels[2] = {ch::kMotorCurrent0, ch::kMotorCurrent1};
-constexpr hil::t_uint32 kAllEncoders[4] = {ch::kMotorEncoder0, ch::kMotorEncoder1, ch::kPitchEncoder, ch::kYawEncoder};
+constexpr hil::t_uint32 kAllEncoders[4] = {ch::kMotorEncoder0, ch::kMotorEncoder1, ch::kPitchEncoder,
+                                           ch::kYawEncoder};
 constexpr hil::t_uint32 kPitchEncoder[1] = {ch::kPitchEncoder};
 constexpr hil::t_uint32 kPitchRate[1] = {ch::kPitchRate};
 constexpr hil::t_uint32 kLedChannels[3] = {ch::kLedRed, ch::kLedGreen, ch::kLedBlue};
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
-// The process-wide safety net: every configured board, so exit() and std::terminate still reach the safe state.
+// The process-wide safety net: every configured board, so exit() and std::terminate still reach the safe
+// state.
 constexpr std::size_t kMaxBoards = 8;
 std::array<std::atomic<Aero2Backend*>, kMaxBoards> g_live_boards{};
 std::terminate_handler g_previous_terminate = nullptr;
@@ -72,7 +74,9 @@ void Aero2Backend::emergency_stop_all() noexcept {
 
 Aero2Backend::Aero2Backend(const Aero2Params& params) : params_(params) {}
 
-Aero2Backend::~Aero2Backend() { cleanup(); }
+Aero2Backend::~Aero2Backend() {
+  cleanup();
+}
 
 hil::t_error Aero2Backend::write_leds(const LedColour& colour) noexcept {
   return lib_->fn().write_other(card_, kLedChannels, 3, colour.data());
@@ -100,7 +104,8 @@ void Aero2Backend::safe_stop() noexcept {
   (void)f.watchdog_clear(card_);
   if (failed || watchdog_expired_) {
     // An expired watchdog protects the outputs until cleared, so the writes above may have been refused;
-    // now that it is cleared, write the safe outputs again so they are ours and not only the expiration state.
+    // now that it is cleared, write the safe outputs again so they are ours and not only the expiration
+    // state.
     (void)write_voltages(0.0, 0.0);
     (void)write_amplifiers(false, false);
     (void)write_leds(params_.led_fault);
@@ -135,14 +140,16 @@ IoStatus Aero2Backend::trip(FaultCode code, const char* format, ...) noexcept {
 IoStatus Aero2Backend::trip_hil(const char* call, hil::t_error rc) noexcept {
   char message[128];
   lib_->error_text(rc, message, sizeof message);
-  return trip(FaultCode::device_error, "aero2: %s failed: %s (HIL error %d)", call, message, static_cast<int>(rc));
+  return trip(FaultCode::device_error, "aero2: %s failed: %s (HIL error %d)", call, message,
+              static_cast<int>(rc));
 }
 
 void Aero2Backend::fail_setup(const char* call, hil::t_error rc, const char* hint) {
   char message[160];
   lib_->error_text(rc, message, sizeof message);
   char text[512];
-  std::snprintf(text, sizeof text, "aero2: %s failed: %s (HIL error %d)%s", call, message, static_cast<int>(rc), hint);
+  std::snprintf(text, sizeof text, "aero2: %s failed: %s (HIL error %d)%s", call, message,
+                static_cast<int>(rc), hint);
   close_board();
   throw Error(text);
 }
@@ -171,10 +178,11 @@ void Aero2Backend::configure() {
     usb_.reset();
     char message[160];
     lib_->error_text(rc, message, sizeof message);
-    throw Error("aero2: hil_open(\"" + params_.board_type + "\", \"" + params_.identifier + "\") failed: " + message +
-                " (HIL error " + std::to_string(rc) +
-                "). Is the Aero 2 connected and switched on, and not held open by another process? (A process that "
-                "died without closing it can leave it unopenable until it is replugged.)");
+    throw Error(
+        "aero2: hil_open(\"" + params_.board_type + "\", \"" + params_.identifier + "\") failed: " + message +
+        " (HIL error " + std::to_string(rc) +
+        "). Is the Aero 2 connected and switched on, and not held open by another process? (A process that "
+        "died without closing it can leave it unopenable until it is replugged.)");
   }
   card_ = card;
   state_ = State::configured;
@@ -187,7 +195,8 @@ void Aero2Backend::configure() {
   if (e < 0) fail_setup("hil_write_digital (amplifiers off)", e, "");
   const hil::t_int32 zeros[4] = {0, 0, 0, 0};
   e = f.set_encoder_counts(card_, kAllEncoders, 4, zeros);
-  if (e < 0) fail_setup("hil_set_encoder_counts", e, ": the beam must rest at its start position when configuring");
+  if (e < 0)
+    fail_setup("hil_set_encoder_counts", e, ": the beam must rest at its start position when configuring");
   e = write_leds(params_.led_armed);
   if (e < 0) fail_setup("hil_write_other (LED)", e, "");
   const double zero_volts[2] = {0.0, 0.0};
@@ -204,8 +213,9 @@ void Aero2Backend::configure() {
 
 void Aero2Backend::activate() {
   if (state_ != State::configured) {
-    throw Error(state_ == State::active ? "aero2: activate() twice"
-                                        : "aero2: activate() needs a configured board: call configure() first");
+    throw Error(state_ == State::active
+                    ? "aero2: activate() twice"
+                    : "aero2: activate() needs a configured board: call configure() first");
   }
   const auto& f = lib_->fn();
   const hil::t_error rc = f.watchdog_reload(card_);
@@ -214,10 +224,11 @@ void Aero2Backend::activate() {
     watchdog_expired_ = true;
     close_board();
     char text[200];
-    std::snprintf(text, sizeof text,
-                  "aero2: the hardware watchdog expired between configure() and activate() (timeout %.0f ms): "
-                  "start the loop sooner or raise aero2.watchdog_timeout_ms",
-                  params_.watchdog_timeout_s * 1e3);
+    std::snprintf(
+        text, sizeof text,
+        "aero2: the hardware watchdog expired between configure() and activate() (timeout %.0f ms): "
+        "start the loop sooner or raise aero2.watchdog_timeout_ms",
+        params_.watchdog_timeout_s * 1e3);
     throw Error(text);
   }
   // Amplifiers are enabled only after 0 V has been written.
@@ -263,10 +274,11 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
   if (rc < 0) return trip_hil("hil_watchdog_reload", rc);
   if (rc == 0) {
     watchdog_expired_ = true;
-    return trip(FaultCode::watchdog_expired,
-                "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
-                "stopped; the outputs went to 0 V, amplifiers off",
-                params_.watchdog_timeout_s * 1e3);
+    return trip(
+        FaultCode::watchdog_expired,
+        "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
+        "stopped; the outputs went to 0 V, amplifiers off",
+        params_.watchdog_timeout_s * 1e3);
   }
 
   if (std::abs(out.pitch_rad) > params_.pitch_limit_rad) {
@@ -287,23 +299,26 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
       current_sq_filtered_[m] += a * (currents[m] * currents[m] - current_sq_filtered_[m]);
       const double rms = std::sqrt(current_sq_filtered_[m]);
       if (rms > params_.current_continuous_a) {
-        return trip(FaultCode::over_current,
-                    "aero2: motor %d RMS current %.2f A (time constant %.1f s) beyond the continuous limit %.2f A", m,
-                    rms, params_.current_time_constant_s, params_.current_continuous_a);
+        return trip(
+            FaultCode::over_current,
+            "aero2: motor %d RMS current %.2f A (time constant %.1f s) beyond the continuous limit %.2f A", m,
+            rms, params_.current_time_constant_s, params_.current_continuous_a);
       }
     }
     if (params_.rate_check_tolerance_rad > 0.0) {
       // The rate channel integrated over the tick should match the encoder's change; a leaky sum of the
       // difference stays within a count or two unless the encoder sticks or slips.
       const double leak = std::exp(-dt / params_.rate_check_time_constant_s);
-      rate_residual_counts_ = leak * rate_residual_counts_ + 0.5 * (rate_counts_s + last_rate_counts_s_) * dt -
+      rate_residual_counts_ = leak * rate_residual_counts_ +
+                              0.5 * (rate_counts_s + last_rate_counts_s_) * dt -
                               static_cast<double>(counts - last_counts_);
       const double residual_rad = std::abs(rate_residual_counts_) * counts_to_rad;
       if (residual_rad > params_.rate_check_tolerance_rad) {
-        return trip(FaultCode::device_error,
-                    "aero2: the pitch encoder and the rate channel (other 14002) disagree by %.1f deg: stuck or "
-                    "slipping encoder?",
-                    residual_rad * kRadToDeg);
+        return trip(
+            FaultCode::device_error,
+            "aero2: the pitch encoder and the rate channel (other 14002) disagree by %.1f deg: stuck or "
+            "slipping encoder?",
+            residual_rad * kRadToDeg);
       }
     }
   }
@@ -336,16 +351,22 @@ IoStatus Aero2Backend::write(const Command& command) noexcept {
     case State::safe:
       // Outputs are already 0 V with amplifiers off; nothing is written after the safe stop.
       if (command.voltage == 0.0) return IoStatus::ok;
-      if (!fault_.active()) fault_.set(FaultCode::invalid_command, "aero2: voltage commanded after deactivate()");
+      if (!fault_.active())
+        fault_.set(FaultCode::invalid_command, "aero2: voltage commanded after deactivate()");
       return IoStatus::fault;
-    case State::closed: break;
+    case State::closed:
+      break;
   }
   if (!fault_.active()) fault_.set(FaultCode::device_error, "aero2: write() while the board is closed");
   return IoStatus::fault;
 }
 
-void Aero2Backend::deactivate() noexcept { safe_stop(); }
+void Aero2Backend::deactivate() noexcept {
+  safe_stop();
+}
 
-void Aero2Backend::cleanup() noexcept { close_board(); }
+void Aero2Backend::cleanup() noexcept {
+  close_board();
+}
 
 }  // namespace aero2::hal

@@ -59,11 +59,12 @@ HilLibrary::HilLibrary(const std::string& path) : path_(path) {
   handle_ = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
   if (handle_ == nullptr) {
     const char* why = dlerror();
-    throw Error("aero2: cannot load libhil, Quanser's HIL library ('" + path + "': " +
-                (why != nullptr ? why : "unknown dlopen error") +
-                "). The aero2 backend needs Quanser's HIL SDK for Linux: install it on this machine (Quanser's "
-                "hil_sdk_linux package, its setup script run as root) and point aero2.library at its libhil.so, "
-                "or run with backend: sim. See docs/bench.md.");
+    throw Error(
+        "aero2: cannot load libhil, Quanser's HIL library ('" + path +
+        "': " + (why != nullptr ? why : "unknown dlopen error") +
+        "). The aero2 backend needs Quanser's HIL SDK for Linux: install it on this machine (Quanser's "
+        "hil_sdk_linux package, its setup script run as root) and point aero2.library at its libhil.so, "
+        "or run with backend: sim. See docs/bench.md.");
   }
   try {
     // dlsym on the handle searches libhil and its dependency tree, where msg_get_error_messageA lives.

@@ -13,7 +13,8 @@ constexpr double kDeg = std::numbers::pi / 180.0;
 std::uint16_t usb_hex(const config::ConfigNode& node, std::string_view key) {
   std::string text = node.string(key);
   std::string digits = text;
-  if (digits.size() > 2 && digits[0] == '0' && (digits[1] == 'x' || digits[1] == 'X')) digits = digits.substr(2);
+  if (digits.size() > 2 && digits[0] == '0' && (digits[1] == 'x' || digits[1] == 'X'))
+    digits = digits.substr(2);
   bool ok = !digits.empty() && digits.size() <= 4;
   unsigned value = 0;
   for (char ch : digits) {
@@ -55,9 +56,11 @@ Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double ba
   if (p.identifier.empty()) node.fail("identifier", "must not be empty (\"0\" is the first Aero 2)");
   p.pitch_counts_per_rev =
       static_cast<int>(node.integer_in("pitch_counts_per_rev", p.pitch_counts_per_rev, 16, 1 << 24));
-  p.watchdog_timeout_s = node.number_in("watchdog_timeout_ms", p.watchdog_timeout_s * 1e3, 1.0, 2000.0) * 1e-3;
+  p.watchdog_timeout_s =
+      node.number_in("watchdog_timeout_ms", p.watchdog_timeout_s * 1e3, 1.0, 2000.0) * 1e-3;
   if (p.watchdog_timeout_s < 2.0 * base_period_s) {
-    node.fail("watchdog_timeout_ms", "must be at least two base periods (loop.base_period_ms), or every tick trips");
+    node.fail("watchdog_timeout_ms",
+              "must be at least two base periods (loop.base_period_ms), or every tick trips");
   }
   p.pitch_limit_rad = node.number_in("pitch_limit_deg", p.pitch_limit_rad / kDeg, 1.0, 90.0) * kDeg;
 
@@ -70,7 +73,8 @@ Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double ba
   }
 
   const config::ConfigNode rate = node.child_or_empty("rate_check");
-  p.rate_check_tolerance_rad = rate.number_in("tolerance_deg", p.rate_check_tolerance_rad / kDeg, 0.0, 90.0) * kDeg;
+  p.rate_check_tolerance_rad =
+      rate.number_in("tolerance_deg", p.rate_check_tolerance_rad / kDeg, 0.0, 90.0) * kDeg;
   p.rate_check_time_constant_s = rate.number_in("time_constant_s", p.rate_check_time_constant_s, 0.01, 60.0);
 
   const std::string mode = node.choice("one_dof_mode", "opposed", {"opposed", "motor0_only"});

@@ -51,7 +51,9 @@ CanBackend::CanBackend(const CanParams& params, double base_period_s, std::uniqu
   link_ = std::move(link);
 }
 
-CanBackend::~CanBackend() { cleanup(); }
+CanBackend::~CanBackend() {
+  cleanup();
+}
 
 std::unique_ptr<CanLink> CanBackend::open_link() const {
   const auto ids = controller_side_ids(params_.map);
@@ -62,7 +64,8 @@ std::unique_ptr<CanLink> CanBackend::open_link() const {
       // dup: the inherited fd stays valid for a later configure() after cleanup().
       const int fd = ::fcntl(l.seqpacket_fd, F_DUPFD_CLOEXEC, 0);
       if (fd < 0) {
-        throw CanLinkError("can: seqpacket_fd " + std::to_string(l.seqpacket_fd) + " is not open: " + errno_text(errno));
+        throw CanLinkError("can: seqpacket_fd " + std::to_string(l.seqpacket_fd) +
+                           " is not open: " + errno_text(errno));
       }
       return SeqpacketLink::adopt(fd, ids, "seqpacket fd " + std::to_string(l.seqpacket_fd));
     }
@@ -72,11 +75,14 @@ std::unique_ptr<CanLink> CanBackend::open_link() const {
   }
 }
 
-std::string CanBackend::link_description() const { return link_ ? link_->describe() : ""; }
+std::string CanBackend::link_description() const {
+  return link_ ? link_->describe() : "";
+}
 
 void CanBackend::send_heartbeat(NodeState state) noexcept {
   if (!link_) return;
-  (void)link_->send(encode_heartbeat(params_.map, /*from_plant=*/false, HeartbeatFrame{state, hb_counter_++}));
+  (void)link_->send(
+      encode_heartbeat(params_.map, /*from_plant=*/false, HeartbeatFrame{state, hb_counter_++}));
 }
 
 void CanBackend::configure() {
@@ -110,30 +116,36 @@ void CanBackend::configure() {
   while (!(have_meas && have_hb)) {
     const auto now = Clock::now();
     if (now >= deadline) {
-      throw Error("can: no plant answered on " + link_description() + " within " +
-                  std::to_string(params_.link.connect_timeout_ms) + " ms (" + std::to_string(frames) +
-                  " frames seen; need a measurement and an operational heartbeat): is aero2-plant or the I/O node "
-                  "running with the same can: frame map?");
+      throw Error(
+          "can: no plant answered on " + link_description() + " within " +
+          std::to_string(params_.link.connect_timeout_ms) + " ms (" + std::to_string(frames) +
+          " frames seen; need a measurement and an operational heartbeat): is aero2-plant or the I/O node "
+          "running with the same can: frame map?");
     }
     if (now >= next_boot) {
       send_heartbeat(NodeState::boot_up);
       next_boot = now + std::chrono::milliseconds(250);
     }
-    const auto wait_ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::min(deadline, next_boot) - now);
+    const auto wait_ms =
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::min(deadline, next_boot) - now);
     const LinkStatus ws = link_->wait_readable(static_cast<int>(wait_ms.count()) + 1);
-    if (ws == LinkStatus::closed) throw Error("can: the plant closed the link " + link_description() + " during the handshake");
+    if (ws == LinkStatus::closed)
+      throw Error("can: the plant closed the link " + link_description() + " during the handshake");
     if (ws == LinkStatus::error) {
-      throw Error(std::string("can: waiting on ") + link_->describe() + " failed: " + errno_text(link_->last_error()));
+      throw Error(std::string("can: waiting on ") + link_->describe() +
+                  " failed: " + errno_text(link_->last_error()));
     }
     for (;;) {
       const LinkStatus st = link_->receive(rf);
       if (st == LinkStatus::empty) break;
-      if (st == LinkStatus::closed) throw Error("can: the plant closed the link " + link_description() + " during the handshake");
+      if (st == LinkStatus::closed)
+        throw Error("can: the plant closed the link " + link_description() + " during the handshake");
       if (st == LinkStatus::malformed) {
         throw Error("can: " + link_description() + " carries records that are not 16-byte can_frames");
       }
       if (st == LinkStatus::error) {
-        throw Error(std::string("can: receive on ") + link_->describe() + " failed: " + errno_text(link_->last_error()));
+        throw Error(std::string("can: receive on ") + link_->describe() +
+                    " failed: " + errno_text(link_->last_error()));
       }
       ++frames;
       const FrameKind kind = classify(params_.map, rf.frame);
@@ -158,8 +170,10 @@ void CanBackend::configure() {
   }
   // Realtime: hold the drive at 0 V, amplifiers off, until activate(). (Lockstep sends nothing here: every
   // command would advance the plant, and the loop's first write() is tick 0's.)
+  zero_sent_ = false;
   if (params_.timing == CanTiming::realtime) {
-    (void)link_->send(encode_command(params_.map, CommandFrame{0.0, false, ++cmd_counter_}));
+    zero_sent_ =
+        link_->send(encode_command(params_.map, CommandFrame{0.0, false, ++cmd_counter_})) == LinkStatus::ok;
   }
   send_heartbeat(NodeState::pre_operational);
   configured_ = true;
@@ -169,6 +183,7 @@ void CanBackend::activate() {
   if (!configured_) throw Error("can: activate() before configure()");
   enabled_ = true;
   resync_ = true;
+  zero_sent_ = false;
   stats_.max_age_ns.store(0, std::memory_order_relaxed);
   stats_.max_wait_ns.store(0, std::memory_order_relaxed);
   send_heartbeat(NodeState::operational);
@@ -182,19 +197,21 @@ IoStatus CanBackend::trip(FaultCode code) noexcept {
 
 IoStatus CanBackend::lost(FaultCode code, const char* what) noexcept {
   const double ms = static_cast<double>(clock_ns(CLOCK_REALTIME) - newest_rx_ns_) * 1e-6;
-  fault_.set(code, "can: lost plant on %s: %s (%u ticks, %.1f ms since the last measurement #%u)", link_->describe(),
-             what, ticks_since_meas_, ms, static_cast<unsigned>(newest_.counter));
+  fault_.set(code, "can: lost plant on %s: %s (%u ticks, %.1f ms since the last measurement #%u)",
+             link_->describe(), what, ticks_since_meas_, ms, static_cast<unsigned>(newest_.counter));
   latched_ = true;
   return IoStatus::fault;
 }
 
-CanBackend::DrainResult CanBackend::drain(double now_s, bool& fresh, bool& answered) noexcept {
+CanBackend::DrainResult CanBackend::drain(double now_s, bool& answered) noexcept {
   ReceivedFrame rf;
   for (;;) {
     const LinkStatus st = link_->receive(rf);
     switch (st) {
-      case LinkStatus::ok: break;
-      case LinkStatus::empty: return DrainResult::ok;
+      case LinkStatus::ok:
+        break;
+      case LinkStatus::empty:
+        return DrainResult::ok;
       case LinkStatus::closed:
         (void)lost(FaultCode::device_lost, "the plant closed the link");
         return DrainResult::fault;
@@ -224,7 +241,8 @@ CanBackend::DrainResult CanBackend::drain(double now_s, bool& fresh, bool& answe
     if (kind == FrameKind::measurement) {
       MeasurementFrame m;
       if (!decode_measurement(params_.map, rf.frame, m)) {
-        fault_.set(FaultCode::device_error, "can: measurement frame with DLC %u on %s (expected 8): frame map mismatch",
+        fault_.set(FaultCode::device_error,
+                   "can: measurement frame with DLC %u on %s (expected 8): frame map mismatch",
                    static_cast<unsigned>(rf.frame.len), link_->describe());
         (void)trip(FaultCode::device_error);
         return DrainResult::fault;
@@ -241,7 +259,7 @@ CanBackend::DrainResult CanBackend::drain(double now_s, bool& fresh, bool& answe
       meas_counter_ = m.counter;
       newest_ = m;
       newest_rx_ns_ = rf.rx_time_ns;
-      fresh = true;
+      ticks_since_meas_ = 0;
       stats_.measurements.fetch_add(1, std::memory_order_relaxed);
       if (awaiting_answer_ && m.command_echo == cmd_counter_) answered = true;
     } else if (kind == FrameKind::plant_heartbeat) {
@@ -274,9 +292,10 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
   if (resync_) last_plant_hb_s_ = now_s;  // queued heartbeats are drained below; time starts now
   last_now_s_ = now_s;
 
-  bool fresh = false;
+  // Counted before the drain so that a fault raised in it reports this tick; a fresh measurement resets it.
+  ++ticks_since_meas_;
   bool answered = false;
-  if (drain(now_s, fresh, answered) == DrainResult::fault) {
+  if (drain(now_s, answered) == DrainResult::fault) {
     fill(now_s, out);
     return IoStatus::fault;
   }
@@ -287,9 +306,8 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
       const std::int64_t left = deadline - clock_ns(CLOCK_MONOTONIC);
       if (left <= 0) {
         char what[80];
-        std::snprintf(what, sizeof what, "no answer to command #%u within %d ms", static_cast<unsigned>(cmd_counter_),
-                      params_.lockstep_timeout_ms);
-        ++ticks_since_meas_;
+        std::snprintf(what, sizeof what, "no answer to command #%u within %d ms",
+                      static_cast<unsigned>(cmd_counter_), params_.lockstep_timeout_ms);
         (void)lost(FaultCode::device_lost, what);
         fill(now_s, out);
         return IoStatus::fault;
@@ -302,7 +320,7 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
         return trip(FaultCode::device_error);
       }
       // closed: the drain reads the end of the link and reports it.
-      if (drain(now_s, fresh, answered) == DrainResult::fault) {
+      if (drain(now_s, answered) == DrainResult::fault) {
         fill(now_s, out);
         return IoStatus::fault;
       }
@@ -312,9 +330,9 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
   if (answered) awaiting_answer_ = false;
   resync_ = false;
 
-  ticks_since_meas_ = fresh ? 0 : ticks_since_meas_ + 1;
   stats_.ticks_since_measurement.store(ticks_since_meas_, std::memory_order_relaxed);
-  if (params_.timing == CanTiming::realtime && ticks_since_meas_ >= static_cast<std::uint32_t>(params_.lost_plant_ticks)) {
+  if (params_.timing == CanTiming::realtime &&
+      ticks_since_meas_ >= static_cast<std::uint32_t>(params_.lost_plant_ticks)) {
     (void)lost(FaultCode::device_lost, "no measurement");
     fill(now_s, out);
     return IoStatus::fault;
@@ -353,24 +371,30 @@ IoStatus CanBackend::write(const Command& command) noexcept {
     (void)link_->send(encode_command(params_.map, CommandFrame{0.0, false, ++cmd_counter_}));
     return trip(FaultCode::invalid_command);
   }
-  const CommandFrame c{enabled_ ? command.voltage : 0.0, enabled_, static_cast<std::uint8_t>(cmd_counter_ + 1)};
+  const CommandFrame c{enabled_ ? command.voltage : 0.0, enabled_,
+                       static_cast<std::uint8_t>(cmd_counter_ + 1)};
   const LinkStatus st = link_->send(encode_command(params_.map, c));
   switch (st) {
     case LinkStatus::ok:
       cmd_counter_ = c.counter;
+      zero_sent_ = !c.amplifiers_enabled && c.voltage == 0.0;
       busy_run_ = 0;
       awaiting_answer_ = params_.timing == CanTiming::lockstep;
       stats_.commands.fetch_add(1, std::memory_order_relaxed);
       break;
     case LinkStatus::busy:
       stats_.tx_busy.fetch_add(1, std::memory_order_relaxed);
-      // Lockstep cannot skip a command (the plant would stop advancing); realtime rides out a short queue-full.
-      if (params_.timing == CanTiming::lockstep || ++busy_run_ >= static_cast<std::uint32_t>(params_.lost_plant_ticks)) {
+      // Lockstep cannot skip a command (the plant would stop advancing); realtime rides out a short
+      // queue-full.
+      if (params_.timing == CanTiming::lockstep ||
+          ++busy_run_ >= static_cast<std::uint32_t>(params_.lost_plant_ticks)) {
         (void)lost(FaultCode::device_lost, "transmit queue full: no node acknowledges the command frames");
         return IoStatus::fault;
       }
       break;
-    case LinkStatus::closed: (void)lost(FaultCode::device_lost, "the plant closed the link"); return IoStatus::fault;
+    case LinkStatus::closed:
+      (void)lost(FaultCode::device_lost, "the plant closed the link");
+      return IoStatus::fault;
     default: {
       const int err = link_->last_error();
       fault_.set(FaultCode::device_error, "can: send on %s failed: %s%s", link_->describe(), errno_text(err),
@@ -387,12 +411,15 @@ IoStatus CanBackend::write(const Command& command) noexcept {
 
 void CanBackend::deactivate() noexcept {
   if (!link_ || !configured_) return;
-  if (enabled_ || !latched_) {
-    // 0 V with the amplifier-enable bit clear, then tell the plant we are no longer driving.
-    if (link_->send(encode_command(params_.map, CommandFrame{0.0, false, static_cast<std::uint8_t>(cmd_counter_ + 1)})) ==
+  if (!zero_sent_) {
+    // 0 V with the amplifier-enable bit clear (once: in lockstep every command advances the plant), then
+    // tell the plant we are no longer driving.
+    if (link_->send(encode_command(params_.map,
+                                   CommandFrame{0.0, false, static_cast<std::uint8_t>(cmd_counter_ + 1)})) ==
         LinkStatus::ok) {
       ++cmd_counter_;
       awaiting_answer_ = params_.timing == CanTiming::lockstep && !latched_;
+      zero_sent_ = true;
     }
   }
   if (enabled_) send_heartbeat(NodeState::pre_operational);
@@ -401,7 +428,27 @@ void CanBackend::deactivate() noexcept {
 
 void CanBackend::cleanup() noexcept {
   deactivate();
-  if (link_ && configured_) send_heartbeat(NodeState::stopped);
+  if (link_ && configured_) {
+    // Read what the plant still sends (in lockstep: the answer to deactivate()'s 0 V) before closing: a
+    // seqpacket socket closed with unread records makes the peer's next read fail with ECONNRESET before it
+    // has seen our last command. Bounded; cleanup() is not on the RT path.
+    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
+    ReceivedFrame rf;
+    bool answered = !awaiting_answer_;
+    while (std::chrono::steady_clock::now() < end) {
+      LinkStatus st = LinkStatus::ok;
+      while ((st = link_->receive(rf)) == LinkStatus::ok) {
+        MeasurementFrame m;
+        if (decode_measurement(params_.map, rf.frame, m) && m.command_echo == cmd_counter_) answered = true;
+      }
+      if (answered || st != LinkStatus::empty) break;
+      const LinkStatus ws = link_->wait_readable(20);
+      if (ws == LinkStatus::closed || ws == LinkStatus::error) break;
+    }
+    send_heartbeat(NodeState::stopped);
+    while (link_->receive(rf) == LinkStatus::ok) {
+    }
+  }
   link_.reset();
   configured_ = false;
   awaiting_answer_ = false;

@@ -37,8 +37,9 @@ std::uint32_t parse_id(const config::ConfigNode& node, std::string_view key, std
 CanParams parse_can(const config::ConfigNode& node, int plant_counts_per_rev, double base_period_s,
                     double voltage_limit) {
   CanParams p;
-  p.link.kind = node.choice("link", "socketcan", {"socketcan", "seqpacket"}) == "seqpacket" ? CanLinkKind::seqpacket
-                                                                                             : CanLinkKind::socketcan;
+  p.link.kind = node.choice("link", "socketcan", {"socketcan", "seqpacket"}) == "seqpacket"
+                    ? CanLinkKind::seqpacket
+                    : CanLinkKind::socketcan;
   p.link.interface = node.string("interface", p.link.interface);
   if (p.link.interface.empty() || p.link.interface.size() > 15) {
     node.fail("interface", "an interface name has 1..15 characters");
@@ -48,23 +49,30 @@ CanParams parse_can(const config::ConfigNode& node, int plant_counts_per_rev, do
   if (p.link.kind == CanLinkKind::seqpacket) {
     const bool has_path = !p.link.seqpacket_path.empty();
     const bool has_fd = p.link.seqpacket_fd >= 0;
-    if (has_path == has_fd) node.fail("link", "link: seqpacket needs exactly one of seqpacket_path and seqpacket_fd");
-    if (p.link.seqpacket_path.size() > 107) node.fail("seqpacket_path", "a socket path has at most 107 characters");
+    if (has_path == has_fd)
+      node.fail("link", "link: seqpacket needs exactly one of seqpacket_path and seqpacket_fd");
+    if (p.link.seqpacket_path.size() > 107)
+      node.fail("seqpacket_path", "a socket path has at most 107 characters");
   }
-  p.link.connect_timeout_ms = static_cast<int>(node.integer_in("connect_timeout_ms", p.link.connect_timeout_ms, 10, 600000));
+  p.link.connect_timeout_ms =
+      static_cast<int>(node.integer_in("connect_timeout_ms", p.link.connect_timeout_ms, 10, 600000));
 
   p.timing = node.choice("timing", "realtime", {"lockstep", "realtime"}) == "lockstep" ? CanTiming::lockstep
-                                                                                      : CanTiming::realtime;
+                                                                                       : CanTiming::realtime;
   p.lost_plant_ticks = static_cast<int>(node.integer_in("lost_plant_ticks", p.lost_plant_ticks, 1, 1000));
-  p.heartbeat_period_s = node.number_in("heartbeat_period_ms", p.heartbeat_period_s * 1e3, 1.0, 10000.0) * 1e-3;
-  p.heartbeat_timeout_s = node.number_in("heartbeat_timeout_ms", 3.5 * p.heartbeat_period_s * 1e3, 1.0, 60000.0) * 1e-3;
+  p.heartbeat_period_s =
+      node.number_in("heartbeat_period_ms", p.heartbeat_period_s * 1e3, 1.0, 10000.0) * 1e-3;
+  p.heartbeat_timeout_s =
+      node.number_in("heartbeat_timeout_ms", 3.5 * p.heartbeat_period_s * 1e3, 1.0, 60000.0) * 1e-3;
   if (!(p.heartbeat_timeout_s > p.heartbeat_period_s)) {
     node.fail("heartbeat_timeout_ms", "must exceed heartbeat_period_ms, or every heartbeat would time out");
   }
-  p.lockstep_timeout_ms = static_cast<int>(node.integer_in("lockstep_timeout_ms", p.lockstep_timeout_ms, 1, 600000));
+  p.lockstep_timeout_ms =
+      static_cast<int>(node.integer_in("lockstep_timeout_ms", p.lockstep_timeout_ms, 1, 600000));
 
   p.map.extended_ids = node.boolean("extended_ids", false);
-  p.map.byte_order = node.choice("byte_order", "little", {"little", "big"}) == "big" ? ByteOrder::big : ByteOrder::little;
+  p.map.byte_order =
+      node.choice("byte_order", "little", {"little", "big"}) == "big" ? ByteOrder::big : ByteOrder::little;
   const config::ConfigNode ids = node.child_or_empty("ids");
   p.map.ids.command = parse_id(ids, "command", p.map.ids.command);
   p.map.ids.measurement = parse_id(ids, "measurement", p.map.ids.measurement);
@@ -84,10 +92,12 @@ CanParams parse_can(const config::ConfigNode& node, int plant_counts_per_rev, do
   const config::ConfigNode plant = node.child_or_empty("plant");
   p.plant.period_s = plant.number_in("period_ms", base_period_s * 1e3, 0.1, 100.0) * 1e-3;
   if (p.timing == CanTiming::lockstep && std::abs(p.plant.period_s - base_period_s) > 1e-9) {
-    plant.fail("period_ms", "with timing: lockstep the plant advances one base period per command: must equal "
-                            "loop.base_period_ms");
+    plant.fail("period_ms",
+               "with timing: lockstep the plant advances one base period per command: must equal "
+               "loop.base_period_ms");
   }
-  p.plant.command_timeout_s = plant.number_in("command_timeout_ms", p.plant.command_timeout_s * 1e3, 1.0, 10000.0) * 1e-3;
+  p.plant.command_timeout_s =
+      plant.number_in("command_timeout_ms", p.plant.command_timeout_s * 1e3, 1.0, 10000.0) * 1e-3;
   if (p.plant.command_timeout_s < p.plant.period_s) {
     plant.fail("command_timeout_ms", "must be at least one plant period");
   }

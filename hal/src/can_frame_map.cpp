@@ -69,10 +69,14 @@ bool is_data_frame_of(const CanFrameMap& map, const can_frame& f, std::uint32_t 
 
 const char* to_string(NodeState s) noexcept {
   switch (s) {
-    case NodeState::boot_up: return "boot-up";
-    case NodeState::stopped: return "stopped";
-    case NodeState::operational: return "operational";
-    case NodeState::pre_operational: return "pre-operational";
+    case NodeState::boot_up:
+      return "boot-up";
+    case NodeState::stopped:
+      return "stopped";
+    case NodeState::operational:
+      return "operational";
+    case NodeState::pre_operational:
+      return "pre-operational";
   }
   return "unknown";
 }
@@ -165,7 +169,8 @@ std::string check_frame_map(const CanFrameMap& map, double voltage_limit) {
       return std::string("ids.") + name + " does not fit in " + (map.extended_ids ? "29" : "11") +
              " bits (set extended_ids: true for 29-bit identifiers)";
     }
-    if (!seen.insert(id).second) return std::string("ids.") + name + " is used twice: every frame needs its own id";
+    if (!seen.insert(id).second)
+      return std::string("ids.") + name + " is used twice: every frame needs its own id";
   }
   if (!(voltage_limit / map.voltage_v_per_bit <= 32767.0)) {
     return "scaling.voltage_v_per_bit is too fine to carry the voltage limit in an int16 (need >= " +

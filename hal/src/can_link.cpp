@@ -26,8 +26,8 @@ sockaddr_un unix_address(const std::string& path) {
   sockaddr_un addr{};
   addr.sun_family = AF_UNIX;
   if (path.empty() || path.size() >= sizeof(addr.sun_path)) {
-    throw CanLinkError("can: seqpacket path '" + path + "' must be 1.." + std::to_string(sizeof(addr.sun_path) - 1) +
-                       " characters");
+    throw CanLinkError("can: seqpacket path '" + path + "' must be 1.." +
+                       std::to_string(sizeof(addr.sun_path) - 1) + " characters");
   }
   std::memcpy(addr.sun_path, path.c_str(), path.size() + 1);
   return addr;
@@ -49,17 +49,24 @@ std::int64_t realtime_now_ns() noexcept {
 
 const char* to_string(LinkStatus s) noexcept {
   switch (s) {
-    case LinkStatus::ok: return "ok";
-    case LinkStatus::empty: return "empty";
-    case LinkStatus::busy: return "busy";
-    case LinkStatus::closed: return "closed";
-    case LinkStatus::malformed: return "malformed";
-    case LinkStatus::error: return "error";
+    case LinkStatus::ok:
+      return "ok";
+    case LinkStatus::empty:
+      return "empty";
+    case LinkStatus::busy:
+      return "busy";
+    case LinkStatus::closed:
+      return "closed";
+    case LinkStatus::malformed:
+      return "malformed";
+    case LinkStatus::error:
+      return "error";
   }
   return "unknown";
 }
 
-CanLink::CanLink(int fd, std::string description, const std::vector<canid_t>& accept, bool accept_error_frames)
+CanLink::CanLink(int fd, std::string description, const std::vector<canid_t>& accept,
+                 bool accept_error_frames)
     : fd_(fd), description_(std::move(description)), accept_error_frames_(accept_error_frames) {
   if (accept.size() > kMaxFilter) {
     ::close(fd_);
@@ -99,11 +106,14 @@ LinkStatus CanLink::send(const can_frame& frame) noexcept {
   last_error_ = errno;
   switch (last_error_) {
     case EAGAIN:
-    case ENOBUFS: return LinkStatus::busy;
+    case ENOBUFS:
+      return LinkStatus::busy;
     case EPIPE:
     case ECONNRESET:
-    case ENOTCONN: return LinkStatus::closed;
-    default: return LinkStatus::error;
+    case ENOTCONN:
+      return LinkStatus::closed;
+    default:
+      return LinkStatus::error;
   }
 }
 
@@ -162,7 +172,8 @@ LinkStatus CanLink::wait_readable(int timeout_ms) noexcept {
   }
 }
 
-// --- seqpacket ----------------------------------------------------------------------------------------------
+// --- seqpacket
+// ----------------------------------------------------------------------------------------------
 
 SeqpacketLink::SeqpacketLink(int fd, std::string description, const std::vector<canid_t>& accept)
     : CanLink(fd, std::move(description), accept, /*accept_error_frames=*/false) {}
@@ -178,8 +189,8 @@ std::unique_ptr<SeqpacketLink> SeqpacketLink::adopt(int fd, const std::vector<ca
   return std::unique_ptr<SeqpacketLink>(new SeqpacketLink(fd, std::move(description), accept));
 }
 
-std::unique_ptr<SeqpacketLink> SeqpacketLink::connect(const std::string& path, const std::vector<canid_t>& accept,
-                                                      int timeout_ms) {
+std::unique_ptr<SeqpacketLink> SeqpacketLink::connect(const std::string& path,
+                                                      const std::vector<canid_t>& accept, int timeout_ms) {
   const sockaddr_un addr = unix_address(path);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
   for (;;) {
@@ -192,9 +203,9 @@ std::unique_ptr<SeqpacketLink> SeqpacketLink::connect(const std::string& path, c
     ::close(fd);
     const bool nobody_yet = err == ENOENT || err == ECONNREFUSED || err == EAGAIN;
     if (!nobody_yet || std::chrono::steady_clock::now() >= deadline) {
-      throw CanLinkError("can: no plant listening at seqpacket:" + path + " (" + errno_text(err) + ") after " +
-                         std::to_string(timeout_ms) + " ms: start `aero2-plant --seqpacket " + path +
-                         " --config FILE` first");
+      throw CanLinkError("can: no plant listening at seqpacket:" + path + " (" + errno_text(err) +
+                         ") after " + std::to_string(timeout_ms) + " ms: start `aero2-plant --seqpacket " +
+                         path + " --config FILE` first");
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
@@ -202,7 +213,7 @@ std::unique_ptr<SeqpacketLink> SeqpacketLink::connect(const std::string& path, c
 
 SeqpacketListener::SeqpacketListener(const std::string& path) : path_(path) {
   const sockaddr_un addr = unix_address(path);
-  struct stat st{};
+  struct stat st {};
   if (::lstat(path.c_str(), &st) == 0) {
     // Only a socket file is ours to replace (left behind by a killed plant); anything else is a mistake.
     if (!S_ISSOCK(st.st_mode)) throw CanLinkError("can: " + path + " exists and is not a socket");

@@ -27,8 +27,9 @@ std::string socketcan_error_message(const std::string& interface, SocketCanStep 
   switch (step) {
     case SocketCanStep::socket:
       if (err == EAFNOSUPPORT || err == EPROTONOSUPPORT) {
-        return "can: " + i + ": the kernel has no CAN support (socket(PF_CAN, SOCK_RAW, CAN_RAW): " +
-               errno_text(err) + "): load it with `modprobe can can_raw vcan` (in a container: on the host), " +
+        return "can: " + i +
+               ": the kernel has no CAN support (socket(PF_CAN, SOCK_RAW, CAN_RAW): " + errno_text(err) +
+               "): load it with `modprobe can can_raw vcan` (in a container: on the host), " +
                "or set can.link: seqpacket";
       }
       return "can: " + i + ": socket(PF_CAN, SOCK_RAW, CAN_RAW) failed: " + errno_text(err);
@@ -45,14 +46,16 @@ std::string socketcan_error_message(const std::string& interface, SocketCanStep 
       }
       return "can: " + i + ": cannot read the interface flags: " + errno_text(err);
     case SocketCanStep::not_can:
-      return "can: interface " + i + " is not a CAN interface: name a CAN or vcan interface in can.interface " +
+      return "can: interface " + i +
+             " is not a CAN interface: name a CAN or vcan interface in can.interface " +
              "(list them with `ip -details link show type can; ip link show type vcan`)";
     case SocketCanStep::bind:
       if (err == ENODEV) {
         return "can: no interface named '" + i + "': create a virtual one with `ip link add dev " + i +
                " type vcan && ip link set up " + i + "`";
       }
-      if (err == ENETDOWN) return socketcan_error_message(interface, SocketCanStep::interface_flags, ENETDOWN);
+      if (err == ENETDOWN)
+        return socketcan_error_message(interface, SocketCanStep::interface_flags, ENETDOWN);
       return "can: " + i + ": bind failed: " + errno_text(err);
   }
   return "can: " + i + ": " + errno_text(err);
@@ -61,7 +64,8 @@ std::string socketcan_error_message(const std::string& interface, SocketCanStep 
 SocketCanLink::SocketCanLink(int fd, const std::string& interface, const std::vector<canid_t>& accept)
     : CanLink(fd, interface, accept, /*accept_error_frames=*/true) {}
 
-std::unique_ptr<SocketCanLink> SocketCanLink::open(const std::string& interface, const std::vector<canid_t>& accept) {
+std::unique_ptr<SocketCanLink> SocketCanLink::open(const std::string& interface,
+                                                   const std::vector<canid_t>& accept) {
   if (interface.empty() || interface.size() >= IFNAMSIZ) {
     throw CanLinkError("can: interface name '" + interface + "' must be 1.." + std::to_string(IFNAMSIZ - 1) +
                        " characters");
@@ -77,7 +81,8 @@ std::unique_ptr<SocketCanLink> SocketCanLink::open(const std::string& interface,
   std::memcpy(ifr.ifr_name, interface.c_str(), interface.size() + 1);
   if (::ioctl(fd, SIOCGIFINDEX, &ifr) != 0) fail(SocketCanStep::interface_index, errno);
   const int index = ifr.ifr_ifindex;
-  if (::ioctl(fd, SIOCGIFHWADDR, &ifr) == 0 && ifr.ifr_hwaddr.sa_family != ARPHRD_CAN) fail(SocketCanStep::not_can, 0);
+  if (::ioctl(fd, SIOCGIFHWADDR, &ifr) == 0 && ifr.ifr_hwaddr.sa_family != ARPHRD_CAN)
+    fail(SocketCanStep::not_can, 0);
   if (::ioctl(fd, SIOCGIFFLAGS, &ifr) != 0) fail(SocketCanStep::interface_flags, errno);
   if ((ifr.ifr_flags & IFF_UP) == 0) fail(SocketCanStep::interface_flags, ENETDOWN);
 
@@ -86,7 +91,7 @@ std::unique_ptr<SocketCanLink> SocketCanLink::open(const std::string& interface,
   std::vector<can_filter> filters;
   for (canid_t id : accept) {
     const canid_t mask = (id & CAN_EFF_FLAG) != 0 ? (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_EFF_MASK)
-                                                   : (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_SFF_MASK);
+                                                  : (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_SFF_MASK);
     filters.push_back(can_filter{id, mask});
   }
   if (::setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
@@ -102,7 +107,8 @@ std::unique_ptr<SocketCanLink> SocketCanLink::open(const std::string& interface,
   sockaddr_can addr{};
   addr.can_family = AF_CAN;
   addr.can_ifindex = index;
-  if (::bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) != 0) fail(SocketCanStep::bind, errno);
+  if (::bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) != 0)
+    fail(SocketCanStep::bind, errno);
   return std::unique_ptr<SocketCanLink>(new SocketCanLink(fd, interface, accept));
 }
 

@@ -4,7 +4,8 @@
 
 namespace aero2::rt {
 
-ReferencePlayer::ReferencePlayer(std::vector<ReferenceProfile> profiles, double base_period_s, double initial_rad)
+ReferencePlayer::ReferencePlayer(std::vector<ReferenceProfile> profiles, double base_period_s,
+                                 double initial_rad)
     : profiles_(std::move(profiles)), period_s_(base_period_s), constant_(initial_rad) {
   if (!(base_period_s > 0.0)) throw std::invalid_argument("ReferencePlayer: base period must be > 0");
   published_reference_.store(initial_rad);

@@ -83,7 +83,8 @@ std::string explain_mlock_failure(int err) {
 std::string explain_sched_failure(int err, int priority) {
   rlimit lim{};
   getrlimit(RLIMIT_RTPRIO, &lim);
-  std::string text = "SCHED_FIFO priority " + std::to_string(priority) + " refused (" + std::strerror(err) + "): ";
+  std::string text =
+      "SCHED_FIFO priority " + std::to_string(priority) + " refused (" + std::strerror(err) + "): ";
   if (err == EPERM) {
     if (has_capability(kCapSysNice)) {
       text +=
@@ -95,8 +96,8 @@ std::string explain_sched_failure(int err, int priority) {
               std::to_string(priority) + "`";
     }
   } else {
-    text += "priority outside the SCHED_FIFO range " + std::to_string(sched_get_priority_min(SCHED_FIFO)) + ".." +
-            std::to_string(sched_get_priority_max(SCHED_FIFO));
+    text += "priority outside the SCHED_FIFO range " + std::to_string(sched_get_priority_min(SCHED_FIFO)) +
+            ".." + std::to_string(sched_get_priority_max(SCHED_FIFO));
   }
   return text + "; the loop runs under SCHED_OTHER";
 }
@@ -106,6 +107,7 @@ __attribute__((noinline)) void prefault_stack(std::size_t bytes) noexcept {
   constexpr std::size_t kChunk = 4096;
   volatile unsigned char page[kChunk];
   for (std::size_t i = 0; i < kChunk; i += 64) page[i] = 0;
+  __asm__ __volatile__("" : : "r"(&page[0]) : "memory");  // keeps the frame: the touch is the point
   if (bytes > kChunk) prefault_stack(bytes - kChunk);
 }
 
@@ -113,11 +115,16 @@ __attribute__((noinline)) void prefault_stack(std::size_t bytes) noexcept {
 
 const char* to_string(RunnerExit e) noexcept {
   switch (e) {
-    case RunnerExit::running: return "running";
-    case RunnerExit::stopped: return "stopped";
-    case RunnerExit::duration: return "duration";
-    case RunnerExit::faulted: return "faulted";
-    case RunnerExit::aborted: return "aborted";
+    case RunnerExit::running:
+      return "running";
+    case RunnerExit::stopped:
+      return "stopped";
+    case RunnerExit::duration:
+      return "duration";
+    case RunnerExit::faulted:
+      return "faulted";
+    case RunnerExit::aborted:
+      return "aborted";
   }
   return "unknown";
 }
@@ -167,11 +174,13 @@ const RealtimeSetup& RealtimeRunner::start() {
       if (::write(dma_latency_fd_, &zero, sizeof zero) == static_cast<ssize_t>(sizeof zero)) {
         setup_.dma_latency_held = true;
       } else {
-        setup_.problems.push_back(std::string("/dev/cpu_dma_latency: writing 0 failed: ") + std::strerror(errno));
+        setup_.problems.push_back(std::string("/dev/cpu_dma_latency: writing 0 failed: ") +
+                                  std::strerror(errno));
       }
     } else if (errno != ENOENT) {
       setup_.dma_latency_present = true;
-      setup_.problems.push_back(std::string("/dev/cpu_dma_latency cannot be held at 0 (") + std::strerror(errno) +
+      setup_.problems.push_back(std::string("/dev/cpu_dma_latency cannot be held at 0 (") +
+                                std::strerror(errno) +
                                 "): deep C-states may add wake-up latency; the unit must not set "
                                 "PrivateDevices=yes and the daemon needs write access to the device");
     }
@@ -291,7 +300,8 @@ void RealtimeRunner::run_loop() noexcept {
 
     stats_.wakeup.record(latency);
     stats_.read.record(std::llround(static_cast<double>(rec.sample.read_us) * 1e3));
-    if (rec.sample.controller_ran) stats_.control.record(std::llround(static_cast<double>(rec.sample.control_us) * 1e3));
+    if (rec.sample.controller_ran)
+      stats_.control.record(std::llround(static_cast<double>(rec.sample.control_us) * 1e3));
     stats_.write.record(std::llround(static_cast<double>(rec.sample.write_us) * 1e3));
     const std::int64_t worked = monotonic_ns();
     rec.tick_us = static_cast<float>(static_cast<double>(worked - woke) * 1e-3);
@@ -307,7 +317,7 @@ void RealtimeRunner::run_loop() noexcept {
     }
     if (stop) {
       exit_.store(k >= stop_tick_ && !stop_requested_.load(std::memory_order_acquire) ? RunnerExit::duration
-                                                                                        : RunnerExit::stopped,
+                                                                                      : RunnerExit::stopped,
                   std::memory_order_release);
       return;
     }

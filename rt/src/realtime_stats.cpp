@@ -7,7 +7,9 @@
 namespace aero2::rt {
 
 TimingHistogram::TimingHistogram(std::int64_t bucket_ns, std::size_t buckets)
-    : bucket_ns_(bucket_ns), buckets_(buckets), counts_(std::make_unique<std::atomic<std::uint64_t>[]>(buckets)) {
+    : bucket_ns_(bucket_ns),
+      buckets_(buckets),
+      counts_(std::make_unique<std::atomic<std::uint64_t>[]>(buckets)) {
   if (bucket_ns <= 0 || buckets == 0) throw std::invalid_argument("TimingHistogram: empty range");
   for (std::size_t i = 0; i < buckets_; ++i) counts_[i].store(0, std::memory_order_relaxed);
 }
@@ -18,7 +20,8 @@ double TimingHistogram::quantile_us(double q) const noexcept {
   if (total == 0) return 0.0;
   q = std::clamp(q, 0.0, 1.0);
   // The smallest bucket whose cumulative count reaches ceil(q·total) (at least one sample).
-  const auto target = std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::ceil(q * static_cast<double>(total))));
+  const auto target =
+      std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::ceil(q * static_cast<double>(total))));
   std::uint64_t cumulative = 0;
   for (std::size_t i = 0; i < buckets_; ++i) {
     cumulative += counts_[i].load(std::memory_order_relaxed);
@@ -33,7 +36,8 @@ TimingSummary TimingHistogram::summary() const noexcept {
   s.overflow = overflow_.load(std::memory_order_relaxed);
   s.max_us = static_cast<double>(max_ns_.load(std::memory_order_relaxed)) * 1e-3;
   if (s.count > 0) {
-    s.mean_us = static_cast<double>(sum_ns_.load(std::memory_order_relaxed)) * 1e-3 / static_cast<double>(s.count);
+    s.mean_us =
+        static_cast<double>(sum_ns_.load(std::memory_order_relaxed)) * 1e-3 / static_cast<double>(s.count);
   }
   s.p50_us = quantile_us(0.50);
   s.p99_us = quantile_us(0.99);

@@ -3,11 +3,17 @@
 // from the bench. docs/can.md describes the frame map, the two timing modes and the links.
 //
 //   aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] [--lockstep | --realtime]
-//               [--duration S] [--quiet]
+//               [--duration S] [--rt-priority N] [--quiet]
 //
+// --rt-priority N runs the node under SCHED_FIFO at priority N (1..99) with its memory locked, as a bench's
+// I/O node would be; if the kernel refuses, the node says why on one line and runs without.
 // The plant model comes from the file's plant:/model: sections, the frame map and timing from can:. Exits 0
 // on SIGINT/SIGTERM or after --duration (sending a "stopped" heartbeat), 1 on a link error, 2 on a usage or
 // configuration error; every error is one line on stderr.
+#include <sched.h>
+#include <sys/mman.h>
+
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -23,13 +29,16 @@ namespace {
 std::atomic<bool> g_stop{false};
 static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler needs a lock-free flag");
 
-extern "C" void on_signal(int /*sig*/) { g_stop.store(true, std::memory_order_relaxed); }
+extern "C" void on_signal(int /*sig*/) {
+  g_stop.store(true, std::memory_order_relaxed);
+}
 
 [[noreturn]] void usage(const char* why) {
-  std::fprintf(stderr,
-               "aero2-plant: %s\nusage: aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] "
-               "[--lockstep | --realtime] [--duration S] [--quiet]\n",
-               why);
+  std::fprintf(
+      stderr,
+      "aero2-plant: %s\nusage: aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] "
+      "[--lockstep | --realtime] [--duration S] [--rt-priority N] [--quiet]\n",
+      why);
   std::exit(2);
 }
 
@@ -44,6 +53,7 @@ int main(int argc, char** argv) {
   int timing = -1;  // -1: from the file, 0 lockstep, 1 realtime
   double duration_s = 0.0;
   bool quiet = false;
+  int rt_priority = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -60,7 +70,8 @@ int main(int argc, char** argv) {
       const std::string v = value();
       char* end = nullptr;
       const long fd = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end != '\0' || fd < 0 || fd > 1 << 20) usage("--seqpacket-fd needs a file descriptor");
+      if (end == v.c_str() || *end != '\0' || fd < 0 || fd > 1 << 20)
+        usage("--seqpacket-fd needs a file descriptor");
       seq_fd = static_cast<int>(fd);
     } else if (a == "--lockstep") {
       timing = 0;
@@ -71,6 +82,12 @@ int main(int argc, char** argv) {
       char* end = nullptr;
       duration_s = std::strtod(v.c_str(), &end);
       if (end == v.c_str() || *end != '\0' || !(duration_s > 0.0)) usage("--duration needs seconds > 0");
+    } else if (a == "--rt-priority") {
+      const std::string v = value();
+      char* end = nullptr;
+      const long p = std::strtol(v.c_str(), &end, 10);
+      if (end == v.c_str() || *end != '\0' || p < 1 || p > 99) usage("--rt-priority needs 1..99");
+      rt_priority = static_cast<int>(p);
     } else if (a == "--quiet") {
       quiet = true;
     } else if (a == "--help" || a == "-h") {
@@ -107,6 +124,19 @@ int main(int argc, char** argv) {
     can.link.seqpacket_fd = seq_fd;
   }
 
+  if (rt_priority > 0) {
+    sched_param sp{};
+    sp.sched_priority = rt_priority;
+    if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
+      std::fprintf(stderr,
+                   "aero2-plant: warning: SCHED_FIFO %d refused (%s): running without; grant CAP_SYS_NICE or "
+                   "LimitRTPRIO\n",
+                   rt_priority, strerrordesc_np(errno));
+    } else if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+      std::fprintf(stderr, "aero2-plant: warning: mlockall refused (%s): raise RLIMIT_MEMLOCK\n",
+                   strerrordesc_np(errno));
+    }
+  }
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   std::signal(SIGPIPE, SIG_IGN);
@@ -148,7 +178,8 @@ int main(int argc, char** argv) {
       }
       const auto end = node.serve(*link, g_stop);
       if (end == sim::CanPlantNode::End::link_error) {
-        std::fprintf(stderr, "aero2-plant: %s failed: %s\n", link->describe(), strerrordesc_np(link->last_error()));
+        std::fprintf(stderr, "aero2-plant: %s failed: %s\n", link->describe(),
+                     strerrordesc_np(link->last_error()));
         rc = 1;
       }
     }
@@ -160,11 +191,12 @@ int main(int argc, char** argv) {
   if (timer.joinable()) timer.join();
   if (!quiet) {
     const auto s = node.stats();
-    std::printf("aero2-plant: stopped: %llu commands, %llu measurements, %llu sessions, %llu overruns, "
-                "%llu command timeouts\n",
-                static_cast<unsigned long long>(s.commands), static_cast<unsigned long long>(s.measurements),
-                static_cast<unsigned long long>(s.sessions), static_cast<unsigned long long>(s.overruns),
-                static_cast<unsigned long long>(s.command_timeouts));
+    std::printf(
+        "aero2-plant: stopped: %llu commands, %llu measurements, %llu sessions, %llu overruns, "
+        "%llu command timeouts\n",
+        static_cast<unsigned long long>(s.commands), static_cast<unsigned long long>(s.measurements),
+        static_cast<unsigned long long>(s.sessions), static_cast<unsigned long long>(s.overruns),
+        static_cast<unsigned long long>(s.command_timeouts));
   }
   return rc;
 }

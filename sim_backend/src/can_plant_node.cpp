@@ -55,6 +55,7 @@ CanPlantNodeStats CanPlantNode::stats() const noexcept {
   s.overruns = stats_.overruns.load(std::memory_order_relaxed);
   s.sessions = stats_.sessions.load(std::memory_order_relaxed);
   s.bad_frames = stats_.bad_frames.load(std::memory_order_relaxed);
+  s.tx_refused = stats_.tx_refused.load(std::memory_order_relaxed);
   return s;
 }
 
@@ -64,15 +65,22 @@ void CanPlantNode::send_measurement(hal::CanLink& link) {
   m.pitch_counts = plant_.encoder_counts();
   if (can_.plant.send_rate) m.pitch_rate_rad_s = plant_.state().rate_rad_s;
   m.command_echo = echo_;
-  m.counter = meas_counter_++;
-  // A full queue drops the frame; the controller sees the counter jump, which is how a bus would show it.
-  (void)link.send(hal::encode_measurement(can_.map, m));
-  stats_.measurements.fetch_add(1, std::memory_order_relaxed);
+  m.counter = meas_counter_;
+  // The rolling counter counts frames that went out, so that a jump means a loss on the way. A frame the
+  // link refuses (transmit queue full; a seqpacket peer holds at most net.unix.max_dgram_qlen records, 10 by
+  // default) was never sent: the controller sees a missing period, not a jump.
+  if (link.send(hal::encode_measurement(can_.map, m)) == hal::LinkStatus::ok) {
+    ++meas_counter_;
+    stats_.measurements.fetch_add(1, std::memory_order_relaxed);
+  } else {
+    stats_.tx_refused.fetch_add(1, std::memory_order_relaxed);
+  }
 }
 
 void CanPlantNode::send_heartbeat(hal::CanLink& link, hal::NodeState state) {
   if (mute_.load(std::memory_order_relaxed)) return;
-  (void)link.send(hal::encode_heartbeat(can_.map, /*from_plant=*/true, hal::HeartbeatFrame{state, hb_counter_++}));
+  (void)link.send(
+      hal::encode_heartbeat(can_.map, /*from_plant=*/true, hal::HeartbeatFrame{state, hb_counter_++}));
 }
 
 void CanPlantNode::maybe_heartbeat(hal::CanLink& link) {
@@ -154,7 +162,8 @@ bool CanPlantNode::handle_frames(hal::CanLink& link, End& end) {
         }
         break;
       }
-      default: break;
+      default:
+        break;
     }
   }
 }
@@ -215,7 +224,8 @@ CanPlantNode::End CanPlantNode::run(hal::CanLink* fixed, hal::SeqpacketListener*
         drop_link();
       }
       // The drive's own watchdog: a controller that stopped sending leaves the plant at 0 V.
-      if (!timed_out_ && (last_command_s_ < 0.0 || time_s_ - last_command_s_ > can_.plant.command_timeout_s)) {
+      if (!timed_out_ &&
+          (last_command_s_ < 0.0 || time_s_ - last_command_s_ > can_.plant.command_timeout_s)) {
         timed_out_ = true;
         enabled_ = false;
         voltage_ = 0.0;

@@ -12,6 +12,9 @@
 
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/controllers/mpc_params.hpp"
+#include "aero2/controllers/ppo_controller.hpp"
+#include "aero2/daemon/daemon_config.hpp"
 #include "aero2/hal/aero2_params.hpp"
 #include "aero2/hal/backend.hpp"
 #include "aero2/hal/can_params.hpp"
@@ -31,6 +34,9 @@ struct SystemConfig {
   hal::Aero2Params aero2;  // `aero2:` (the physical bench); parsed also when another backend is selected
   std::string controller = "lqi";  // selected at start
   ctl::LqiParams lqi;
+  ctl::MpcParams mpc;  // controllers.mpc (docs/mpc.md); `model: nonlinear` makes it the NMPC
+  ctl::PpoParams ppo;  // controllers.ppo (docs/ppo.md); without that section there is no policy to run
+  daemon::DaemonParams daemon;  // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
 };
 
 // Reads and checks a configuration file. Throws ConfigError (file:line:column: key: message).

@@ -87,7 +87,9 @@ class MpcController final : public Controller {
   // measured pitch; the first update applies input.applied_voltage (bumpless). Real-time safe.
   void reset(const ControlInput& input) noexcept override;
   ControlOutput update(const ControlInput& input) noexcept override;
-  std::uint64_t fallback_count() const noexcept override { return fallbacks_.load(std::memory_order_relaxed); }
+  std::uint64_t fallback_count() const noexcept override {
+    return fallbacks_.load(std::memory_order_relaxed);
+  }
 
   // Diagnostics; any thread (not real-time critical).
   MpcSolveStats solve_stats() const noexcept;
@@ -106,11 +108,15 @@ class MpcController final : public Controller {
   bool wait_for_solver(double timeout_s) const;
 
  private:
+  // Plain data (trivially copyable) for the wait-free mailboxes.
   struct Request {
     std::uint64_t seq = 0;
     bool cold = false;
     std::int64_t posted_ns = 0;  // steady_clock when the RT thread posted it
-    SolveRequest solve;
+    double x0[2] = {0.0, 0.0};
+    double x_ss[2] = {0.0, 0.0};
+    double u_ss = 0.0;
+    double disturbance = 0.0;
   };
   struct Result {
     std::uint64_t seq = 0;
@@ -118,6 +124,7 @@ class MpcController final : public Controller {
     double u = 0.0;
   };
 
+  static SolveRequest to_solve_request(const Request& r) noexcept;
   void record(const SolveOutcome& outcome) noexcept;
   void worker_main();
 
@@ -132,8 +139,8 @@ class MpcController final : public Controller {
   double startup_u_ = 0.0;
   bool first_update_ = true;
   bool cold_next_ = true;
-  std::uint64_t seq_ = 0;           // sequence number of the last posted request
-  Result inline_result_;            // virtual clock: the result waiting for the next update
+  std::uint64_t seq_ = 0;  // sequence number of the last posted request
+  Result inline_result_;   // virtual clock: the result waiting for the next update
   std::atomic<std::uint64_t> fallbacks_{0};
   std::atomic<std::uint64_t> late_{0};
 

@@ -25,16 +25,16 @@
 namespace aero2::ctl {
 
 struct MpcDesign {
-  Eigen::Matrix2d a;                // A_d
-  Eigen::Vector2d b;                // b_d
-  Eigen::Matrix2d q;                // stage weight
-  Eigen::Matrix2d p;                // terminal weight (DARE)
+  Eigen::Matrix2d a;  // A_d
+  Eigen::Vector2d b;  // b_d
+  Eigen::Matrix2d q;  // stage weight
+  Eigen::Matrix2d p;  // terminal weight (DARE)
   double r = 0.0;
-  Eigen::RowVector2d k;             // dlqr gain, u = u_ss − k (x − x_ss)
-  Eigen::Vector3d observer_gain;    // L of x̂⁺ = Ã x̂ + b̃ u + L (y − c̃' x̂), predictor form (the paper's)
-  Eigen::Vector3d observer_poles;   // |eig(Ã − L c̃')| sorted, for docs and tests (discrete, real parts)
-  Eigen::Vector3d target_map;       // linear: [x_ss; u_ss] = target_map · (r − d)
-  double kappa = 0.0;               // gravity / input_gain (NMPC residual scale)
+  Eigen::RowVector2d k;           // dlqr gain, u = u_ss − k (x − x_ss)
+  Eigen::Vector3d observer_gain;  // L of x̂⁺ = Ã x̂ + b̃ u + L (y − c̃' x̂), predictor form (the paper's)
+  Eigen::Vector3d observer_poles;  // |eig(Ã − L c̃')| sorted, for docs and tests (discrete, real parts)
+  Eigen::Vector3d target_map;      // linear: [x_ss; u_ss] = target_map · (r − d)
+  double kappa = 0.0;              // gravity / input_gain (NMPC residual scale)
 
   // Condensed prediction X = Φ x₀ + Γ U with X = [x_1; …; x_N], and the condensed QP ½U'HU + gᵀU with
   // g = G_x0 x₀ + G_xss x_ss + G_uss u_ss. Built for every design (tests use them as an independent oracle).
@@ -55,10 +55,12 @@ struct SteadyTarget {
 
 // The steady state that puts the output y = θ + d at r (r is first clamped into the soft pitch range when
 // there is one: an admissible target). Real-time safe.
-SteadyTarget steady_target(const MpcDesign& design, const MpcParams& params, double reference, double disturbance) noexcept;
+SteadyTarget steady_target(const MpcDesign& design, const MpcParams& params, double reference,
+                           double disturbance) noexcept;
 
 // One prediction step of the model used by the controller (linear, or with the sin θ residual). RT-safe.
-Eigen::Vector2d predict_state(const MpcDesign& design, MpcModel model, const Eigen::Vector2d& x, double u) noexcept;
+Eigen::Vector2d predict_state(const MpcDesign& design, MpcModel model, const Eigen::Vector2d& x,
+                              double u) noexcept;
 
 // The paper's Luenberger observer in predictor form: x̂_{k+1|k} from x̂_{k|k−1}, the input applied over the
 // period and the measurement y_k. For NMPC the prediction uses the nonlinear model (extended, fixed gain).

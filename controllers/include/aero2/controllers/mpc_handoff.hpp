@@ -15,13 +15,14 @@ namespace aero2::ctl {
 
 template <class T>
 class LatestValue {
-  static_assert(std::is_nothrow_copy_assignable_v<T>, "slots are copied on the RT thread");
+  static_assert(std::is_trivially_copyable_v<T>, "slots are plain data, copied on the RT thread");
 
  public:
   // Producer side. Real-time safe.
   void publish(const T& value) noexcept {
     slots_[back_] = value;
-    const std::uint8_t previous = middle_.exchange(static_cast<std::uint8_t>(back_ | kFresh), std::memory_order_acq_rel);
+    const std::uint8_t previous =
+        middle_.exchange(static_cast<std::uint8_t>(back_ | kFresh), std::memory_order_acq_rel);
     back_ = static_cast<std::uint8_t>(previous & kIndex);
   }
 

@@ -1,9 +1,9 @@
 // Parameters of the paper's MPC (§III-B) and of its nonlinear variant, read from `controllers.mpc` in YAML.
 //
 // Everything the controller does is set here: the prediction model (linear ZOH, or the sin θ model for NMPC),
-// horizon and weights, the observer design (pole placement or a steady-state Kalman gain), optional soft state
-// constraints and the Ipopt set-up (formulation, limits, warm start). parse_mpc() checks every value and every
-// cross-field condition at start-up, so a bad MPC section is a ConfigError with file, line and key.
+// horizon and weights, the observer design (pole placement or a steady-state Kalman gain), optional soft
+// state constraints and the Ipopt set-up (formulation, limits, warm start). parse_mpc() checks every value
+// and every cross-field condition at start-up, so a bad MPC section is a ConfigError with file, line and key.
 // Not real-time safe (configuration only).
 #pragma once
 
@@ -48,6 +48,10 @@ struct MpcParams {
   double pitch_max_rad = 0.0;
   bool rate_constrained = false;
   double rate_limit_rad_s = 0.0;
+  // The steady-state target is clamped this far inside the pitch range: a target exactly on the bound makes
+  // the bound weakly active (zero slack and zero multiplier), where an interior-point method converges
+  // slowly.
+  double target_margin_rad = 0.2 * 3.14159265358979323846 / 180.0;
   double slack_linear = 1e3;     // ρ₁ Σ s  (exact penalty: the constraint holds whenever it can)
   double slack_quadratic = 1e3;  // ρ₂ Σ s² (keeps the Hessian of the slack block positive definite)
 
@@ -58,7 +62,13 @@ struct MpcParams {
   double tol = 1e-8;
   bool warm_start = true;
   std::string mu_strategy = "adaptive";  // monotone | adaptive
-  double warm_start_mu = 1e-4;           // mu_init and bound pushes used for a warm-started solve
+  double warm_start_mu = 1e-4;           // mu_init used for a warm-started solve
+  // A solve starts cold (LQR rollout, default barrier parameter) instead of warm when the steady-state input
+  // of its target moved by more than this since the last solution [V] — i.e. after a reference step.
+  double restart_target_change_v = 0.5;
+  // Answer Ipopt's internal getrusage timers from a value cached at the start of each solve (mpc_solver.cpp
+  // explains why; ≈ 2.7 ms of syscalls per solve on the measurement VM). false: Ipopt reads the real clock.
+  bool cached_ipopt_timers = true;
 
   double solve_budget_s() const { return deadline_fraction * period_s; }
 };

@@ -3,11 +3,11 @@
 // The constructor builds the TNLP for the chosen formulation, sets the options (print_level 0, sb yes,
 // hessian/jacobian constant for the linear model, MUMPS, tolerances and the iteration and CPU-time limits
 // derived from the period) and runs one solve from rest so that the structure is declared and analysed
-// before the loop starts. solve() then calls ReOptimizeTNLP, warm-started from the previous solution shifted by
-// one step.
+// before the loop starts. solve() then calls ReOptimizeTNLP, warm-started from the previous solution shifted
+// by one step.
 //
-// MUMPS, Ipopt's only open-source linear solver, is not thread-safe, and Ipopt 3.11 does not serialise it: every
-// Ipopt call in the process goes through one mutex (the evaluation runs several controllers on parallel
+// MUMPS, Ipopt's only open-source linear solver, is not thread-safe, and Ipopt 3.11 does not serialise it:
+// every Ipopt call in the process goes through one mutex (the evaluation runs several controllers on parallel
 // threads). The time a solve waits for that mutex is not part of its measured solve time or its CPU budget.
 //
 // Nothing here is real-time safe: Ipopt allocates during a solve. The controller calls solve() on its worker
@@ -43,16 +43,18 @@ enum class SolveStatus : std::uint8_t {
 };
 
 const char* to_string(SolveStatus s) noexcept;
-inline bool usable(SolveStatus s) noexcept { return s == SolveStatus::optimal || s == SolveStatus::acceptable; }
+inline bool usable(SolveStatus s) noexcept {
+  return s == SolveStatus::optimal || s == SolveStatus::acceptable;
+}
 
 struct SolveOutcome {
   SolveStatus status = SolveStatus::failed;
-  double u0 = 0.0;          // the first input of the plan (clamped to the input bound)
+  double u0 = 0.0;  // the first input of the plan (clamped to the input bound)
   int iterations = 0;
-  int ipopt_status = 0;     // Ipopt's ApplicationReturnStatus
-  double wall_us = 0.0;     // wall time of the solve (after taking the Ipopt mutex)
-  double cpu_us = 0.0;      // CPU time of the solving thread
-  bool warm = false;        // started from the shifted previous solution
+  int ipopt_status = 0;  // Ipopt's ApplicationReturnStatus
+  double wall_us = 0.0;  // wall time of the solve (after taking the Ipopt mutex)
+  double cpu_us = 0.0;   // CPU time of the solving thread
+  bool warm = false;     // started from the shifted previous solution
 };
 
 class MpcSolver {

@@ -1,8 +1,8 @@
-// PPO (paper §III-C): a frozen policy run in the loop at its own period (100 ms); the loop holds the voltage in
-// between (zero-order hold).
+// PPO (paper §III-C): a frozen policy run in the loop at its own period (100 ms); the loop holds the voltage
+// in between (zero-order hold).
 //
-//   observation = the layout recorded in the policy file (paper: Δ = θ − r, θ_t − θ_{t−1} over one period, θ),
-//   u = action_scale_v · clip(mean(observation), action_low, action_high)        (deterministic action)
+//   observation = the layout recorded in the policy file (paper: Δ = θ − r, θ_t − θ_{t−1} over one period,
+//   θ), u = action_scale_v · clip(mean(observation), action_low, action_high)        (deterministic action)
 //
 // The measured (quantised) pitch is observed, as on the bench. reset() restarts the pitch difference at the
 // current pitch (bumpless: no spurious step); a policy with the integral term also gets the integral that

@@ -49,7 +49,8 @@ class PpoObservation {
   // The observation for the current measurement; then remembers θ_t and I_t for the next period.
   void observe(double pitch_rad, double reference_rad, std::span<double> out) noexcept;
   // What observe() would return if the integral before this period were integral_before; no state change.
-  void peek(double pitch_rad, double reference_rad, double integral_before, std::span<double> out) const noexcept;
+  void peek(double pitch_rad, double reference_rad, double integral_before,
+            std::span<double> out) const noexcept;
 
   double previous_pitch() const noexcept { return previous_pitch_; }
   double integral() const noexcept { return integral_; }

@@ -9,8 +9,8 @@
 //
 // Tensors: log_std [1]; mlp_extractor.policy_net.{0,2,4..}.weight [h, in] / .bias [h]; action_net.weight
 // [1, h] / .bias [1]; optionally the critic (mlp_extractor.value_net.*, value_net.*), validated but unused.
-// Any other tensor, a wrong shape or dtype, a non-finite value or a missing/invalid metadata entry refuses the
-// file with a PolicyError that says which.
+// Any other tensor, a wrong shape or dtype, a non-finite value or a missing/invalid metadata entry refuses
+// the file with a PolicyError that says which.
 //
 // Metadata (strings): format = aero2-ppo-policy-1; observation = comma-separated terms (ppo_observation.hpp);
 // period_s; action_low < action_high (the policy's action bounds); action_scale_v (volts per action unit);
@@ -46,7 +46,7 @@ struct PolicyMetadata {
   double action_low = -1.0;
   double action_high = 1.0;
   double action_scale_v = 24.0;
-  double integral_limit_rad_s = 0.0;  // 0 without the integral term
+  double integral_limit_rad_s = 0.0;           // 0 without the integral term
   std::map<std::string, std::string> entries;  // the whole __metadata__ as read (or to be written)
 };
 

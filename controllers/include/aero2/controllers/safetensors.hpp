@@ -5,10 +5,10 @@
 //            "__metadata__": {"key": "value", ...}}
 //
 // The reader treats every file as hostile: sizes are bounded before anything is allocated, the header's
-// nesting depth is checked before JSON parsing (nlohmann recurses), duplicate names are refused, every tensor's
-// byte range must match its dtype and shape exactly, and the ranges must tile the buffer from 0 with no gaps,
-// overlaps or trailing bytes. Every problem is a SafetensorsError whose message says what is wrong; no input
-// can crash the reader or make it read out of bounds.
+// nesting depth is checked before JSON parsing (nlohmann recurses), duplicate names are refused, every
+// tensor's byte range must match its dtype and shape exactly, and the ranges must tile the buffer from 0 with
+// no gaps, overlaps or trailing bytes. Every problem is a SafetensorsError whose message says what is wrong;
+// no input can crash the reader or make it read out of bounds.
 //
 // Not real-time safe (allocates, reads files): used while configuring and by the trainer.
 #pragma once

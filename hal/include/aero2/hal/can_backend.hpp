@@ -2,17 +2,18 @@
 // says. write() sends the voltage command; read() takes the newest measurement; both nodes send heartbeats.
 //
 // Timing (CanParams::timing):
-//   realtime  read() drains the receive queue without blocking and uses the newest measurement; no new one for
+//   realtime  read() drains the receive queue without blocking and uses the newest measurement; no new one
+//   for
 //             lost_plant_ticks base ticks trips to the safe state.
 //   lockstep  each command makes the plant advance one base period and answer; read() waits (poll(), bounded
 //             by lockstep_timeout_ms) for the measurement answering the last command. With the virtual clock
 //             this reproduces the in-process sim backend tick for tick.
 //
 // A lost plant — the link closed, no measurement for lost_plant_ticks ticks, a jump in the measurement's
-// rolling counter, no plant heartbeat for heartbeat_timeout, a plant heartbeat saying stopped or boot-up, bus-off
-// — makes read() return IoStatus::fault with FaultCode::device_lost (device_error for bus and protocol errors)
-// and a text starting "can: lost plant" that says how many ticks passed since the last measurement. The fault
-// latches until the next configure().
+// rolling counter, no plant heartbeat for heartbeat_timeout, a plant heartbeat saying stopped or boot-up,
+// bus-off — makes read() return IoStatus::fault with FaultCode::device_lost (device_error for bus and
+// protocol errors) and a text starting "can: lost plant" that says how many ticks passed since the last
+// measurement. The fault latches until the next configure().
 //
 // configure()/activate() are not real-time safe (they open the link and wait for the plant; they throw
 // hal::Error with a one-line cause and fix). read()/write()/deactivate() are real-time safe: non-blocking
@@ -31,14 +32,14 @@ namespace aero2::hal {
 
 // Counters for telemetry and tests, readable from any thread while the loop runs.
 struct CanBackendStats {
-  std::uint64_t measurements = 0;   // measurement frames received
-  std::uint64_t commands = 0;       // command frames sent
-  std::uint64_t tx_busy = 0;        // sends refused because the transmit queue was full
+  std::uint64_t measurements = 0;  // measurement frames received
+  std::uint64_t commands = 0;      // command frames sent
+  std::uint64_t tx_busy = 0;       // sends refused because the transmit queue was full
   std::uint64_t plant_heartbeats = 0;
-  std::uint64_t error_frames = 0;   // SocketCAN error frames (controller warnings, bus-off)
-  std::int64_t last_age_ns = 0;     // age of the measurement used at the last read (socket timestamp → read)
-  std::int64_t max_age_ns = 0;      // largest such age since activate()
-  std::int64_t max_wait_ns = 0;     // lockstep: longest wait in read() for an answer
+  std::uint64_t error_frames = 0;  // SocketCAN error frames (controller warnings, bus-off)
+  std::int64_t last_age_ns = 0;    // age of the measurement used at the last read (socket timestamp → read)
+  std::int64_t max_age_ns = 0;     // largest such age since activate()
+  std::int64_t max_wait_ns = 0;    // lockstep: longest wait in read() for an answer
   std::uint32_t ticks_since_measurement = 0;
 };
 
@@ -68,7 +69,7 @@ class CanBackend final : public Backend {
 
  private:
   enum class DrainResult : std::uint8_t { ok, fault };
-  DrainResult drain(double now_s, bool& fresh, bool& answered) noexcept;
+  DrainResult drain(double now_s, bool& answered) noexcept;
   IoStatus lost(FaultCode code, const char* what) noexcept;  // latches the fault with the tick count
   IoStatus trip(FaultCode code) noexcept;                    // latches fault_ as already set
   void send_heartbeat(NodeState state) noexcept;
@@ -81,14 +82,15 @@ class CanBackend final : public Backend {
   Fault fault_;
   bool configured_ = false;
   bool enabled_ = false;
-  bool latched_ = false;   // a fault was reported: read/write return fault until configure()
-  bool resync_ = false;    // first read after activate(): accept any counter (frames may have queued up)
+  bool latched_ = false;  // a fault was reported: read/write return fault until configure()
+  bool resync_ = false;   // first read after activate(): accept any counter (frames may have queued up)
   bool awaiting_answer_ = false;
+  bool zero_sent_ = false;  // the last command sent was 0 V, amplifiers off: deactivate() need not repeat it
   bool have_counter_ = false;
   std::uint8_t meas_counter_ = 0;
   std::uint8_t cmd_counter_ = 0xFF;  // the first command carries counter 0
   std::uint8_t hb_counter_ = 0;
-  std::uint32_t busy_run_ = 0;       // consecutive ticks whose command could not be sent
+  std::uint32_t busy_run_ = 0;  // consecutive ticks whose command could not be sent
   std::uint32_t ticks_since_meas_ = 0;
   MeasurementFrame newest_{};
   std::int64_t newest_rx_ns_ = 0;

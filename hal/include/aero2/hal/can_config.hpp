@@ -1,5 +1,5 @@
-// Reads the `can:` section of a configuration file into CanParams (not real-time safe). Every key is listed in
-// docs/can.md; errors name file, line and key like every other section.
+// Reads the `can:` section of a configuration file into CanParams (not real-time safe). Every key is listed
+// in docs/can.md; errors name file, line and key like every other section.
 #pragma once
 
 #include "aero2/config/config_node.hpp"

@@ -45,9 +45,9 @@ struct CanFrameMap {
   CanIds ids;
   bool extended_ids = false;
   ByteOrder byte_order = ByteOrder::little;
-  double voltage_v_per_bit = 0.001;     // int16: ±32.767 V at the default scale
-  double rate_rad_s_per_bit = 0.001;    // int16: ±32.767 rad/s at the default scale
-  int pitch_counts_per_rev = 2048;      // scaling of the int32 pitch counts
+  double voltage_v_per_bit = 0.001;   // int16: ±32.767 V at the default scale
+  double rate_rad_s_per_bit = 0.001;  // int16: ±32.767 rad/s at the default scale
+  int pitch_counts_per_rev = 2048;    // scaling of the int32 pitch counts
 };
 
 // The int16 rate value that means "no rate channel".

@@ -5,8 +5,8 @@
 //                   error frames for bus-off, and receive timestamps (SO_TIMESTAMPNS).
 //   SeqpacketLink   an AF_UNIX SOCK_SEQPACKET socket carrying the same 16-byte can_frame records, one record
 //                   per packet, with the same filter applied in software and the same timestamps. It is a
-//                   socketpair() end (in-process tests, a forked child) or a connection to a named socket at a
-//                   filesystem path (aero2-plant listens, the backend connects), so the whole stack can be
+//                   socketpair() end (in-process tests, a forked child) or a connection to a named socket at
+//                   a filesystem path (aero2-plant listens, the backend connects), so the whole stack can be
 //                   tested on machines without kernel CAN support.
 //
 // Opening a link is not real-time safe (it may throw CanLinkError with a one-line cause and fix). send(),
@@ -101,7 +101,8 @@ class SocketCanLink final : public CanLink {
  public:
   // Opens a CAN_RAW socket on the interface with a kernel filter for the ids, bus-off error frames, receive
   // timestamps and drop counting. Throws CanLinkError with socketcan_error_message() on failure.
-  static std::unique_ptr<SocketCanLink> open(const std::string& interface, const std::vector<canid_t>& accept);
+  static std::unique_ptr<SocketCanLink> open(const std::string& interface,
+                                             const std::vector<canid_t>& accept);
 
  private:
   SocketCanLink(int fd, const std::string& interface, const std::vector<canid_t>& accept);
@@ -110,7 +111,8 @@ class SocketCanLink final : public CanLink {
 class SeqpacketLink final : public CanLink {
  public:
   // Wraps one end of socketpair(AF_UNIX, SOCK_SEQPACKET) (takes ownership of the fd).
-  static std::unique_ptr<SeqpacketLink> adopt(int fd, const std::vector<canid_t>& accept, std::string description = {});
+  static std::unique_ptr<SeqpacketLink> adopt(int fd, const std::vector<canid_t>& accept,
+                                              std::string description = {});
   // Connects to a named socket, retrying while nobody listens yet (ENOENT, ECONNREFUSED) for up to
   // timeout_ms. Throws CanLinkError.
   static std::unique_ptr<SeqpacketLink> connect(const std::string& path, const std::vector<canid_t>& accept,

@@ -31,22 +31,24 @@ struct CanLinkParams {
 
 // The plant node's own behaviour (aero2-plant).
 struct CanPlantNodeOptions {
-  double period_s = 0.002;           // plant step; in lockstep it must equal the loop's base period
-  double command_timeout_s = 0.05;   // realtime: no command for this long → 0 V, amplifiers off
-  bool send_rate = false;            // put the model's pitch rate in the measurement (a rate sensor)
+  double period_s = 0.002;          // plant step; in lockstep it must equal the loop's base period
+  double command_timeout_s = 0.05;  // realtime: no command for this long → 0 V, amplifiers off
+  bool send_rate = false;           // put the model's pitch rate in the measurement (a rate sensor)
 };
 
 struct CanParams {
   CanFrameMap map;
   CanLinkParams link;
   CanTiming timing = CanTiming::realtime;
-  int lost_plant_ticks = 5;             // realtime: no new measurement for this many base ticks → safe state
-  double heartbeat_period_s = 0.1;      // both nodes send a heartbeat this often
-  double heartbeat_timeout_s = 0.35;    // no heartbeat from the peer for this long → safe state
-  int lockstep_timeout_ms = 1000;       // lockstep: longest wait for the answer to one command
+  int lost_plant_ticks = 5;           // realtime: no new measurement for this many base ticks → safe state
+  double heartbeat_period_s = 0.1;    // both nodes send a heartbeat this often
+  double heartbeat_timeout_s = 0.35;  // no heartbeat from the peer for this long → safe state
+  int lockstep_timeout_ms = 1000;     // lockstep: longest wait for the answer to one command
   CanPlantNodeOptions plant;
 };
 
-inline const char* to_string(CanTiming t) noexcept { return t == CanTiming::lockstep ? "lockstep" : "realtime"; }
+inline const char* to_string(CanTiming t) noexcept {
+  return t == CanTiming::lockstep ? "lockstep" : "realtime";
+}
 
 }  // namespace aero2::hal

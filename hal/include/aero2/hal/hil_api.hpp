@@ -50,11 +50,14 @@ using hil_write_other_fn = t_error (*)(t_card card, const t_uint32 channels[], t
 using hil_set_encoder_counts_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
                                               const t_int32 buffer[]);
 using hil_watchdog_set_analog_expiration_state_fn = t_error (*)(t_card card, const t_uint32 channels[],
-                                                                t_uint32 num_channels, const t_double voltages[]);
+                                                                t_uint32 num_channels,
+                                                                const t_double voltages[]);
 using hil_watchdog_set_digital_expiration_state_fn = t_error (*)(t_card card, const t_uint32 lines[],
-                                                                 t_uint32 num_lines, const t_digital_state states[]);
+                                                                 t_uint32 num_lines,
+                                                                 const t_digital_state states[]);
 using hil_watchdog_set_other_expiration_state_fn = t_error (*)(t_card card, const t_uint32 channels[],
-                                                               t_uint32 num_channels, const t_double values[]);
+                                                               t_uint32 num_channels,
+                                                               const t_double values[]);
 using hil_watchdog_start_fn = t_error (*)(t_card card, t_double timeout_s);
 using hil_watchdog_reload_fn = t_error (*)(t_card card);
 using hil_watchdog_stop_fn = t_error (*)(t_card card);

@@ -35,10 +35,10 @@
 namespace aero2::rt {
 
 struct RealtimeParams {
-  int priority = 80;            // SCHED_FIFO priority 1..99; 0 runs the loop under SCHED_OTHER (degraded)
-  int cpu = -1;                 // pin the loop thread to this CPU; -1: no affinity
-  bool require = false;         // a set-up problem is fatal instead of a degraded run
-  bool lock_memory = true;      // mlockall(MCL_CURRENT | MCL_FUTURE)
+  int priority = 80;             // SCHED_FIFO priority 1..99; 0 runs the loop under SCHED_OTHER (degraded)
+  int cpu = -1;                  // pin the loop thread to this CPU; -1: no affinity
+  bool require = false;          // a set-up problem is fatal instead of a degraded run
+  bool lock_memory = true;       // mlockall(MCL_CURRENT | MCL_FUTURE)
   bool hold_dma_latency = true;  // hold /dev/cpu_dma_latency at 0 µs where it exists
   std::size_t stack_bytes = 512 * 1024;  // loop thread stack, prefaulted
 };
@@ -65,11 +65,11 @@ class RealtimeSetupError : public std::runtime_error {
 // One executed tick, as handed to the sinks (telemetry, recording) and published for status.
 struct TickRecord {
   Sample sample;
-  std::uint64_t seq = 0;          // executed ticks before this one: consecutive, unlike sample.tick after skips
+  std::uint64_t seq = 0;  // executed ticks before this one: consecutive, unlike sample.tick after skips
   float wakeup_latency_us = 0.0F;
-  float tick_us = 0.0F;           // wake-up to the end of the loop work
-  std::uint64_t overruns = 0;     // so far
-  bool final = false;             // the last tick: the stop tick (0 V commanded) or the fault tick
+  float tick_us = 0.0F;        // wake-up to the end of the loop work
+  std::uint64_t overruns = 0;  // so far
+  bool final = false;          // the last tick: the stop tick (0 V commanded) or the fault tick
 };
 
 // Called on the RT thread after each tick: must be real-time safe (typically a SpscQueue::try_push).

@@ -25,7 +25,7 @@ class SeqlockCell {
   // One writer. Real-time safe.
   void publish(const T& value) noexcept {
     std::array<std::uint64_t, kWords> words{};
-    std::memcpy(words.data(), &value, sizeof(T));
+    std::memcpy(words.data(), static_cast<const void*>(&value), sizeof(T));
     const std::uint64_t s = seq_.load(std::memory_order_relaxed);
     seq_.store(s + 1, std::memory_order_relaxed);
     std::atomic_thread_fence(std::memory_order_release);
@@ -44,7 +44,7 @@ class SeqlockCell {
       if (seq_.load(std::memory_order_relaxed) == s1) break;
     }
     T out;
-    std::memcpy(&out, words.data(), sizeof(T));
+    std::memcpy(static_cast<void*>(&out), words.data(), sizeof(T));
     return out;
   }
 

@@ -36,7 +36,8 @@ class TimingHistogram {
     const auto index = static_cast<std::size_t>(ns / bucket_ns_);
     auto& cell = index < buckets_ ? counts_[index] : overflow_;
     cell.store(cell.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
-    sum_ns_.store(sum_ns_.load(std::memory_order_relaxed) + static_cast<std::uint64_t>(ns), std::memory_order_relaxed);
+    sum_ns_.store(sum_ns_.load(std::memory_order_relaxed) + static_cast<std::uint64_t>(ns),
+                  std::memory_order_relaxed);
     if (ns > max_ns_.load(std::memory_order_relaxed)) max_ns_.store(ns, std::memory_order_relaxed);
     count_.store(count_.load(std::memory_order_relaxed) + 1, std::memory_order_release);
   }
@@ -64,13 +65,13 @@ class TimingHistogram {
 struct RealtimeStats {
   RealtimeStats();
 
-  TimingHistogram wakeup{1000, 20000};   // wake-up latency: 1 µs buckets up to 20 ms (cyclictest's -h)
-  TimingHistogram read{100, 10000};      // backend.read(): 0.1 µs buckets up to 1 ms
-  TimingHistogram control{100, 10000};   // controller.update(), only ticks where it ran
-  TimingHistogram write{100, 10000};     // backend.write()
-  TimingHistogram tick{100, 20000};      // wake-up to the end of the tick's work (incl. hand-off to sinks)
-  std::atomic<std::uint64_t> ticks{0};           // ticks executed
-  std::atomic<std::uint64_t> overruns{0};        // ticks that ended after the next deadline
+  TimingHistogram wakeup{1000, 20000};     // wake-up latency: 1 µs buckets up to 20 ms (cyclictest's -h)
+  TimingHistogram read{100, 10000};        // backend.read(): 0.1 µs buckets up to 1 ms
+  TimingHistogram control{100, 10000};     // controller.update(), only ticks where it ran
+  TimingHistogram write{100, 10000};       // backend.write()
+  TimingHistogram tick{100, 20000};        // wake-up to the end of the tick's work (incl. hand-off to sinks)
+  std::atomic<std::uint64_t> ticks{0};     // ticks executed
+  std::atomic<std::uint64_t> overruns{0};  // ticks that ended after the next deadline
   std::atomic<std::uint64_t> skipped_periods{0};  // base periods skipped because of overruns
 };
 

@@ -2,16 +2,17 @@
 // end of the bus (aero2d with backend: can, or any CAN controller) cannot tell it from the bench's I/O node.
 //
 //   lockstep  every command frame advances the plant exactly one period with that command and is answered by
-//             one measurement (echoing the command's counter). A controller boot-up heartbeat resets the plant
-//             to its initial state at time 0 and is answered by a heartbeat and a measurement.
-//   realtime  the node runs on its own clock (clock_nanosleep, absolute deadlines): each period it applies the
+//             one measurement (echoing the command's counter). A controller boot-up heartbeat resets the
+//             plant to its initial state at time 0 and is answered by a heartbeat and a measurement.
+//   realtime  the node runs on its own clock (clock_nanosleep, absolute deadlines): each period it applies
+//   the
 //             newest command, advances, and sends a measurement; no command for command_timeout (or a
 //             controller heartbeat other than operational) → 0 V. A boot-up heartbeat is answered at once
 //             (without reset: a bench does not reset when a controller connects).
 //
-// Both send a heartbeat every heartbeat period (plant time) and "stopped" when they end. serve() blocks and is
-// meant for its own thread or process; it is not real-time safe itself (it may accept connections), but the
-// per-frame work is plain arithmetic. Depends on aero2_can (frame map and links), not on the HAL.
+// Both send a heartbeat every heartbeat period (plant time) and "stopped" when they end. serve() blocks and
+// is meant for its own thread or process; it is not real-time safe itself (it may accept connections), but
+// the per-frame work is plain arithmetic. Depends on aero2_can (frame map and links), not on the HAL.
 #pragma once
 
 #include <atomic>
@@ -25,13 +26,14 @@
 namespace aero2::sim {
 
 struct CanPlantNodeStats {
-  std::uint64_t commands = 0;           // command frames applied
-  std::uint64_t measurements = 0;       // measurement frames sent
-  std::uint64_t resets = 0;             // lockstep resets on a controller boot-up
-  std::uint64_t command_timeouts = 0;   // realtime: times the command timed out and the node went to 0 V
-  std::uint64_t overruns = 0;           // realtime: periods skipped because the node woke up late
-  std::uint64_t sessions = 0;           // links served (connections accepted)
-  std::uint64_t bad_frames = 0;         // frames on our ids with the wrong DLC (ignored)
+  std::uint64_t commands = 0;          // command frames applied
+  std::uint64_t measurements = 0;      // measurement frames sent
+  std::uint64_t resets = 0;            // lockstep resets on a controller boot-up
+  std::uint64_t command_timeouts = 0;  // realtime: times the command timed out and the node went to 0 V
+  std::uint64_t overruns = 0;          // realtime: periods skipped because the node woke up late
+  std::uint64_t sessions = 0;          // links served (connections accepted)
+  std::uint64_t bad_frames = 0;        // frames on our ids with the wrong DLC (ignored)
+  std::uint64_t tx_refused = 0;        // measurements the link refused (queue full): not sent, not counted
 };
 
 class CanPlantNode {
@@ -72,7 +74,7 @@ class CanPlantNode {
   PlantState initial_;
   SimPlant plant_;
   std::vector<canid_t> accept_;
-  double time_s_ = 0.0;      // plant time since the last reset
+  double time_s_ = 0.0;  // plant time since the last reset
   double next_hb_s_ = 0.0;
   double last_command_s_ = -1.0;  // realtime: plant time of the last command, < 0 before the first
   double voltage_ = 0.0;          // realtime: the command being applied
@@ -85,8 +87,8 @@ class CanPlantNode {
   std::atomic<bool> mute_{false};
 
   struct AtomicStats {
-    std::atomic<std::uint64_t> commands{0}, measurements{0}, resets{0}, command_timeouts{0}, overruns{0}, sessions{0},
-        bad_frames{0};
+    std::atomic<std::uint64_t> commands{0}, measurements{0}, resets{0}, command_timeouts{0}, overruns{0},
+        sessions{0}, bad_frames{0}, tx_refused{0};
   };
   AtomicStats stats_;
 };

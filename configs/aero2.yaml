@@ -1,0 +1,57 @@
+# The physical bench: a Quanser Aero 2 in its 1-DOF pitch configuration on USB, through Quanser's HIL SDK.
+# Conservative limits for first runs. Wiring, first power-up and the paper's protocol on the bench:
+# docs/bench.md. Needs Quanser's HIL SDK for Linux (libhil); without it aero2d stops at once and says so.
+#
+# The same file with `backend: sim` runs the simulated bench with the same loop limits and 2880 counts/rev,
+# which is what the bench's numbers are compared with (docs/bench.md).
+
+model:
+  gravity: 0.8185     # d_S·m·g/J_p [1/s²], the paper's identification
+  damping: 0.0503     # k_d/J_p [1/s]
+  input_gain: 0.0682  # 2·k_u [rad/(s²·V)]
+
+backend: aero2
+
+loop:
+  base_period_ms: 2
+  voltage_limit: 18     # the Aero 2 manual's continuous rating (24 V is its absolute maximum)
+  pitch_limit_deg: 50   # loop soft limit: 0 V and fault beyond it
+
+# Only used with `backend: sim` (the comparison run): the simulated bench at the bench's encoder resolution.
+plant:
+  voltage_limit: 24
+  encoder_counts_per_rev: 2880
+  seed: 1
+
+aero2:
+  library: libhil.so           # searched by the dynamic loader; or a path to Quanser's libhil.so
+  identifier: "0"              # the first Aero 2 on this machine
+  pitch_counts_per_rev: 2880   # 720 lines × 4 (Aero 2 user manual)
+  watchdog_timeout_ms: 50      # 25 base ticks: a stalled process or a lost USB link drops the outputs
+  pitch_limit_deg: 45          # the backend's own trip, inside the loop's soft limit
+  current:
+    continuous_a: 0.5          # RMS over time_constant_s (manual: 0.5 A continuous)
+    peak_a: 2.0                # instantaneous (manual: 2 A peak)
+    time_constant_s: 2.0
+  rate_check:                  # pitch encoder vs. the rate channel (other 14002): a stuck encoder trips
+    tolerance_deg: 3
+    time_constant_s: 0.5
+  one_dof_mode: opposed        # the paper: u0 = u, u1 = −u; motor0_only holds motor 1 at 0 V
+  usb:
+    check: true                # presence before opening and a stop on hot-unplug
+    vid: "0000"                # placeholder: put the Aero 2's ID from `lsusb` here (docs/bench.md)
+    pid: "0000"
+  led:                         # red, green, blue, 0..1
+    armed: [1, 0.5, 0]         # configured, watchdog running, amplifiers off
+    running: [0, 1, 0]         # amplifiers on
+    fault: [1, 0, 0]           # safe state, and the watchdog's expiration state
+
+controller: lqi
+
+controllers:
+  lqi:
+    period_ms: 2
+    Q: [10, 1, 100]
+    R: 0.001
+    rate_estimator: observer
+    observer_poles: [-4, -5, -6]

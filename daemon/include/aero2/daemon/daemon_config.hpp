@@ -1,0 +1,66 @@
+// The aero2d sections of the configuration file: `rt:`, `telemetry:`, `control_socket:`, `record:` and
+// `daemon:`. Parsed by config::load_system_config() for every process, so an error in them is found by
+// aero2-eval as well as by aero2d, with file, line and key. Not real-time safe.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/rt/realtime_runner.hpp"
+
+namespace aero2::daemon {
+
+struct TelemetryParams {
+  bool enabled = true;
+  std::string host = "127.0.0.1";  // loopback by default: nothing leaves the machine unless configured
+  int port = 9870;                 // PlotJuggler's UDP default
+  int decimation = 1;              // one datagram every `decimation` base ticks
+  int queue_capacity = 4096;       // records between the RT thread and the sender (8 s at 500 Hz)
+};
+
+struct ControlSocketParams {
+  std::filesystem::path path = "/run/aero2/aero2d.sock";
+  unsigned mode = 0660;  // file mode of the socket
+  int max_clients = 16;
+  int max_request_bytes = 4096;     // one request line, newline included
+  double idle_timeout_s = 600.0;    // a client that sends nothing for this long is disconnected
+  double max_reference_deg = 45.0;  // set_reference beyond ±this is refused
+};
+
+enum class RecordFormat : std::uint8_t { csv, binary };
+
+struct RecordParams {
+  std::filesystem::path path;  // empty: no recording at start
+  RecordFormat format = RecordFormat::csv;
+  std::filesystem::path directory = "/var/lib/aero2/recordings";  // where the `record` command writes
+  int queue_capacity = 16384;  // records between the RT thread and the writer (32 s at 500 Hz)
+};
+
+struct StartParams {
+  bool arm = true;             // arm the loop at start (the simulated bench); false: wait for `arm`
+  std::string profile;         // play this profile from the first tick ("" : hold the reference)
+  double reference_deg = 0.0;  // the reference before any command
+};
+
+struct DaemonParams {
+  rt::RealtimeParams rt;
+  TelemetryParams telemetry;
+  ControlSocketParams control_socket;
+  RecordParams record;
+  StartParams start;
+};
+
+// Names of the reference profiles the daemon preallocates (run_profile and daemon.start_profile accept
+// these).
+const std::vector<std::string>& profile_names();
+
+// Parses the daemon's sections from the top level of the file. pitch_limit_deg is the loop's soft limit
+// (references must stay inside it). Throws config::ConfigError.
+DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg);
+
+// "HOST:PORT" or "[IPv6]:PORT" → host and port; throws std::invalid_argument with the reason.
+void parse_host_port(const std::string& text, std::string& host, int& port);
+
+}  // namespace aero2::daemon

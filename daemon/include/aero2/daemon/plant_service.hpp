@@ -1,0 +1,92 @@
+// aero2d's process: owns the plant. Wires the HAL backend, every controller and the loop core from the
+// configuration, runs the loop on the real-time thread, streams telemetry, records, serves the control
+// socket, talks to systemd, and always leaves the plant safe.
+//
+// Lifecycle: configure → activate → run → deactivate. On SIGTERM/SIGINT/SIGHUP, the `stop` command and at
+// --duration the loop's last tick commands 0 V; then the backend is deactivated (amplifiers off), telemetry
+// and the recording are flushed and run() returns 0. A fault (loop safe state, set-up failure, exception)
+// ends the same way with the cause printed and a non-zero code. Not real-time safe (the RT work is inside
+// rt::RealtimeRunner).
+#pragma once
+
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "aero2/config/system_config.hpp"
+#include "aero2/daemon/control_socket_server.hpp"
+#include "aero2/daemon/daemon_config.hpp"
+#include "aero2/daemon/observed_backend.hpp"
+#include "aero2/daemon/sample_recorder.hpp"
+#include "aero2/daemon/service_notifier.hpp"
+#include "aero2/daemon/telemetry_sender.hpp"
+#include "aero2/rt/realtime_runner.hpp"
+
+namespace aero2::daemon {
+
+// Exit codes of aero2d (docs/daemon.md).
+inline constexpr int kExitOk = 0;     // requested stop: signal, `stop`, --duration
+inline constexpr int kExitFault = 1;  // loop fault, real-time set-up refused with rt.require, runtime error
+inline constexpr int kExitUsage = 2;  // bad command line or configuration (one line: file:line:col: key: ...)
+inline constexpr int kExitRecordLoss = 3;  // stopped as requested, but the recording lost samples or failed
+
+struct ServiceOptions {
+  std::optional<std::filesystem::path> control_socket;  // overrides control_socket.path
+  std::optional<std::string> telemetry;  // HOST:PORT, overrides telemetry.host/port, enables it
+  std::optional<double> duration_s;      // stop after this much loop time
+};
+
+class PlantService final : public ControlRequestHandler, public rt::TickSink {
+ public:
+  // Applies the options to the configuration; throws std::invalid_argument for a bad --telemetry.
+  PlantService(config::SystemConfig config, const ServiceOptions& options);
+  ~PlantService();
+
+  // The whole lifecycle. signal_fd: a signalfd for the stop signals (blocked in every thread). Returns the
+  // exit code; prints the cause of any failure to stderr and the final status as one JSON line to stdout.
+  int run(int signal_fd);
+
+  nlohmann::json handle(const nlohmann::json& request) noexcept override;
+  void on_tick(const rt::TickRecord& record) noexcept override;
+
+ private:
+  void build_controllers();
+  void build_profiles();
+  nlohmann::json status_json() const;
+  nlohmann::json handle_checked(const nlohmann::json& request);
+  std::string status_line() const;
+  int shutdown(const std::string& cause, int code);
+
+  config::SystemConfig config_;
+  DaemonParams params_;
+  std::uint64_t stop_tick_ = rt::RealtimeRunner::kNoStopTick;
+  ServiceNotifier notifier_;
+  std::chrono::steady_clock::time_point started_;
+  int stop_fd_ = -1;  // eventfd: the `stop` command wakes the main thread
+
+  std::vector<std::unique_ptr<ctl::Controller>> controllers_;
+  std::vector<ctl::Controller*> controller_ptrs_;
+  std::vector<std::string> controller_names_;
+  std::size_t selected_ = 0;
+  std::vector<std::string> skipped_controllers_;  // "name: reason"
+
+  // Declaration order is destruction order in reverse: the server stops first, then the loop thread is
+  // joined, then the consumers stop, and the guard puts the backend in its safe state last.
+  std::unique_ptr<ObservedBackend> backend_;
+  std::unique_ptr<BackendGuard> guard_;
+  std::unique_ptr<rt::ControlLoop> loop_;
+  std::unique_ptr<rt::ReferencePlayer> reference_;
+  std::unique_ptr<TelemetrySender> telemetry_;
+  std::unique_ptr<SampleRecorder> recorder_;
+  std::unique_ptr<rt::RealtimeRunner> runner_;
+  std::unique_ptr<ControlSocketServer> server_;
+
+  std::atomic<bool> stop_requested_{false};
+  double loop_last_command_ =
+      0.0;  // the last voltage the loop itself wrote, read after the loop thread ended
+};
+
+}  // namespace aero2::daemon

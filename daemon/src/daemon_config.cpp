@@ -1,0 +1,130 @@
+#include "aero2/daemon/daemon_config.hpp"
+
+#include <charconv>
+#include <stdexcept>
+
+namespace aero2::daemon {
+
+const std::vector<std::string>& profile_names() {
+  static const std::vector<std::string> names{"paper_80s", "paper_steps", "step_5",   "step_10",  "step_20",
+                                              "step_40",   "step_-5",     "step_-10", "step_-20", "step_-40"};
+  return names;
+}
+
+namespace {
+
+rt::RealtimeParams parse_rt(const config::ConfigNode& node) {
+  rt::RealtimeParams p;
+  p.priority = static_cast<int>(node.integer_in("priority", p.priority, 0, 99));
+  p.cpu = static_cast<int>(node.integer_in("cpu", p.cpu, -1, 1023));
+  p.require = node.boolean("require", p.require);
+  p.lock_memory = node.boolean("lock_memory", p.lock_memory);
+  p.hold_dma_latency = node.boolean("dma_latency", p.hold_dma_latency);
+  p.stack_bytes = static_cast<std::size_t>(node.integer_in("stack_kib", 512, 64, 65536)) * 1024;
+  if (p.require && p.priority == 0) node.fail("priority", "must be 1..99 when rt.require is true");
+  return p;
+}
+
+TelemetryParams parse_telemetry(const config::ConfigNode& node) {
+  TelemetryParams p;
+  p.enabled = node.boolean("enabled", p.enabled);
+  p.host = node.string("host", p.host);
+  if (p.host.empty()) node.fail("host", "must not be empty");
+  p.port = static_cast<int>(node.integer_in("port", p.port, 1, 65535));
+  p.decimation = static_cast<int>(node.integer_in("decimation", p.decimation, 1, 100000));
+  p.queue_capacity = static_cast<int>(node.integer_in("queue_capacity", p.queue_capacity, 16, 1 << 20));
+  return p;
+}
+
+ControlSocketParams parse_control_socket(const config::ConfigNode& node, double pitch_limit_deg) {
+  ControlSocketParams p;
+  const std::string path = node.string("path", p.path.string());
+  if (path.empty()) node.fail("path", "must name a socket path");
+  p.path = path;
+  // sockaddr_un.sun_path holds 108 bytes including the terminating NUL.
+  if (p.path.string().size() > 107)
+    node.fail("path", "longer than the 107 bytes a Unix socket path may have");
+  // The mode is a string of octal digits so that YAML 1.1/1.2 differences in reading 0660 do not matter.
+  const std::string mode = node.string("mode", "0660");
+  unsigned value = 0;
+  const auto [end, ec] = std::from_chars(mode.data(), mode.data() + mode.size(), value, 8);
+  if (ec != std::errc() || end != mode.data() + mode.size() || mode.empty() || value > 0777) {
+    node.fail("mode", "expected an octal file mode such as \"0660\", got '" + mode + "'");
+  }
+  if ((value & 0600) != 0600) node.fail("mode", "the owner must be able to read and write the socket (0600)");
+  p.mode = value;
+  p.max_clients = static_cast<int>(node.integer_in("max_clients", p.max_clients, 1, 1024));
+  p.max_request_bytes =
+      static_cast<int>(node.integer_in("max_request_bytes", p.max_request_bytes, 256, 1 << 20));
+  p.idle_timeout_s = node.number_in("idle_timeout_s", p.idle_timeout_s, 0.1, 86400.0);
+  p.max_reference_deg = node.number_in("max_reference_deg", p.max_reference_deg, 0.0, 180.0);
+  if (p.max_reference_deg >= pitch_limit_deg) {
+    node.fail("max_reference_deg", "must be below the soft limit loop.pitch_limit_deg");
+  }
+  return p;
+}
+
+RecordParams parse_record(const config::ConfigNode& node) {
+  RecordParams p;
+  // An empty path (the default) records nothing until the `record` command.
+  if (!node.string("path", "").empty()) p.path = node.file("path", false);
+  const std::string format = node.choice("format", "csv", {"csv", "binary"});
+  p.format = format == "csv" ? RecordFormat::csv : RecordFormat::binary;
+  const std::string dir = node.string("directory", p.directory.string());
+  if (dir.empty()) node.fail("directory", "must name a folder");
+  p.directory = dir;
+  if (p.directory.is_relative()) p.directory = node.file_path().parent_path() / p.directory;
+  p.queue_capacity = static_cast<int>(node.integer_in("queue_capacity", p.queue_capacity, 256, 1 << 22));
+  return p;
+}
+
+StartParams parse_start(const config::ConfigNode& node, double limit_deg) {
+  StartParams p;
+  p.arm = node.boolean("arm_at_start", p.arm);
+  p.profile = node.string("start_profile", "");
+  if (!p.profile.empty()) {
+    p.profile = node.choice("start_profile", "", profile_names());
+  }
+  p.reference_deg = node.number_in("start_reference_deg", p.reference_deg, -limit_deg, limit_deg);
+  return p;
+}
+
+}  // namespace
+
+DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg) {
+  DaemonParams p;
+  p.rt = parse_rt(root.child_or_empty("rt"));
+  p.telemetry = parse_telemetry(root.child_or_empty("telemetry"));
+  p.control_socket = parse_control_socket(root.child_or_empty("control_socket"), pitch_limit_deg);
+  p.record = parse_record(root.child_or_empty("record"));
+  p.start = parse_start(root.child_or_empty("daemon"), p.control_socket.max_reference_deg);
+  return p;
+}
+
+void parse_host_port(const std::string& text, std::string& host, int& port) {
+  std::string h;
+  std::string p;
+  if (!text.empty() && text.front() == '[') {
+    const auto close = text.find(']');
+    if (close == std::string::npos || close + 1 >= text.size() || text[close + 1] != ':') {
+      throw std::invalid_argument("expected [IPv6]:PORT, got '" + text + "'");
+    }
+    h = text.substr(1, close - 1);
+    p = text.substr(close + 2);
+  } else {
+    const auto colon = text.rfind(':');
+    if (colon == std::string::npos) throw std::invalid_argument("expected HOST:PORT, got '" + text + "'");
+    h = text.substr(0, colon);
+    p = text.substr(colon + 1);
+  }
+  int value = 0;
+  const auto [end, ec] = std::from_chars(p.data(), p.data() + p.size(), value);
+  if (h.empty() || p.empty() || ec != std::errc() || end != p.data() + p.size() || value < 1 ||
+      value > 65535) {
+    throw std::invalid_argument("expected HOST:PORT with a port 1..65535, got '" + text + "'");
+  }
+  host = h;
+  port = value;
+}
+
+}  // namespace aero2::daemon

@@ -1,0 +1,546 @@
+#include "aero2/daemon/plant_service.hpp"
+
+#include <poll.h>
+#include <sys/eventfd.h>
+#include <sys/signalfd.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <numbers>
+#include <set>
+#include <thread>
+
+#include "aero2/rt/reference_profile.hpp"
+
+namespace aero2::daemon {
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+static_assert(std::atomic<double>::is_always_lock_free, "the RT hand-offs need lock-free atomics");
+
+double round3(double v) {
+  return std::round(v * 1e3) / 1e3;
+}  // ns resolution is all the clock gives
+
+nlohmann::json timing_json(const rt::TimingSummary& s) {
+  return {{"p50", round3(s.p50_us)},   {"p99", round3(s.p99_us)}, {"max", round3(s.max_us)},
+          {"mean", round3(s.mean_us)}, {"count", s.count},        {"overflow", s.overflow}};
+}
+
+// Fields each command accepts besides "cmd" and "id": anything else is an error (nothing is applied).
+const std::vector<std::string>* allowed_fields(const std::string& cmd) {
+  static const std::vector<std::string> none;
+  static const std::vector<std::string> reference{"deg"};
+  static const std::vector<std::string> profile{"name"};
+  static const std::vector<std::string> select{"controller"};
+  static const std::vector<std::string> record{"file", "format"};
+  if (cmd == "status" || cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "record_stop")
+    return &none;
+  if (cmd == "set_reference") return &reference;
+  if (cmd == "run_profile") return &profile;
+  if (cmd == "select") return &select;
+  if (cmd == "record") return &record;
+  return nullptr;
+}
+
+// Requests take effect at the next tick: wait for it (≤ 100 ms, polling the published record) so that a
+// reply, and any status after it, shows the change. False when the loop did not apply it in time.
+template <typename Predicate>
+bool wait_until_applied(Predicate applied) {
+  for (int i = 0; i < 50; ++i) {
+    if (applied()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return applied();
+}
+
+void keep_off_cpu(int cpu) {
+  const long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+  if (cpu < 0 || cpus < 2 || cpu >= cpus)
+    return;  // an unavailable CPU is reported by the loop thread's set-up
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  for (long c = 0; c < cpus && c < CPU_SETSIZE; ++c) {
+    if (c != cpu) CPU_SET(static_cast<std::size_t>(c), &set);
+  }
+  if (pthread_setaffinity_np(pthread_self(), sizeof set, &set) != 0) {
+    std::fprintf(stderr, "aero2d: warning: cannot keep the non-RT threads off CPU %d\n", cpu);
+  }
+}
+
+bool safe_file_name(const std::string& name) {
+  if (name.empty() || name.size() > 128 || name.front() == '.') return false;
+  for (const char c : name) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '.' ||
+                    c == '_' || c == '-';
+    if (!ok) return false;
+  }
+  return true;
+}
+
+const char* signal_name(std::uint32_t sig) {
+  switch (sig) {
+    case SIGTERM:
+      return "SIGTERM";
+    case SIGINT:
+      return "SIGINT";
+    case SIGHUP:
+      return "SIGHUP";
+    default:
+      return "signal";
+  }
+}
+
+}  // namespace
+
+PlantService::PlantService(config::SystemConfig config, const ServiceOptions& options)
+    : config_(std::move(config)), params_(config_.daemon) {
+  if (options.control_socket) params_.control_socket.path = *options.control_socket;
+  if (options.telemetry) {
+    parse_host_port(*options.telemetry, params_.telemetry.host, params_.telemetry.port);
+    params_.telemetry.enabled = true;
+  }
+  if (options.duration_s) {
+    if (!(*options.duration_s > 0.0) || !std::isfinite(*options.duration_s)) {
+      throw std::invalid_argument("--duration must be a positive number of seconds");
+    }
+    const auto ticks =
+        static_cast<std::uint64_t>(std::llround(*options.duration_s / config_.loop.base_period_s));
+    // Ticks 0 .. N−1 run, the last of them commands 0 V: N samples for N periods.
+    stop_tick_ = ticks > 0 ? ticks - 1 : 0;
+  }
+}
+
+PlantService::~PlantService() {
+  if (stop_fd_ >= 0) ::close(stop_fd_);
+}
+
+void PlantService::build_controllers() {
+  for (const auto& name : config::controller_names()) {
+    try {
+      auto c = config::make_controller(config_, name);
+      c->prepare(ctl::ExecutionMode::real_time);
+      controller_names_.push_back(name);
+      controller_ptrs_.push_back(c.get());
+      controllers_.push_back(std::move(c));
+    } catch (const std::exception& e) {
+      if (name == config_.controller) throw;  // the selected controller must exist
+      skipped_controllers_.push_back(name + ": " + e.what());
+      std::fprintf(stderr, "aero2d: warning: controller %s not available: %s\n", name.c_str(), e.what());
+    }
+  }
+  for (std::size_t i = 0; i < controller_names_.size(); ++i) {
+    if (controller_names_[i] == config_.controller) selected_ = i;
+  }
+}
+
+void PlantService::build_profiles() {
+  std::vector<rt::ReferenceProfile> profiles;
+  profiles.emplace_back("paper_80s", rt::ReferenceProfile::paper_80s().segments());
+  std::vector<rt::ReferenceSegment> all_steps;
+  for (const double deg : rt::paper_step_targets_deg()) {
+    const auto step = rt::ReferenceProfile::step(deg * kDeg);
+    all_steps.insert(all_steps.end(), step.segments().begin(), step.segments().end());
+  }
+  profiles.emplace_back("paper_steps", all_steps);
+  for (const double deg : rt::paper_step_targets_deg()) {
+    char name[32];
+    std::snprintf(name, sizeof name, "step_%g", deg);
+    profiles.emplace_back(name, rt::ReferenceProfile::step(deg * kDeg).segments());
+  }
+  reference_ = std::make_unique<rt::ReferencePlayer>(std::move(profiles), config_.loop.base_period_s,
+                                                     params_.start.reference_deg * kDeg);
+}
+
+void PlantService::on_tick(const rt::TickRecord& record) noexcept {
+  if (telemetry_) telemetry_->offer(record, backend_->amplifiers_enabled());
+  if (recorder_) recorder_->offer(record);
+}
+
+std::string PlantService::status_line() const {
+  const rt::TickRecord rec = runner_->latest();
+  const auto wake = runner_->stats().wakeup.summary();
+  char text[256];
+  std::snprintf(text, sizeof text,
+                "%s %s pitch %.2f deg ref %.2f deg u %.2f V | p99 %.0f us max %.0f us overruns %llu%s",
+                rt::to_string(rec.sample.state), controller_names_[rec.sample.controller_slot].c_str(),
+                rec.sample.pitch_rad / kDeg, rec.sample.reference_rad / kDeg, rec.sample.voltage, wake.p99_us,
+                wake.max_us, static_cast<unsigned long long>(runner_->stats().overruns.load()),
+                runner_->setup().degraded() ? " | RT DEGRADED" : "");
+  return text;
+}
+
+nlohmann::json PlantService::status_json() const {
+  const rt::TickRecord rec = runner_->latest();
+  const rt::Sample& s = rec.sample;
+  const auto& stats = runner_->stats();
+  nlohmann::json j;
+  j["ok"] = true;
+  j["pitch_deg"] = s.pitch_rad / kDeg;
+  j["reference_deg"] = s.reference_rad / kDeg;
+  j["voltage"] = s.voltage;
+  j["controller_voltage"] = s.controller_voltage;
+  if (std::isfinite(s.truth_pitch_rad)) j["truth_pitch_deg"] = s.truth_pitch_rad / kDeg;
+  j["controller"] = controller_names_[s.controller_slot];
+  j["controllers"] = controller_names_;
+  j["state"] = rt::to_string(s.state);
+  j["backend"] = std::string(backend_->name());
+  j["amplifiers"] = backend_->amplifiers_enabled();
+  j["time_s"] = s.time_s;
+  j["tick"] = s.tick;
+  j["uptime_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  j["stopping"] = stop_requested_.load();
+  if (runner_->finished() && s.state == rt::LoopState::faulted) {
+    j["fault"] = {{"code", hal::to_string(loop_->fault().code)}, {"message", loop_->fault().message()}};
+  } else if (s.fault != hal::FaultCode::none) {
+    j["fault"] = {{"code", hal::to_string(s.fault)}};
+  } else {
+    j["fault"] = nullptr;
+  }
+  const auto ref = reference_->status();
+  if (ref.profile >= 0) {
+    const auto& p = reference_->profiles()[static_cast<std::size_t>(ref.profile)];
+    j["profile"] = {{"name", p.name()},
+                    {"elapsed_s", ref.profile_elapsed_s},
+                    {"duration_s", p.duration_s()},
+                    {"finished", ref.profile_finished}};
+  } else {
+    j["profile"] = nullptr;
+  }
+  nlohmann::json loop;
+  loop["period_us"] = config_.loop.base_period_s * 1e6;
+  loop["ticks"] = stats.ticks.load();
+  loop["wakeup_latency_us"] = timing_json(stats.wakeup.summary());
+  loop["overruns"] = stats.overruns.load();
+  loop["skipped_periods"] = stats.skipped_periods.load();
+  loop["compute_us"] = {{"read", timing_json(stats.read.summary())},
+                        {"controller", timing_json(stats.control.summary())},
+                        {"write", timing_json(stats.write.summary())},
+                        {"tick", timing_json(stats.tick.summary())}};
+  j["loop"] = loop;
+  const auto& setup = runner_->setup();
+  j["rt"] = {{"degraded", setup.degraded()},
+             {"problems", setup.problems},
+             {"sched_fifo", setup.sched_fifo},
+             {"priority", setup.priority},
+             {"memory_locked", setup.memory_locked},
+             {"cpu", setup.affinity ? nlohmann::json(setup.cpu) : nlohmann::json(nullptr)},
+             {"dma_latency_held", setup.dma_latency_held},
+             {"require", params_.rt.require}};
+  if (telemetry_) {
+    const auto c = telemetry_->counters();
+    j["telemetry"] = {{"enabled", true},
+                      {"destination", telemetry_->destination()},
+                      {"decimation", telemetry_->decimation()},
+                      {"offered", c.offered},
+                      {"sent", c.sent},
+                      {"queue_drops", c.queue_drops},
+                      {"send_drops", c.send_drops},
+                      {"send_errors", c.send_errors}};
+  } else {
+    j["telemetry"] = {{"enabled", false}};
+  }
+  const auto r = recorder_->status();
+  j["record"] = {{"active", r.active},   {"path", r.path}, {"format", r.format},
+                 {"written", r.written}, {"lost", r.lost}, {"queue_drops", r.queue_drops},
+                 {"error", r.error}};
+  j["control_socket"] = {{"path", params_.control_socket.path.string()},
+                         {"clients", server_ ? server_->client_count() : 0}};
+  if (!skipped_controllers_.empty()) j["unavailable_controllers"] = skipped_controllers_;
+  std::vector<std::string> profiles;
+  for (const auto& p : reference_->profiles()) profiles.push_back(p.name());
+  j["profiles"] = profiles;
+  return j;
+}
+
+nlohmann::json PlantService::handle(const nlohmann::json& request) noexcept {
+  try {
+    return handle_checked(request);
+  } catch (const std::exception& e) {
+    return error_reply(std::string("internal error: ") + e.what());
+  }
+}
+
+nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
+  const auto cmd_it = request.find("cmd");
+  if (cmd_it == request.end() || !cmd_it->is_string()) return error_reply("missing \"cmd\" (a string)");
+  const std::string cmd = cmd_it->get<std::string>();
+  const auto* fields = allowed_fields(cmd);
+  if (fields == nullptr) return error_reply("unknown command '" + cmd + "'");
+  for (const auto& [key, value] : request.items()) {
+    if (key == "cmd" || key == "id") continue;
+    if (std::find(fields->begin(), fields->end(), key) == fields->end()) {
+      return error_reply("unknown field '" + key + "' for " + cmd);
+    }
+  }
+
+  if (cmd == "status") return status_json();
+  if (stop_requested_.load() && cmd != "record_stop") return error_reply("stopping: command refused");
+
+  if (cmd == "set_reference") {
+    const auto deg = request.find("deg");
+    if (deg == request.end() || !deg->is_number())
+      return error_reply("set_reference needs \"deg\" (a number)");
+    const double value = deg->get<double>();
+    const double limit = params_.control_socket.max_reference_deg;
+    if (!std::isfinite(value) || std::abs(value) > limit) {
+      return error_reply("reference must be within ±" + std::to_string(limit) + " deg");
+    }
+    if (!reference_->request_constant(value * kDeg)) return error_reply("busy: too many pending requests");
+    const bool applied =
+        wait_until_applied([&] { return runner_->latest().sample.reference_rad == value * kDeg; });
+    return {{"ok", true}, {"reference_deg", value}, {"applied", applied}};
+  }
+  if (cmd == "run_profile") {
+    const auto name = request.find("name");
+    if (name == request.end() || !name->is_string())
+      return error_reply("run_profile needs \"name\" (a string)");
+    const auto index = reference_->find(name->get<std::string>());
+    if (!index) {
+      std::string list;
+      for (const auto& p : reference_->profiles()) list += (list.empty() ? "" : ", ") + p.name();
+      return error_reply("unknown profile '" + name->get<std::string>() + "' (profiles: " + list + ")");
+    }
+    if (!reference_->request_profile(*index)) return error_reply("busy: too many pending requests");
+    const bool applied =
+        wait_until_applied([&] { return reference_->status().profile == static_cast<int>(*index); });
+    return {{"ok", true},
+            {"profile", reference_->profiles()[*index].name()},
+            {"duration_s", reference_->profiles()[*index].duration_s()},
+            {"applied", applied}};
+  }
+  if (cmd == "select") {
+    const auto name = request.find("controller");
+    if (name == request.end() || !name->is_string())
+      return error_reply("select needs \"controller\" (a string)");
+    const auto it = std::find(controller_names_.begin(), controller_names_.end(), name->get<std::string>());
+    if (it == controller_names_.end()) {
+      std::string list;
+      for (const auto& n : controller_names_) list += (list.empty() ? "" : ", ") + n;
+      return error_reply("unknown controller '" + name->get<std::string>() + "' (available: " + list + ")");
+    }
+    const auto slot = static_cast<std::size_t>(it - controller_names_.begin());
+    loop_->request_select(slot);
+    // The switch happens at the next tick; the reply says whether it took effect.
+    const bool applied = wait_until_applied([&] { return runner_->latest().sample.controller_slot == slot; });
+    return {{"ok", true}, {"controller", *it}, {"applied", applied}};
+  }
+  if (cmd == "arm" || cmd == "disarm") {
+    if (runner_->latest().sample.state == rt::LoopState::faulted)
+      return error_reply("faulted: the loop cannot be armed");
+    loop_->request_arm(cmd == "arm");
+    return {{"ok", true}, {"state_requested", cmd == "arm" ? "armed" : "disarmed"}};
+  }
+  if (cmd == "stop") {
+    stop_requested_.store(true);
+    const std::uint64_t one = 1;
+    (void)!::write(stop_fd_, &one, sizeof one);
+    return {{"ok", true}, {"stopping", true}};
+  }
+  if (cmd == "record") {
+    const auto file = request.find("file");
+    if (file == request.end() || !file->is_string() || !safe_file_name(file->get<std::string>())) {
+      return error_reply("record needs \"file\": a plain file name (letters, digits, . _ -) in " +
+                         recorder_->params().directory.string());
+    }
+    RecordFormat format = RecordFormat::csv;
+    const auto f = request.find("format");
+    if (f != request.end()) {
+      if (!f->is_string() || (*f != "csv" && *f != "binary"))
+        return error_reply("format must be \"csv\" or \"binary\"");
+      format = *f == "csv" ? RecordFormat::csv : RecordFormat::binary;
+    }
+    std::error_code ec;
+    std::filesystem::create_directories(recorder_->params().directory, ec);
+    const auto path = recorder_->params().directory / file->get<std::string>();
+    try {
+      recorder_->begin(path, format);
+    } catch (const std::exception& e) {
+      return error_reply(e.what());
+    }
+    return {{"ok", true}, {"path", path.string()}};
+  }
+  if (cmd == "record_stop") {
+    recorder_->end();
+    const auto r = recorder_->status();
+    return {{"ok", true}, {"path", r.path}, {"written", r.written}, {"lost", r.lost}};
+  }
+  return error_reply("unknown command '" + cmd + "'");
+}
+
+int PlantService::run(int signal_fd) {
+  started_ = std::chrono::steady_clock::now();
+  stop_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  if (stop_fd_ < 0) throw std::runtime_error(std::string("eventfd: ") + std::strerror(errno));
+
+  // With the loop pinned (rt.cpu), every other thread of the process (this one and all it creates: the
+  // workers, the controllers' solver threads) stays off that CPU. The kernel may run without preemption
+  // (PREEMPT_NONE): another thread's system call on the loop's CPU would delay its wake-up.
+  keep_off_cpu(params_.rt.cpu);
+
+  // configure: everything that can fail does so here, before anything is powered.
+  build_controllers();
+  build_profiles();
+  std::optional<std::size_t> start_profile;
+  if (!params_.start.profile.empty()) start_profile = reference_->find(params_.start.profile);
+
+  backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
+  guard_ = std::make_unique<BackendGuard>(*backend_);
+  backend_->configure();
+  loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controller_ptrs_, selected_);
+  if (params_.telemetry.enabled)
+    telemetry_ = std::make_unique<TelemetrySender>(params_.telemetry, controller_names_);
+  recorder_ = std::make_unique<SampleRecorder>(params_.record, controller_names_, config_.loop.base_period_s);
+  rt::TickSink* sinks[] = {this};
+  runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
+  server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
+
+  // activate
+  backend_->activate();
+  if (telemetry_) telemetry_->start();
+  recorder_->start();
+  if (params_.start.arm) loop_->request_arm(true);
+  if (start_profile) reference_->request_profile(*start_profile);
+  try {
+    const auto& setup = runner_->start();
+    for (const auto& p : setup.problems)
+      std::fprintf(stderr, "aero2d: warning: real-time degraded: %s\n", p.c_str());
+  } catch (const rt::RealtimeSetupError& e) {
+    std::fprintf(stderr, "aero2d: fault: %s\n", e.what());
+    return shutdown("real-time set-up refused", kExitFault);
+  }
+  server_->start();
+  std::fprintf(
+      stderr,
+      "aero2d: running: backend %s, controller %s, period %.3f ms, control socket %s, telemetry %s%s\n",
+      std::string(backend_->name()).c_str(), controller_names_[selected_].c_str(),
+      config_.loop.base_period_s * 1e3, params_.control_socket.path.c_str(),
+      telemetry_ ? telemetry_->destination().c_str() : "off",
+      runner_->setup().degraded() ? " (real-time DEGRADED)" : "");
+  notifier_.ready(status_line());
+
+  // run: the main thread waits for a stop cause and feeds the systemd watchdog while the loop lives.
+  const auto watchdog = notifier_.watchdog_interval();
+  auto poll_ms = std::chrono::milliseconds(100);
+  if (watchdog.count() > 0) {
+    poll_ms = std::min(poll_ms, std::chrono::duration_cast<std::chrono::milliseconds>(watchdog / 4));
+    if (poll_ms.count() < 1) poll_ms = std::chrono::milliseconds(1);
+  }
+  std::string cause;
+  std::uint64_t last_beat = 0;
+  auto last_ping = std::chrono::steady_clock::now();
+  auto last_status = last_ping;
+  auto stop_sent_at = std::chrono::steady_clock::time_point{};
+  bool stall_reported = false;
+  for (;;) {
+    pollfd fds[3] = {{signal_fd, POLLIN, 0}, {runner_->finished_fd(), POLLIN, 0}, {stop_fd_, POLLIN, 0}};
+    ::poll(fds, 3, static_cast<int>(poll_ms.count()));
+    const auto now = std::chrono::steady_clock::now();
+    if ((fds[0].revents & POLLIN) != 0) {
+      signalfd_siginfo info{};
+      if (::read(signal_fd, &info, sizeof info) == static_cast<ssize_t>(sizeof info) && cause.empty()) {
+        cause = signal_name(info.ssi_signo);
+        WorkerThread::boost_thread(pthread_self());
+        stop_requested_.store(true);
+        runner_->request_stop();
+        stop_sent_at = now;
+      }
+    }
+    if ((fds[2].revents & POLLIN) != 0 && cause.empty()) {
+      std::uint64_t v = 0;
+      (void)!::read(stop_fd_, &v, sizeof v);
+      cause = "stop command";
+      runner_->request_stop();
+      stop_sent_at = now;
+    }
+    if (runner_->finished()) break;
+    if (!cause.empty() && now - stop_sent_at > std::chrono::seconds(1)) {
+      // The loop thread did not take its stop tick: it is stuck. Force the safe state from here and leave
+      // without waiting for it (joining would hang); the race with a stuck thread is the lesser risk.
+      std::fprintf(
+          stderr, "aero2d: fault: the loop thread did not stop within 1 s; forcing 0 V and amplifiers off\n");
+      (void)backend_->write(hal::Command{0.0});
+      backend_->deactivate();
+      std::fflush(stderr);
+      std::_Exit(kExitFault);
+    }
+    const std::uint64_t beat = runner_->heartbeat();
+    if (beat != last_beat) {
+      stall_reported = false;
+      if (watchdog.count() > 0 && now - last_ping >= watchdog / 3) {
+        notifier_.watchdog();  // only while the loop's heartbeat advances
+        last_ping = now;
+      }
+      last_beat = beat;
+    } else if (!stall_reported && now - last_ping > std::chrono::milliseconds(500)) {
+      std::fprintf(stderr,
+                   "aero2d: error: the loop heartbeat stopped advancing; the systemd watchdog is not fed\n");
+      stall_reported = true;
+    }
+    if (now - last_status >= std::chrono::seconds(1)) {
+      notifier_.status(status_line());
+      last_status = now;
+    }
+  }
+  const rt::RunnerExit exit = runner_->join();
+  if (cause.empty()) cause = exit == rt::RunnerExit::duration ? "duration reached" : rt::to_string(exit);
+  if (exit == rt::RunnerExit::faulted) {
+    std::fprintf(stderr, "aero2d: fault: %s: %s\n", hal::to_string(loop_->fault().code),
+                 loop_->fault().message());
+    return shutdown("fault: " + std::string(loop_->fault().message()), kExitFault);
+  }
+  return shutdown(cause, kExitOk);
+}
+
+int PlantService::shutdown(const std::string& cause, int code) {
+  // Leaving quickly matters more than fairness now: the rest of the exit path runs above normal load.
+  WorkerThread::boost_thread(pthread_self());
+  stop_requested_.store(true);
+  notifier_.stopping(cause);
+  runner_->request_stop();
+  runner_
+      ->join();  // the loop thread is gone: this thread may now use the backend and the queues' producer end
+  loop_last_command_ = backend_->last_command();
+  const rt::TickRecord last = runner_->latest();
+  guard_->release();  // 0 V, amplifiers off, device released
+  if (telemetry_) {
+    // The closing datagram: the loop's last record, with the amplifiers now off.
+    rt::TickRecord closing = last;
+    closing.final = true;
+    telemetry_->offer(closing, backend_->amplifiers_enabled());
+  }
+  server_->stop();
+  if (telemetry_) telemetry_->stop();
+  recorder_->stop();
+
+  const auto rec = recorder_->status();
+  int result = code;
+  if (recorder_->failed()) {
+    std::fprintf(stderr, "aero2d: error: recording %s: %llu samples lost%s%s\n", rec.path.c_str(),
+                 static_cast<unsigned long long>(rec.lost), rec.error.empty() ? "" : "; ", rec.error.c_str());
+    if (result == kExitOk) result = kExitRecordLoss;
+  }
+  nlohmann::json final_status = status_json();
+  final_status["exit"] = {{"cause", cause},
+                          {"code", result},
+                          {"last_loop_command_v", loop_last_command_},
+                          {"amplifiers", backend_->amplifiers_enabled()}};
+  std::printf("%s\n", final_status.dump().c_str());
+  std::fflush(stdout);
+  const auto wake = runner_->stats().wakeup.summary();
+  std::fprintf(
+      stderr,
+      "aero2d: stopped (%s): last loop command %.3f V, amplifiers %s; %llu ticks, wake-up latency p50 %.0f "
+      "p99 %.0f max %.0f us, %llu overruns\n",
+      cause.c_str(), loop_last_command_, backend_->amplifiers_enabled() ? "ON" : "off",
+      static_cast<unsigned long long>(runner_->stats().ticks.load()), wake.p50_us, wake.p99_us, wake.max_us,
+      static_cast<unsigned long long>(runner_->stats().overruns.load()));
+  return result;
+}
+
+}  // namespace aero2::daemon

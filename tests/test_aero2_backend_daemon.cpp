@@ -1,0 +1,370 @@
+// aero2d itself on the aero2 backend: without Quanser's SDK, and through the emulated libhil (start, SIGTERM,
+// each injected fault, the paper's protocol compared with the sim backend). Skipped with a printed reason
+// when build/bin/aero2d is not built.
+#include <dlfcn.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <catch2/catch.hpp>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+#include <thread>
+
+#include "aero2/config/system_config.hpp"
+#include "aero2/eval/metrics.hpp"
+#include "aero2/rt/control_loop.hpp"
+#include "aero2/rt/reference_profile.hpp"
+#include "aero2/rt/virtual_run.hpp"
+#include "emulated_hil/hil_test_support.hpp"
+
+using namespace aero2;
+using aero2::hil_test::HilCall;
+using aero2::hil_test::ScopedEnv;
+using aero2::hil_test::TempDir;
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+constexpr double kPeriod = 0.002;
+using Clock = std::chrono::steady_clock;
+
+std::filesystem::path aero2d_path() {
+  return std::filesystem::path(AERO2_BIN_DIR) / "aero2d";
+}
+
+bool have_aero2d() {
+  if (std::filesystem::exists(aero2d_path())) return true;
+  WARN("skipped: " << aero2d_path().string() << " is not built (daemon/ target aero2d)");
+  return false;
+}
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// aero2d as a child process, stdout/stderr to files; killed if the test leaves early.
+class Daemon {
+ public:
+  Daemon(const TempDir& dir, const std::vector<std::string>& args)
+      : out_(dir / "stdout"), err_(dir / "stderr") {
+    std::fflush(nullptr);
+    started_ = Clock::now();
+    pid_ = fork();
+    if (pid_ == 0) {
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
+      const int o = open(out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int e = open(err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      dup2(o, 1);
+      dup2(e, 2);
+      std::vector<std::string> all{aero2d_path().string()};
+      all.insert(all.end(), args.begin(), args.end());
+      std::vector<char*> argv;
+      for (auto& a : all) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~Daemon() {
+    if (pid_ > 0 && !done_) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  void signal(int sig) { kill(pid_, sig); }
+  // The exit status (WIFEXITED etc.), or -1 after killing it at the timeout.
+  int wait(double timeout_s) {
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+    while (Clock::now() < deadline) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        done_ = true;
+        wall_s_ = std::chrono::duration<double>(Clock::now() - started_).count();
+        return status;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    kill(pid_, SIGKILL);
+    waitpid(pid_, nullptr, 0);
+    done_ = true;
+    return -1;
+  }
+  double wall_s() const { return wall_s_; }
+  std::string out() const { return slurp(out_); }
+  std::string err() const { return slurp(err_); }
+
+ private:
+  std::filesystem::path out_, err_;
+  pid_t pid_ = -1;
+  bool done_ = false;
+  Clock::time_point started_;
+  double wall_s_ = 0.0;
+};
+
+int exit_code(int status) {
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// The bench configuration through the emulated libhil with the daemon's sections for a test run.
+std::string daemon_yaml(const TempDir& dir, const std::string& daemon_section,
+                        const std::string& extra_aero2 = "") {
+  return aero2::hil_test::bench_yaml("aero2", extra_aero2) +
+         "telemetry: {enabled: false}\ncontrol_socket: {path: " + (dir / "aero2d.sock").string() +
+         "}\nrecord: {path: " + (dir / "run.csv").string() + ", directory: " + dir.path().string() +
+         "}\ndaemon: {" + daemon_section + "}\n";
+}
+
+std::vector<std::pair<std::string, std::string>> emulator_env(
+    const TempDir& dir, std::vector<std::pair<std::string, std::string>> v) {
+  v.emplace_back("AERO2_HIL_EMU_LOG", (dir / "calls.log").string());
+  v.emplace_back("AERO2_HIL_EMU_LOG_READS", "0");
+  v.emplace_back("AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string());
+  return v;
+}
+
+// Waits until the emulator has logged `cycles` analog writes after the amplifiers were enabled.
+bool wait_running(const std::filesystem::path& log, int cycles, double timeout_s) {
+  const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (Clock::now() < deadline) {
+    int writes = 0;
+    bool enabled = false;
+    for (const auto& c : aero2::hil_test::read_call_log(log)) {
+      if (c.name == "hil_write_digital" && c.ok() && !aero2::hil_test::all_zero(c.arg("v"))) enabled = true;
+      if (enabled && c.name == "hil_write_analog") ++writes;
+    }
+    if (writes >= cycles) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+struct RecordedRun {
+  std::vector<double> t, reference_deg, pitch_deg;
+  unsigned long long max_overruns = 0;
+  unsigned long long last_tick = 0;
+};
+
+RecordedRun read_recording(const std::filesystem::path& csv) {
+  RecordedRun r;
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);  // header: seq,tick,t_s,reference_deg,pitch_measured_deg,...,overruns,final
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    std::string item;
+    while (std::getline(ss, item, ',')) f.push_back(item);
+    if (f.size() < 19 || f[18] == "1") continue;  // the closing record repeats the last tick
+    r.t.push_back(std::stod(f[2]));
+    r.reference_deg.push_back(std::stod(f[3]));
+    r.pitch_deg.push_back(std::stod(f[4]));
+    r.max_overruns = std::max(r.max_overruns, std::stoull(f[17]));
+    r.last_tick = std::stoull(f[1]);
+  }
+  return r;
+}
+
+// The first `duration_s` of the paper's 80-s run, on the simulated bench of the same file, virtual clock.
+double sim_mean_abs_error_deg(const config::SystemConfig& sim_cfg, double duration_s, std::size_t samples) {
+  std::vector<rt::ReferenceSegment> segs;
+  double left = duration_s;
+  const auto full = rt::ReferenceProfile::paper_80s();
+  for (const auto& s : full.segments()) {
+    if (left <= 1e-9) break;
+    segs.push_back({std::min(s.duration_s, left), s.reference_rad});
+    left -= s.duration_s;
+  }
+  auto backend = config::make_backend(sim_cfg);
+  auto ctrl = config::make_controller(sim_cfg, "lqi");
+  ctrl->prepare(ctl::ExecutionMode::virtual_clock);
+  ctl::Controller* slots[] = {ctrl.get()};
+  rt::ControlLoop loop(sim_cfg.loop, *backend, slots, 0);
+  backend->configure();
+  backend->activate();
+  const auto run = rt::run_virtual(loop, rt::ReferenceProfile("part", segs));
+  backend->cleanup();
+  std::vector<double> y, r;
+  for (std::size_t i = 0; i < run.samples.size() && i < samples; ++i) {
+    y.push_back(run.samples[i].pitch_rad / kDeg);
+    r.push_back(run.samples[i].reference_rad / kDeg);
+  }
+  return eval::mean_abs_error(y, r);
+}
+
+void protocol_through_daemon(double duration_s) {
+  TempDir dir("d_proto");
+  const auto cfg_path = aero2::hil_test::write_file(
+      dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_profile: paper_80s"));
+  const auto sim_cfg = config::load_system_config(
+      aero2::hil_test::write_file(dir / "sim.yaml", aero2::hil_test::bench_yaml("sim")));
+  ScopedEnv env(emulator_env(dir, {}));
+  char duration[32];
+  std::snprintf(duration, sizeof duration, "%.3f", duration_s);
+  Daemon d(dir, {"--config", cfg_path.string(), "--duration", duration});
+  const int status = d.wait(duration_s + 60.0);
+  INFO(d.err());
+  REQUIRE(status != -1);
+  CHECK(exit_code(status) == 0);
+  const auto rec = read_recording(dir / "run.csv");
+  // Ticks the loop skipped when it woke too late are missing from the record (the emulated plant then simply
+  // sees fewer control cycles: its clock counts cycles, not wall time).
+  REQUIRE(rec.last_tick + 2 >= static_cast<unsigned long long>(duration_s / kPeriod));
+  const double daemon_mae = eval::mean_abs_error(rec.pitch_deg, rec.reference_deg);
+  const double sim_mae = sim_mean_abs_error_deg(sim_cfg, duration_s, rec.pitch_deg.size());
+  std::printf(
+      "aero2d through the emulated libhil, %.0f s of the 80-s run: mean |e| %.4f deg (%zu ticks run, %llu "
+      "skipped in %llu overruns); sim backend, virtual clock: %.4f deg\n",
+      duration_s, daemon_mae, rec.pitch_deg.size(), rec.last_tick + 1 - rec.pitch_deg.size(),
+      rec.max_overruns, sim_mae);
+  CHECK(std::abs(daemon_mae - sim_mae) <= 0.1);
+  const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  CHECK(aero2::hil_test::check_safe_start(calls) == "");
+  CHECK(aero2::hil_test::check_safe_end(calls) == "");
+}
+
+}  // namespace
+
+TEST_CASE("aero2d: without Quanser's SDK the bench config stops within 2 s naming libhil",
+          "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  if (void* h = dlopen("libhil.so", RTLD_LAZY | RTLD_LOCAL)) {
+    dlclose(h);
+    WARN("skipped: this machine has a libhil.so (Quanser's SDK is installed)");
+    return;
+  }
+  TempDir dir("d_nosdk");
+  Daemon d(dir, {"--config", AERO2_SOURCE_DIR "/configs/aero2.yaml"});
+  const int status = d.wait(10.0);
+  REQUIRE(status != -1);
+  const std::string err = d.err();
+  std::printf("aero2d --config configs/aero2.yaml: exit %d after %.2f s; stderr:\n%s", exit_code(status),
+              d.wall_s(), err.c_str());
+  CHECK(WIFEXITED(status));
+  CHECK(exit_code(status) != 0);
+  CHECK(d.wall_s() < 2.0);
+  // One message names libhil and says how to get it.
+  int lines_about_libhil = 0;
+  std::stringstream ss(err);
+  std::string line;
+  while (std::getline(ss, line)) {
+    if (line.find("libhil") != std::string::npos) {
+      ++lines_about_libhil;
+      CHECK_THAT(line, Catch::Contains("cannot load libhil") && Catch::Contains("HIL SDK for Linux") &&
+                           Catch::Contains("aero2.library"));
+    }
+  }
+  CHECK(lines_about_libhil == 1);
+}
+
+TEST_CASE("aero2d: SIGTERM through the emulated libhil ends in the safe sequence", "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_term");
+  const auto cfg = aero2::hil_test::write_file(
+      dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_profile: paper_80s"));
+  ScopedEnv env(emulator_env(dir, {}));
+  Daemon d(dir, {"--config", cfg.string()});
+  REQUIRE(wait_running(dir / "calls.log", 500, 30.0));
+  d.signal(SIGTERM);
+  const int status = d.wait(15.0);
+  INFO(d.err());
+  REQUIRE(status != -1);
+  CHECK(exit_code(status) == 0);
+  CHECK_THAT(d.err(), Catch::Contains("SIGTERM"));
+  const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  CHECK(aero2::hil_test::check_safe_start(calls) == "");
+  CHECK(aero2::hil_test::check_safe_end(calls) == "");
+}
+
+TEST_CASE("aero2d: each injected fault ends in the safe state with a non-zero exit and the cause",
+          "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  struct Case {
+    const char* name;
+    std::vector<std::pair<std::string, std::string>> env;
+    const char* event;
+    const char* cause;  // in aero2d's "fault: <code>: <message>" line
+    std::string extra_aero2;
+    bool device_gone = false;
+  };
+  const std::vector<Case> cases = {
+      {"read error",
+       {{"AERO2_HIL_EMU_READ_ERROR_AFTER", "400"}},
+       "read_errors_start",
+       "fault: device_error: aero2: hil_read_encoder failed: emulated libhil: a USB read transfer failed",
+       ""},
+      {"watchdog expiry",
+       {{"AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER", "400"}},
+       "watchdog_expired",
+       "fault: watchdog_expired: aero2: the hardware watchdog had expired",
+       ""},
+      {"over-current",
+       {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "400"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "2.5"}},
+       "overcurrent",
+       "fault: over_current: aero2: motor 0 current 2.50 A beyond the peak limit",
+       ""},
+      {"stuck encoder",
+       {{"AERO2_HIL_EMU_STUCK_ENCODER_AFTER", "100"}},
+       "stuck_encoder",
+       "fault: device_error: aero2: the pitch encoder and the rate channel (other 14002) disagree",
+       "  rate_check: {tolerance_deg: 1.0}\n"},
+      {"unplug (HIL errors)",
+       {{"AERO2_HIL_EMU_UNPLUG_AFTER", "400"}},
+       "unplugged",
+       "the device was disconnected (injected unplug)",
+       "",
+       true},
+  };
+  for (const auto& c : cases) {
+    DYNAMIC_SECTION(c.name) {
+      TempDir dir("d_fault");
+      // A 5° reference from the start: the beam is moving when the encoder sticks.
+      const auto cfg = aero2::hil_test::write_file(
+          dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_reference_deg: 5", c.extra_aero2));
+      ScopedEnv env(emulator_env(dir, c.env));
+      Daemon d(dir, {"--config", cfg.string()});
+      const int status = d.wait(60.0);
+      const std::string err = d.err();
+      INFO(err);
+      REQUIRE(status != -1);
+      CHECK(exit_code(status) == 1);
+      CHECK_THAT(err, Catch::Contains(c.cause));
+      const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+      const HilCall* ev = aero2::hil_test::find_event(calls, c.event);
+      REQUIRE(ev != nullptr);
+      CHECK(aero2::hil_test::check_safe_start(calls) == "");
+      CHECK(aero2::hil_test::check_safe_end(calls, c.device_gone) == "");
+      if (std::string(c.event) != "stuck_encoder") {
+        // 0 V and amplifiers off in the cycle the fault appeared (emulated time; one cycle = one base tick).
+        const double delay = aero2::hil_test::safe_stop_delay(calls, ev->t);
+        CHECK(delay >= 0.0);
+        CHECK(delay <= kPeriod + 1e-9);
+      }
+    }
+  }
+}
+
+TEST_CASE("aero2d: 20 s of the paper's run through the emulated libhil match the sim backend",
+          "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  protocol_through_daemon(20.0);
+}
+
+// 80 s of wall time: run by hand (docs/bench.md): aero2_tests "[daemon80]"
+TEST_CASE("aero2d: the whole 80-s run through the emulated libhil matches the sim backend",
+          "[.][aero2][daemon80]") {
+  if (!have_aero2d()) return;
+  protocol_through_daemon(80.0);
+}
