@@ -35,16 +35,18 @@ SystemConfig parse(const ConfigDocument& doc) {
   c.can = hal::parse_can(root.child_or_empty("can"), c.sim.plant.encoder_counts_per_rev, c.loop.base_period_s,
                          c.loop.voltage_limit);
   if (c.loop.voltage_limit > c.sim.plant.voltage_limit) {
-    root.child_or_empty("plant").fail("voltage_limit",
-                                      "the amplifier's limit must not be below the safety clamp loop.voltage_limit");
+    root.child_or_empty("plant").fail(
+        "voltage_limit", "the amplifier's limit must not be below the safety clamp loop.voltage_limit");
   }
   const auto names = controller_names();
   c.controller = root.choice("controller", "lqi", names);
   const ConfigNode controllers = root.child_or_empty("controllers");
   c.lqi = ctl::parse_lqi(controllers.child_or_empty("lqi"), c.model, c.loop.voltage_limit);
-  c.mpc = ctl::parse_mpc(controllers.child_or_empty("mpc"), c.model, c.loop.voltage_limit, c.loop.pitch_limit_rad);
+  c.mpc = ctl::parse_mpc(controllers.child_or_empty("mpc"), c.model, c.loop.voltage_limit,
+                         c.loop.pitch_limit_rad);
   if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
-  if (c.controller == "ppo" && !c.ppo.policy) root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
+  if (c.controller == "ppo" && !c.ppo.policy)
+    root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg);
   doc.reject_unknown_keys();
   return c;
@@ -64,7 +66,9 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
   return c;
 }
 
-std::vector<std::string> controller_names() { return {"lqi", "mpc", "ppo"}; }
+std::vector<std::string> controller_names() {
+  return {"lqi", "mpc", "ppo"};
+}
 
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
   return std::make_unique<hal::SimBackend>(config.sim);
@@ -73,8 +77,10 @@ std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
 std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config) {
   if (config.backend == "sim") return make_sim_backend(config);
   if (config.backend == "aero2") return std::make_unique<hal::Aero2Backend>(config.aero2);
-  if (config.backend == "can") return std::make_unique<hal::CanBackend>(config.can, config.loop.base_period_s);
-  throw ConfigError(config.file.string() + ": backend: '" + config.backend + "' is not available in this build");
+  if (config.backend == "can")
+    return std::make_unique<hal::CanBackend>(config.can, config.loop.base_period_s);
+  throw ConfigError(config.file.string() + ": backend: '" + config.backend +
+                    "' is not available in this build");
 }
 
 std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name) {
