@@ -48,7 +48,7 @@ controllers:
     solver:
       formulation: auto      # auto (condensed without, sparse with state constraints) | condensed | sparse
       max_iter: 40
-      deadline_fraction: 0.5 # CPU budget of one solve = 0.5 × period
+      deadline_fraction: 0.75 # CPU budget of one solve = 0.75 × period (thread CPU time)
       tol: 1.0e-8
       warm_start: true
       mu_strategy: adaptive

@@ -96,6 +96,8 @@ read -r CT_N CT_P50 CT_P99 < <(awk '!/^#/ && NF==2 { c[$1+0]=$2+0; n+=$2 } END {
     print n, p50, p99 }' "$OUT/cyclictest_hist.txt")
 CT_MAX=$(awk '/# Max Latencies/ { print $4+0 }' "$OUT/cyclictest_hist.txt")
 CT_OVF=$(awk '/# Histogram Overflows/ { print $4+0 }' "$OUT/cyclictest_hist.txt")
+# cyclictest has no overruns; its wake-ups a whole period late or more are what aero2d counts as overruns.
+CT_LATE=$(awk -v ovf="$CT_OVF" '!/^#/ && NF==2 && $1+0 >= 2000 { n+=$2 } END { print n + ovf }' "$OUT/cyclictest_hist.txt")
 
 F="$OUT/aero2d_final.json"
 A_P50=$(jq '.loop.wakeup_latency_us.p50' "$F"); A_P99=$(jq '.loop.wakeup_latency_us.p99' "$F")
@@ -117,7 +119,8 @@ ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (b > 0) printf "%.2f", a / b; else
   echo "| cyclictest | $CT_P50 | $CT_P99 | $CT_MAX | $CT_N (overflows $CT_OVF) |"
   echo "| ratio aero2d / cyclictest | $(ratio "$A_P50" "$CT_P50") | $(ratio "$A_P99" "$CT_P99") | $(ratio "$A_MAX" "$CT_MAX") | |"
   echo
-  echo "aero2d: overruns $A_OVR, skipped periods $A_SKIP, real-time degraded: $A_DEG, exit code $AERO2D_RC (cyclictest $CYCLIC_RC)"
+  echo "aero2d: overruns $A_OVR, skipped periods $A_SKIP, real-time degraded: $A_DEG, exit code $AERO2D_RC;" \
+    "cyclictest: $CT_LATE wake-ups ≥ 2000 µs late (a period or more), exit code $CYCLIC_RC"
   echo
   echo "| compute time [µs], LQI | p50 | p99 | max |"
   echo "|---|---|---|---|"

@@ -135,6 +135,9 @@ TEST_CASE("CAN frame map checks catch duplicate ids, oversize ids and a too-fine
 
 namespace {
 
+// In configs/ so that the file paths sim.yaml names (relative to its folder) resolve.
+const char* const kPretend = AERO2_SOURCE_DIR "/configs/test.yaml";
+
 std::string sim_yaml() {
   std::ifstream in(AERO2_SOURCE_DIR "/configs/sim.yaml");
   std::stringstream ss;
@@ -144,7 +147,7 @@ std::string sim_yaml() {
 
 std::string config_error(const std::string& can_section) {
   try {
-    (void)config::load_system_config_string(sim_yaml() + can_section, "test.yaml");
+    (void)config::load_system_config_string(sim_yaml() + can_section, kPretend);
   } catch (const config::ConfigError& e) {
     return e.what();
   }
@@ -154,7 +157,7 @@ std::string config_error(const std::string& can_section) {
 }  // namespace
 
 TEST_CASE("The can: section: defaults, hex ids, and file:line errors", "[can][config]") {
-  const auto defaults = config::load_system_config_string(sim_yaml(), "test.yaml");
+  const auto defaults = config::load_system_config_string(sim_yaml(), kPretend);
   CHECK(defaults.can.link.kind == CanLinkKind::socketcan);
   CHECK(defaults.can.link.interface == "vcan0");
   CHECK(defaults.can.timing == CanTiming::realtime);
@@ -172,7 +175,7 @@ can:
   scaling: {voltage_v_per_bit: 0.002, pitch_counts_per_rev: 2880}
   plant: {send_rate: true}
 )",
-                                                   "test.yaml");
+                                                   kPretend);
   CHECK(c.can.link.kind == CanLinkKind::seqpacket);
   CHECK(c.can.link.seqpacket_path == "/tmp/aero2-plant.sock");
   CHECK(c.can.timing == CanTiming::lockstep);

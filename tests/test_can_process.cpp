@@ -261,6 +261,44 @@ TEST_CASE("aero2-plant on an inherited socketpair end: the 80-s LQI protocol mat
   CHECK_THAT(plant.out(), Catch::Contains("40002 commands"));
 }
 
+TEST_CASE("aero2-plant (lockstep) serves controllers one after another at a named socket, resetting for each",
+          "[can][process]") {
+  std::string why;
+  if (!have(kPlant, why)) {
+    WARN("skipped: " << why);
+    return;
+  }
+  TempDir tmp;
+  const std::string sock = (tmp.path / "plant.sock").string();
+  const fs::path cfg = tmp.write("serve.yaml", can_yaml({{"timing", "  timing: lockstep"}}));
+  Child plant({kPlant.string(), "--config", cfg.string(), "--seqpacket", sock}, tmp.path / "plant.out",
+              tmp.path / "plant.err");
+  auto config = test::can_test_config();
+  config.can.link.kind = CanLinkKind::seqpacket;
+  config.can.link.seqpacket_path = sock;
+  const auto profile = rt::ReferenceProfile::step(20.0 / kDeg, 1.0, 3.0);
+  auto sim = config::make_sim_backend(config);
+  const auto ref = test::run_segment(config, *sim, profile);
+  for (int session = 1; session <= 2; ++session) {
+    CanBackend backend(config.can, config.loop.base_period_s);  // connects (retrying until the plant listens)
+    const auto run = test::run_segment(config, backend, profile);
+    INFO("session " << session << ": " << run.fault.message() << plant.err());
+    REQUIRE_FALSE(run.faulted);
+    REQUIRE(run.samples.size() == ref.samples.size());
+    double max_diff = 0.0;
+    for (std::size_t k = 0; k < ref.samples.size(); ++k) {
+      max_diff = std::max(max_diff, std::abs(run.samples[k].pitch_rad - ref.samples[k].pitch_rad) * kDeg);
+    }
+    // The second session starts from rest again (the boot-up reset), so both follow the sim backend within
+    // an encoder count or two (1 mV command resolution).
+    CHECK(max_diff <= 2.0 * 360.0 / config.sim.plant.encoder_counts_per_rev + 1e-9);
+  }
+  plant.kill(SIGTERM);
+  REQUIRE(plant.wait(10.0));
+  CHECK(plant.exit_code() == 0);
+  CHECK_THAT(plant.out(), Catch::Contains("2 sessions"));
+}
+
 TEST_CASE(
     "Killing aero2-plant (named seqpacket socket) makes aero2d reach the safe state in <= 10 ticks and exit "
     "non-zero naming the cause",

@@ -68,6 +68,25 @@ TEST_CASE("controllers run at their own period with a zero-order hold in between
   CHECK(c.last_time == Approx(0.08));
 }
 
+TEST_CASE("a slow controller whose due tick was skipped by an overrun runs at the next tick", "[loop]") {
+  hal::SimBackend backend(sim_params());
+  backend.configure();
+  backend.activate();
+  ScriptedController c(0.020, 1.0);
+  ctl::Controller* slots[] = {&c};
+  rt::ControlLoop loop(rt::LoopConfig{}, backend, slots, 0);
+  loop.request_arm(true);
+  // The real-time runner skips ticks 9..11 (an overrun): tick 10, the due one, never happens.
+  std::vector<std::uint64_t> ran;
+  for (std::uint64_t k = 0; k < 31; ++k) {
+    if (k >= 9 && k <= 11) continue;
+    loop.tick(k, 0.0);
+    if (loop.last().controller_ran) ran.push_back(k);
+  }
+  // Late at 12, then back on the original grid (20, 30), not shifted to 22, 32.
+  CHECK(ran == std::vector<std::uint64_t>{0, 12, 20, 30});
+}
+
 TEST_CASE("the safety layer clamps the voltage to the configured limit", "[loop]") {
   hal::SimBackend backend(sim_params());
   backend.configure();

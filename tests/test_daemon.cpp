@@ -285,9 +285,61 @@ TEST_CASE("aero2d notifies systemd: READY after activation then WATCHDOG while t
   CHECK(messages.front().find("STATUS=armed lqi") != std::string::npos);
   const auto watchdogs =
       std::count_if(messages.begin(), messages.end(), [](const std::string& m) { return m == "WATCHDOG=1"; });
-  // 3 s with WatchdogSec = 0.4 s: pinged every ~133 ms while the heartbeat advances.
+  // 3 s with WatchdogSec = 0.4 s: pinged about every 100 ms while the heartbeat advances (~30).
   std::printf("sd_notify: %zu messages, %ld WATCHDOG=1\n", messages.size(), static_cast<long>(watchdogs));
   CHECK(watchdogs >= 10);
   CHECK(stopping);
   CHECK(messages.back().find("duration reached") != std::string::npos);
+}
+
+TEST_CASE("aero2d select switches controllers at steady state without a voltage jump", "[daemon]") {
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  DaemonYaml y;
+  y.record = ", path: " + (dir.path() / "sel.csv").string();
+  y.extra = "daemon: {start_reference_deg: 10}\n";
+  DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), y), {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  ControlClient c(socket);
+  const auto names = c.request(R"({"cmd":"status"})").at("controllers");
+  std::string other;
+  for (const auto& n : names) {
+    if (n != "lqi") other = n.get<std::string>();
+  }
+  if (other.empty()) {
+    WARN("only lqi is available in this build: the switch is covered by [realtime] with two LQI designs");
+    return;
+  }
+  // Steady state at 10° (≈ 4 s of loop time), then lqi → other → lqi.
+  const auto t0 = Clock::now();
+  while (seconds_since(t0) < 20.0 && c.request(R"({"cmd":"status"})").at("time_s").get<double>() < 4.0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  CHECK(c.request(R"({"cmd":"select","controller":")" + other + "\"}").at("applied") == true);
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  CHECK(c.request(R"({"cmd":"select","controller":"lqi"})").at("applied") == true);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  double took = 0.0;
+  REQUIRE(d.terminate(SIGTERM, 10.0, took) == 0);
+  std::ifstream csv(dir.path() / "sel.csv");
+  std::string line;
+  std::getline(csv, line);
+  std::string prev_controller;
+  double prev_u = 0.0;
+  int switches = 0;
+  while (std::getline(csv, line)) {
+    const auto f = split(line, ',');
+    const double u = std::stod(f.at(6));
+    const std::string& controller = f.at(8);
+    if (!prev_controller.empty() && controller != prev_controller) {
+      ++switches;
+      std::printf("select %s → %s at tick %s: u %.3f → %.3f V\n", prev_controller.c_str(), controller.c_str(),
+                  f.at(1).c_str(), prev_u, u);
+      CHECK(std::abs(u - prev_u) < 1.0);
+    }
+    prev_controller = controller;
+    prev_u = u;
+  }
+  CHECK(switches == 2);
 }

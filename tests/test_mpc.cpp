@@ -412,6 +412,9 @@ TEST_CASE("MPC fallback: a failing solve applies the saturated terminal-LQR law 
   CHECK(d.solve_stats().deadline == 5);
 }
 
+// Beside sim.yaml, so that the files it names relative to its folder (the PPO policy) resolve.
+const char* const kBadMpcYaml = AERO2_SOURCE_DIR "/configs/bad-mpc.yaml";
+
 TEST_CASE("MPC configuration: the paper's values load, bad values are start-up errors", "[mpc][config]") {
   const auto names = config::controller_names();
   const auto lqi = std::find(names.begin(), names.end(), "lqi");
@@ -465,18 +468,17 @@ TEST_CASE("MPC configuration: the paper's values load, bad values are start-up e
     const std::string text = sim_yaml_with(b.old_text, b.new_text);
     INFO(b.new_text);
     try {
-      (void)config::load_system_config_string(text, "/tmp/bad-mpc.yaml");
+      (void)config::load_system_config_string(text, kBadMpcYaml);
       FAIL("no ConfigError");
     } catch (const config::ConfigError& e) {
       const std::string what = e.what();
       INFO(what);
-      CHECK(what.find("/tmp/bad-mpc.yaml") != std::string::npos);
+      CHECK(what.find(kBadMpcYaml) != std::string::npos);
       CHECK(what.find(b.key) != std::string::npos);
     }
   }
   // NMPC needs the sparse formulation: asking for condensed explicitly is an error.
   std::string nmpc_condensed = sim_yaml_with("    model: linear ", "    model: nonlinear # ");
   nmpc_condensed.replace(nmpc_condensed.find("formulation: auto"), 17, "formulation: condensed");
-  CHECK_THROWS_AS(config::load_system_config_string(nmpc_condensed, "/tmp/bad-mpc.yaml"),
-                  config::ConfigError);
+  CHECK_THROWS_AS(config::load_system_config_string(nmpc_condensed, kBadMpcYaml), config::ConfigError);
 }

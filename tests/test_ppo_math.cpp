@@ -236,7 +236,8 @@ TEST_CASE("the batched MLP agrees with its one-sample path", "[ppo]") {
   for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = rng.uniform(-1.0, 1.0);
   Mlp<double>::Cache c;
   net.forward(p.data(), x, c);
-  std::vector<double> ws(net.workspace_size());
+  // Eigen storage: GCC 12's -Wnull-dereference misfires on std::vector<double>(n) inlined here at -O2.
+  Eigen::VectorXd ws(static_cast<Eigen::Index>(net.workspace_size()));
   for (Eigen::Index j = 0; j < 5; ++j)
     CHECK(net.forward_one(p.data(), x.col(j).data(), ws.data()) == Approx(c.out(0, j)).epsilon(1e-13));
 }

@@ -70,6 +70,11 @@ std::vector<std::string> controller_names() {
   return {"lqi", "mpc", "ppo"};
 }
 
+bool controller_configured(const SystemConfig& config, std::string_view name) {
+  if (name == "ppo") return config.ppo.policy != nullptr;
+  return name == "lqi" || name == "mpc";
+}
+
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
   return std::make_unique<hal::SimBackend>(config.sim);
 }

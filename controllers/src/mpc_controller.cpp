@@ -73,15 +73,23 @@ void MpcController::prepare(ExecutionMode mode) {
 }
 
 void MpcController::worker_main() {
-  // Below the RT loop whatever the creating thread had: an ordinary time-shared thread.
+  // Below the RT loop whatever the creating thread had: an ordinary time-shared thread by default, or a
+  // SCHED_FIFO priority below the loop's (solver.thread_priority) so that other processes' load cannot delay
+  // the plan past its period. If the FIFO priority is not permitted, SCHED_OTHER it is (counted as late, if
+  // it matters, in solve_stats()).
   sched_param sp{};
-  sp.sched_priority = 0;
-  (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+  sp.sched_priority = params_.solver_thread_priority;
+  if (sp.sched_priority <= 0 || pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) != 0) {
+    sp.sched_priority = 0;
+    (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+  }
   using Clock = std::chrono::steady_clock;
   const auto poll = std::chrono::microseconds(100);
+  const auto idle_poll = std::chrono::milliseconds(2);
   const auto doze =
       std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(0.8 * params_.period_s));
   Request req;
+  auto last_work = Clock::now();
   while (!stop_.load(std::memory_order_acquire)) {
     if (requests_.fetch(req)) {
       const Clock::time_point posted{std::chrono::nanoseconds(req.posted_ns)};
@@ -97,9 +105,14 @@ void MpcController::worker_main() {
       completed_seq_.store(req.seq, std::memory_order_release);
       // The next request comes one period after this one: sleep most of it instead of polling.
       std::this_thread::sleep_until(posted + doze);
+      last_work = Clock::now();
       continue;
     }
-    std::this_thread::sleep_for(poll);
+    // No request: poll every 100 µs while requests are expected, then back off to 2 ms once none came for
+    // two periods (not selected, or the loop disarmed), so an idle MPC costs 500 wake-ups/s, not 10,000.
+    // A request that finds the worker backed off waits ≤ 2 ms of its 20-ms period.
+    const auto idle = Clock::now() - last_work;
+    std::this_thread::sleep_for(idle > 2 * doze ? idle_poll : poll);
   }
 }
 
@@ -121,6 +134,12 @@ void MpcController::record(const SolveOutcome& o) noexcept {
   int prev = iteration_max_.load(std::memory_order_relaxed);
   while (o.iterations > prev &&
          !iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
+  }
+  if (o.status == SolveStatus::deadline) {
+    prev = deadline_iteration_max_.load(std::memory_order_relaxed);
+    while (o.iterations > prev &&
+           !deadline_iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
+    }
   }
 }
 
@@ -221,6 +240,7 @@ MpcSolveStats MpcController::solve_stats() const noexcept {
   s.fallbacks = fallbacks_.load(std::memory_order_relaxed);
   s.iterations = iteration_sum_.load(std::memory_order_relaxed);
   s.max_iterations = iteration_max_.load(std::memory_order_relaxed);
+  s.max_deadline_iterations = deadline_iteration_max_.load(std::memory_order_relaxed);
   return s;
 }
 

@@ -102,6 +102,8 @@ void parse_solver(const config::ConfigNode& node, MpcParams& p) {
   p.mu_strategy = node.choice("mu_strategy", p.mu_strategy, {"monotone", "adaptive"});
   p.warm_start_mu = node.number_in("warm_start_mu", p.warm_start_mu, 1e-12, 1.0);
   p.restart_target_change_v = node.number_in("restart_target_change_v", p.restart_target_change_v, 0.0, 1e3);
+  p.solver_thread_priority =
+      static_cast<int>(node.integer_in("thread_priority", p.solver_thread_priority, 0, 98));
   p.cached_ipopt_timers = node.choice("ipopt_timers", "cached", {"cached", "real"}) == "cached";
 }
 

@@ -122,6 +122,10 @@ PlantService::~PlantService() {
 
 void PlantService::build_controllers() {
   for (const auto& name : config::controller_names()) {
+    if (name != config_.controller && !config::controller_configured(config_, name)) {
+      skipped_controllers_.push_back(name + ": not configured");  // listed by status, no warning
+      continue;
+    }
     try {
       auto c = config::make_controller(config_, name);
       c->prepare(ctl::ExecutionMode::real_time);
@@ -414,6 +418,10 @@ int PlantService::run(int signal_fd) {
     std::fprintf(stderr, "aero2d: fault: %s\n", e.what());
     return shutdown("real-time set-up refused", kExitFault);
   }
+  // READY means the loop runs: wait for its first tick (a few ms; 1 s at most).
+  for (int i = 0; i < 1000 && runner_->heartbeat() == 0 && !runner_->finished(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
   server_->start();
   std::fprintf(
       stderr,
@@ -428,7 +436,7 @@ int PlantService::run(int signal_fd) {
   const auto watchdog = notifier_.watchdog_interval();
   auto poll_ms = std::chrono::milliseconds(100);
   if (watchdog.count() > 0) {
-    poll_ms = std::min(poll_ms, std::chrono::duration_cast<std::chrono::milliseconds>(watchdog / 4));
+    poll_ms = std::min(poll_ms, std::chrono::duration_cast<std::chrono::milliseconds>(watchdog / 8));
     if (poll_ms.count() < 1) poll_ms = std::chrono::milliseconds(1);
   }
   std::string cause;
@@ -472,7 +480,7 @@ int PlantService::run(int signal_fd) {
     const std::uint64_t beat = runner_->heartbeat();
     if (beat != last_beat) {
       stall_reported = false;
-      if (watchdog.count() > 0 && now - last_ping >= watchdog / 3) {
+      if (watchdog.count() > 0 && now - last_ping >= watchdog / 4) {
         notifier_.watchdog();  // only while the loop's heartbeat advances
         last_ping = now;
       }

@@ -76,7 +76,14 @@ int main(int argc, char** argv) {
     const auto config = aero2::config::load_system_config(config_path);
     std::vector<std::string> names;
     if (controller == "all") {
-      names = aero2::config::controller_names();
+      for (const auto& n : aero2::config::controller_names()) {
+        if (aero2::config::controller_configured(config, n)) {
+          names.push_back(n);
+        } else {
+          std::fprintf(stderr, "aero2-eval: %s not configured in %s, left out of 'all'\n", n.c_str(),
+                       config_path.c_str());
+        }
+      }
     } else {
       names.push_back(controller);
     }

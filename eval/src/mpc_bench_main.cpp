@@ -2,7 +2,7 @@
 //
 //   aero2-mpc-bench [--config FILE] [--formulation config|condensed|sparse|both] [--model
 //   config|linear|nonlinear]
-//                   [--runs protocol|profile] [--realtime SECONDS] [--json FILE]
+//                   [--runs protocol|profile] [--realtime SECONDS] [--solver-priority N] [--json FILE]
 //
 // Virtual part: the paper's protocol (the 80-s profile and the eight steps, or only the profile) on the
 // simulated plant, one run after the other on this thread, with the same loop and controller code as
@@ -88,6 +88,7 @@ struct Totals {
   std::uint64_t solves = 0, optimal = 0, acceptable = 0, iteration_limit = 0, deadline = 0, failed = 0,
                 warm = 0, late = 0, fallbacks = 0, iterations = 0;
   int max_iterations = 0;
+  int max_deadline_iterations = 0;
   void add(const aero2::ctl::MpcSolveStats& s) {
     solves += s.solves;
     optimal += s.optimal;
@@ -100,6 +101,7 @@ struct Totals {
     fallbacks += s.fallbacks;
     iterations += s.iterations;
     max_iterations = std::max(max_iterations, s.max_iterations);
+    max_deadline_iterations = std::max(max_deadline_iterations, s.max_deadline_iterations);
   }
   nlohmann::json json() const {
     return {{"solves", solves},
@@ -113,7 +115,8 @@ struct Totals {
             {"fallbacks", fallbacks},
             {"mean_iterations",
              solves == 0 ? 0.0 : static_cast<double>(iterations) / static_cast<double>(solves)},
-            {"max_iterations", max_iterations}};
+            {"max_iterations", max_iterations},
+            {"max_iterations_of_deadline_solves", max_deadline_iterations}};
   }
 };
 
@@ -234,6 +237,7 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
     return nlohmann::json{{"p50_us", p[0]}, {"p99_us", p[1]}, {"max_us", p[2]}};
   };
   return {{"seconds", static_cast<double>(ticks) * period},
+          {"solver_thread_priority", params.solver_thread_priority},
           {"sched_fifo", fifo},
           {"faulted", loop.state() == aero2::rt::LoopState::faulted},
           {"tick_us_all", trio(tick_all)},
@@ -251,7 +255,7 @@ void usage(std::FILE* to) {
   std::fprintf(to,
                "usage: aero2-mpc-bench [--config FILE] [--formulation config|condensed|sparse|both]\n"
                "                       [--model config|linear|nonlinear] [--runs protocol|profile]\n"
-               "                       [--realtime SECONDS] [--json FILE]\n");
+               "                       [--realtime SECONDS] [--solver-priority N] [--json FILE]\n");
 }
 
 }  // namespace
@@ -263,6 +267,7 @@ int main(int argc, char** argv) {
   std::string runs = "protocol";
   std::string json_path;
   double realtime_s = 0.0;
+  int solver_priority = -1;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -282,6 +287,8 @@ int main(int argc, char** argv) {
       runs = value();
     } else if (arg == "--realtime") {
       realtime_s = std::atof(value().c_str());
+    } else if (arg == "--solver-priority") {
+      solver_priority = std::atoi(value().c_str());
     } else if (arg == "--json") {
       json_path = value();
     } else if (arg == "-h" || arg == "--help") {
@@ -298,6 +305,7 @@ int main(int argc, char** argv) {
     MpcParams params = config.mpc;
     if (model == "linear") params.prediction = MpcModel::linear;
     if (model == "nonlinear") params.prediction = MpcModel::nonlinear;
+    if (solver_priority >= 0) params.solver_thread_priority = solver_priority;
     std::vector<MpcFormulation> forms;
     if (formulation == "config") forms.push_back(params.formulation);
     if (formulation == "condensed" || formulation == "both") forms.push_back(MpcFormulation::condensed);

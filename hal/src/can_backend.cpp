@@ -49,6 +49,7 @@ CanBackend::CanBackend(const CanParams& params, double base_period_s)
 CanBackend::CanBackend(const CanParams& params, double base_period_s, std::unique_ptr<CanLink> link)
     : CanBackend(params, base_period_s) {
   link_ = std::move(link);
+  injected_link_ = link_ != nullptr;
 }
 
 CanBackend::~CanBackend() {
@@ -86,6 +87,9 @@ void CanBackend::send_heartbeat(NodeState state) noexcept {
 }
 
 void CanBackend::configure() {
+  // After a lost plant the old link is dead (closed, or its peer restarted): open a fresh one, unless the
+  // caller handed us the link.
+  if (latched_ && !injected_link_) link_.reset();
   if (!link_) link_ = open_link();
   fault_.clear();
   latched_ = false;
@@ -450,6 +454,7 @@ void CanBackend::cleanup() noexcept {
     }
   }
   link_.reset();
+  injected_link_ = false;
   configured_ = false;
   awaiting_answer_ = false;
 }

@@ -71,14 +71,14 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
     if (state_ == LoopState::armed) {
       // Bumpless: the new controller starts from the voltage being applied now.
       controllers_[active_]->reset(input);
-      phase_tick_ = tick;  // the new controller updates in this very tick
+      phase_tick_ = next_due_tick_ = tick;  // the new controller updates in this very tick
     }
   }
   const int arm = arm_request_.exchange(-1, std::memory_order_acq_rel);
   if (arm == 1 && state_ == LoopState::disarmed) {
     controllers_[active_]->reset(input);
     state_ = LoopState::armed;
-    phase_tick_ = tick;  // the new controller updates in this very tick
+    phase_tick_ = next_due_tick_ = tick;  // the new controller updates in this very tick
   } else if (arm == 0 && state_ == LoopState::armed) {
     state_ = LoopState::disarmed;
     held_voltage_ = 0.0;
@@ -123,7 +123,11 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   if (state_ != LoopState::faulted) {
     apply_requests(in, tick);
     if (state_ == LoopState::armed) {
-      if ((tick - phase_tick_) % decimation_[active_] == 0) {
+      // Due on the grid phase_tick_ + k·decimation, or at the first tick after a grid point an overrun
+      // skipped: a slow controller never loses an update to a late base tick.
+      if (tick >= next_due_tick_) {
+        const std::uint64_t n = decimation_[active_];
+        next_due_tick_ = tick - (tick - phase_tick_) % n + n;
         const ctl::ControlOutput out = controllers_[active_]->update(in);
         t2 = TimingClock::now();
         s.control_us = micros_since(t1, t2);

@@ -33,13 +33,13 @@ extern "C" void on_signal(int /*sig*/) {
   g_stop.store(true, std::memory_order_relaxed);
 }
 
-[[noreturn]] void usage(const char* why) {
+[[noreturn]] void usage(const char* why, int code = 2) {
   std::fprintf(
-      stderr,
+      code == 0 ? stdout : stderr,
       "aero2-plant: %s\nusage: aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] "
       "[--lockstep | --realtime] [--duration S] [--rt-priority N] [--quiet]\n",
       why);
-  std::exit(2);
+  std::exit(code);
 }
 
 }  // namespace
@@ -91,7 +91,7 @@ int main(int argc, char** argv) {
     } else if (a == "--quiet") {
       quiet = true;
     } else if (a == "--help" || a == "-h") {
-      usage("the simulated plant as a CAN node");
+      usage("the simulated plant as a CAN node (docs/can.md)", 0);
     } else {
       usage(("unknown option " + a).c_str());
     }

@@ -46,6 +46,9 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
 
 // Names of the controllers this build can make, in the order of the paper's table.
 std::vector<std::string> controller_names();
+// Whether the file configures controller `name`: lqi and mpc always (their defaults are the paper's), ppo
+// only with a policy file. "all" in aero2-eval and the daemon's selectable set mean the configured ones.
+bool controller_configured(const SystemConfig& config, std::string_view name);
 
 std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config);
 // A simulated-plant backend regardless of `backend:` (evaluation and training always use the model).

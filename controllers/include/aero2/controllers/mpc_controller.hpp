@@ -71,6 +71,7 @@ struct MpcSolveStats {
   std::uint64_t fallbacks = 0;  // updates that applied the LQR law
   std::uint64_t iterations = 0;
   int max_iterations = 0;
+  int max_deadline_iterations = 0;  // most iterations a solve stopped by the CPU budget had done
 };
 
 class MpcController final : public Controller {
@@ -156,6 +157,7 @@ class MpcController final : public Controller {
   std::atomic<std::uint64_t> warm_count_{0};
   std::atomic<std::uint64_t> iteration_sum_{0};
   std::atomic<int> iteration_max_{0};
+  std::atomic<int> deadline_iteration_max_{0};
 };
 
 }  // namespace aero2::ctl

@@ -58,7 +58,9 @@ struct MpcParams {
   // Ipopt.
   MpcFormulation formulation = MpcFormulation::condensed;
   int max_iter = 40;
-  double deadline_fraction = 0.5;  // solve budget (thread CPU time) as a fraction of the period
+  // Solve budget (thread CPU time) as a fraction of the period. The timing rule gives a solve the whole
+  // period; the rest is margin for the hand-off and for the RT thread preempting the solver thread.
+  double deadline_fraction = 0.75;
   double tol = 1e-8;
   bool warm_start = true;
   std::string mu_strategy = "adaptive";  // monotone | adaptive
@@ -69,6 +71,9 @@ struct MpcParams {
   // Answer Ipopt's internal getrusage timers from a value cached at the start of each solve (mpc_solver.cpp
   // explains why; ≈ 2.7 ms of syscalls per solve on the measurement VM). false: Ipopt reads the real clock.
   bool cached_ipopt_timers = true;
+  // Real time: 0 runs the solver thread under SCHED_OTHER; 1 … 98 under SCHED_FIFO at that priority (it
+  // must be below the loop's own, see the daemon's configuration).
+  int solver_thread_priority = 0;
 
   double solve_budget_s() const { return deadline_fraction * period_s; }
 };

@@ -85,6 +85,7 @@ class CanBackend final : public Backend {
   bool latched_ = false;  // a fault was reported: read/write return fault until configure()
   bool resync_ = false;   // first read after activate(): accept any counter (frames may have queued up)
   bool awaiting_answer_ = false;
+  bool injected_link_ = false;  // the link came from the constructor: configure() does not replace it
   bool zero_sent_ = false;  // the last command sent was 0 V, amplifiers off: deactivate() need not repeat it
   bool have_counter_ = false;
   std::uint8_t meas_counter_ = 0;

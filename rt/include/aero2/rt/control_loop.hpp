@@ -92,7 +92,8 @@ class ControlLoop {
   std::vector<ctl::Controller*> controllers_;
   std::vector<std::uint64_t> decimation_;  // controller period in base ticks
   std::size_t active_ = 0;
-  std::uint64_t phase_tick_ = 0;  // tick at which the active controller was (re)started
+  std::uint64_t phase_tick_ = 0;     // tick at which the active controller was (re)started
+  std::uint64_t next_due_tick_ = 0;  // first tick at which the active controller's next update is due
   LoopState state_ = LoopState::disarmed;
   hal::Measurement meas_;
   hal::Fault fault_;
