@@ -75,6 +75,10 @@ bool controller_configured(const SystemConfig& config, std::string_view name) {
   return name == "lqi" || name == "mpc";
 }
 
+bool controller_solver_serialised(std::string_view name) {
+  return name == "mpc";
+}
+
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
   return std::make_unique<hal::SimBackend>(config.sim);
 }

@@ -47,33 +47,47 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   }
   std::vector<double> wall(names.size() * runs_per, 0.0);
 
-  // Work items: (controller, run). Each run builds its own plant and controller: no shared state.
+  // Work items: (controller, runs [first, last)). Each run builds its own plant and controller. A controller
+  // whose solver is serialised process-wide (MPC: one Ipopt/MUMPS at a time, mpc_solver.cpp) gets one item
+  // for all its runs, so that its compute-time figures measure solving, not waiting for another run's lock.
+  struct Item {
+    std::size_t controller, first, last;
+  };
+  std::vector<Item> items;
+  for (std::size_t c = 0; c < names.size(); ++c) {
+    if (config::controller_solver_serialised(names[c])) {
+      items.push_back({c, 0, runs_per});
+    } else {
+      for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
+    }
+  }
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;
   std::mutex error_mutex;
+  auto run_one = [&](std::size_t c, std::size_t r) {
+    const auto start = std::chrono::steady_clock::now();
+    if (r == 0) {
+      out[c].profile.name = "profile80";
+      out[c].profile.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::paper_80s());
+    } else {
+      const double target = targets[r - 1];
+      auto& rec = out[c].steps[r - 1];
+      rec.name = step_name(target);
+      rec.target_deg = target;
+      rec.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::step(target / kRadToDeg));
+    }
+    wall[c * runs_per + r] = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
   auto worker = [&]() {
     for (;;) {
-      const std::size_t item = next.fetch_add(1);
-      if (item >= names.size() * runs_per) return;
-      const std::size_t c = item / runs_per;
-      const std::size_t r = item % runs_per;
+      const std::size_t i = next.fetch_add(1);
+      if (i >= items.size()) return;
       try {
-        const auto start = std::chrono::steady_clock::now();
-        if (r == 0) {
-          out[c].profile.name = "profile80";
-          out[c].profile.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::paper_80s());
-        } else {
-          const double target = targets[r - 1];
-          auto& rec = out[c].steps[r - 1];
-          rec.name = step_name(target);
-          rec.target_deg = target;
-          rec.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::step(target / kRadToDeg));
-        }
-        wall[item] = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        for (std::size_t r = items[i].first; r < items[i].last; ++r) run_one(items[i].controller, r);
       } catch (...) {
         const std::lock_guard<std::mutex> lock(error_mutex);
         if (!error) error = std::current_exception();
-        next.store(names.size() * runs_per);
+        next.store(items.size());
       }
     }
   };
