@@ -404,6 +404,7 @@ TEST_CASE("MPC fallback: a failing solve applies the saturated terminal-LQR law 
   // The same with a CPU budget no solve can meet.
   auto q = params_for(ctl::MpcFormulation::condensed);
   q.deadline_fraction = 1e-4;  // 2 µs
+  q.virtual_clock_cpu_budget = true;
   ctl::MpcController d(q);
   d.prepare(ctl::ExecutionMode::virtual_clock);
   d.reset(in);

@@ -205,7 +205,9 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
     SolveOutcome outcome;
     try {
       if (req.cold) solver_->forget_warm_start();
-      outcome = solver_->solve(to_solve_request(req));
+      SolveRequest r = to_solve_request(req);
+      r.cpu_budget = params_.virtual_clock_cpu_budget;
+      outcome = solver_->solve(r);
     } catch (...) {
       outcome.status = SolveStatus::failed;
     }

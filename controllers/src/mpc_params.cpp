@@ -104,6 +104,8 @@ void parse_solver(const config::ConfigNode& node, MpcParams& p) {
   p.restart_target_change_v = node.number_in("restart_target_change_v", p.restart_target_change_v, 0.0, 1e3);
   p.solver_thread_priority =
       static_cast<int>(node.integer_in("thread_priority", p.solver_thread_priority, 0, 98));
+  p.virtual_clock_cpu_budget =
+      node.choice("virtual_clock_budget", "iterations", {"iterations", "cpu_time"}) == "cpu_time";
   p.cached_ipopt_timers = node.choice("ipopt_timers", "cached", {"cached", "real"}) == "cached";
 }
 

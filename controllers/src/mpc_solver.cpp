@@ -239,7 +239,7 @@ SolveOutcome MpcSolver::solve(const SolveRequest& request) {
   s.problem->set_request(request);
   out.warm = s.problem->prepare_start(s.params.warm_start) == MpcProblem::Start::shifted;
   s.set_start_options(true);
-  s.problem->set_cpu_budget(s.params.solve_budget_s());
+  s.problem->set_cpu_budget(request.cpu_budget ? s.params.solve_budget_s() : 1e9);
   Ipopt::ApplicationReturnStatus status = Ipopt::Internal_Error;
   {
     const CachedRusage timers(s.params.cached_ipopt_timers);

@@ -61,6 +61,11 @@ struct MpcParams {
   // Solve budget (thread CPU time) as a fraction of the period. The timing rule gives a solve the whole
   // period; the rest is margin for the hand-off and for the RT thread preempting the solver thread.
   double deadline_fraction = 0.75;
+  // Under the virtual clock (aero2-eval, tests) the budget is max_iter alone unless this is set: thread CPU
+  // time is not reproducible on a VM, whose host stalls of 10–100 ms the guest accounts to the running
+  // thread (measured: a 7-iteration solve "used" 11.9 ms CPU under stress-ng), and an evaluation must give
+  // the same answer twice. max_iter bounds a solve instead (40 × ≤ 0.41 ms per condensed iteration, docs/mpc.md §2).
+  bool virtual_clock_cpu_budget = false;
   double tol = 1e-8;
   bool warm_start = true;
   std::string mu_strategy = "adaptive";  // monotone | adaptive

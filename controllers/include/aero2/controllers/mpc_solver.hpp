@@ -32,6 +32,7 @@ struct SolveRequest {
   Eigen::Vector2d x0 = Eigen::Vector2d::Zero();
   SteadyTarget target{Eigen::Vector2d::Zero(), 0.0};
   double disturbance = 0.0;
+  bool cpu_budget = true;  // stop at the CPU budget (deadline_fraction × period); false: only max_iter
 };
 
 enum class SolveStatus : std::uint8_t {
