@@ -1,5 +1,5 @@
 # Strict YAML reading (used by every module's own parser) ...
-add_library(aero2_config STATIC src/config_node.cpp)
+add_library(aero2_config STATIC src/config_node.cpp src/json_depth.cpp)
 target_include_directories(aero2_config PUBLIC include)
 target_link_libraries(aero2_config PUBLIC yaml-cpp PRIVATE aero2_warnings)
 

@@ -9,6 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "aero2/config/json_depth.hpp"
+
 namespace aero2::ctl {
 
 static_assert(std::endian::native == std::endian::little,
@@ -33,35 +35,6 @@ constexpr DtypeEntry kDtypes[] = {
 
 [[noreturn]] void fail(const std::string& message) {
   throw SafetensorsError(message);
-}
-
-// Nesting depth of a JSON text, counting brackets outside strings. Run before nlohmann sees the text, so a
-// hostile "[[[[..." cannot exhaust the stack.
-int json_depth(std::string_view text) {
-  int depth = 0;
-  int max_depth = 0;
-  bool in_string = false;
-  bool escaped = false;
-  for (const char c : text) {
-    if (in_string) {
-      if (escaped) {
-        escaped = false;
-      } else if (c == '\\') {
-        escaped = true;
-      } else if (c == '"') {
-        in_string = false;
-      }
-      continue;
-    }
-    if (c == '"') {
-      in_string = true;
-    } else if (c == '{' || c == '[') {
-      max_depth = std::max(max_depth, ++depth);
-    } else if (c == '}' || c == ']') {
-      --depth;
-    }
-  }
-  return max_depth;
 }
 
 // Builds the DOM like nlohmann's own parser, and additionally refuses duplicate keys in any object (nlohmann
@@ -214,7 +187,7 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   if (n < 2) fail("header too short to be a JSON object");
   const std::string_view text(reinterpret_cast<const char*>(bytes.data() + 8), static_cast<std::size_t>(n));
   if (text.front() != '{') fail("header must start with '{'");
-  if (json_depth(text) > limits.max_json_depth)
+  if (config::json_nesting_depth(text, limits.max_json_depth) > limits.max_json_depth)
     fail("header nesting deeper than " + std::to_string(limits.max_json_depth));
 
   json header;

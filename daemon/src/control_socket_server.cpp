@@ -12,6 +12,8 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "aero2/config/json_depth.hpp"
+
 namespace aero2::daemon {
 
 namespace {
@@ -30,34 +32,6 @@ sockaddr_un socket_address(const std::filesystem::path& path) {
 
 }  // namespace
 
-int json_nesting_depth(std::string_view text, int limit) noexcept {
-  int depth = 0;
-  int max_depth = 0;
-  bool in_string = false;
-  bool escaped = false;
-  for (const char c : text) {
-    if (in_string) {
-      if (escaped) {
-        escaped = false;
-      } else if (c == '\\') {
-        escaped = true;
-      } else if (c == '"') {
-        in_string = false;
-      }
-      continue;
-    }
-    if (c == '"') {
-      in_string = true;
-    } else if (c == '{' || c == '[') {
-      max_depth = std::max(max_depth, ++depth);
-      if (max_depth > limit) return max_depth;
-    } else if (c == '}' || c == ']') {
-      --depth;
-    }
-  }
-  return max_depth;
-}
-
 nlohmann::json error_reply(std::string_view message) {
   return {{"ok", false}, {"error", std::string(message)}};
 }
@@ -68,7 +42,7 @@ bool parse_control_request(std::string_view line, std::size_t max_bytes, nlohman
     error = "request exceeds " + std::to_string(max_bytes) + " bytes";
     return false;
   }
-  if (json_nesting_depth(line, kMaxDepth) > kMaxDepth) {
+  if (config::json_nesting_depth(line, kMaxDepth) > kMaxDepth) {
     error = "request nests deeper than " + std::to_string(kMaxDepth) + " levels";
     return false;
   }

@@ -19,17 +19,6 @@ constexpr double kRadToDeg = 180.0 / 3.141592653589793;
 constexpr char kMagic[8] = {'A', 'E', 'R', 'O', '2', 'R', 'E', 'C'};
 constexpr std::uint32_t kVersion = 1;
 
-const char* update_name(ctl::UpdateStatus s) {
-  switch (s) {
-    case ctl::UpdateStatus::ok:
-      return "ok";
-    case ctl::UpdateStatus::fallback:
-      return "fallback";
-    case ctl::UpdateStatus::fault:
-      return "fault";
-  }
-  return "unknown";
-}
 
 BinaryRecord to_binary(const rt::TickRecord& r) {
   const rt::Sample& s = r.sample;
@@ -204,7 +193,7 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
         static_cast<unsigned long long>(r.seq), static_cast<unsigned long long>(s.tick), s.time_s,
         s.reference_rad * kRadToDeg, s.pitch_rad * kRadToDeg, s.truth_pitch_rad * kRadToDeg, s.voltage,
         s.controller_voltage, controller, rt::to_string(s.state), hal::to_string(s.fault),
-        update_name(s.update_status), s.controller_ran ? 1 : 0, static_cast<double>(r.wakeup_latency_us),
+        ctl::to_string(s.update_status), s.controller_ran ? 1 : 0, static_cast<double>(r.wakeup_latency_us),
         static_cast<double>(s.read_us), static_cast<double>(s.control_us), static_cast<double>(s.write_us),
         static_cast<unsigned long long>(r.overruns), r.final ? 1 : 0);
   } else {

@@ -88,17 +88,6 @@ class JsonWriter {
   bool ok_ = true;
 };
 
-const char* status_name(ctl::UpdateStatus s) noexcept {
-  switch (s) {
-    case ctl::UpdateStatus::ok:
-      return "ok";
-    case ctl::UpdateStatus::fallback:
-      return "fallback";
-    case ctl::UpdateStatus::fault:
-      return "fault";
-  }
-  return "unknown";
-}
 
 }  // namespace
 
@@ -123,7 +112,7 @@ std::size_t encode_telemetry(const TelemetryItem& item, std::span<const std::str
       s.controller_slot < controller_names.size() ? controller_names[s.controller_slot].c_str() : "?";
   w.string("controller", controller);
   w.integer("controller_slot", s.controller_slot);
-  w.string("update", status_name(s.update_status));
+  w.string("update", ctl::to_string(s.update_status));
   w.string("state", rt::to_string(s.state));
   w.integer("armed", s.state == rt::LoopState::armed ? 1 : 0);
   w.integer("amplifiers", item.amplifiers ? 1 : 0);

@@ -31,6 +31,19 @@ enum class UpdateStatus : std::uint8_t {
   fault,     // the controller cannot produce a safe output: the loop goes to the safe state
 };
 
+// The status as telemetry and recordings spell it.
+constexpr const char* to_string(UpdateStatus s) noexcept {
+  switch (s) {
+    case UpdateStatus::ok:
+      return "ok";
+    case UpdateStatus::fallback:
+      return "fallback";
+    case UpdateStatus::fault:
+      return "fault";
+  }
+  return "unknown";
+}
+
 struct ControlOutput {
   double voltage = 0.0;
   UpdateStatus status = UpdateStatus::ok;

@@ -32,9 +32,6 @@ class ControlRequestHandler {
   ~ControlRequestHandler() = default;
 };
 
-// Nesting depth of a JSON text ([ and { outside strings), without parsing it. Stops counting at limit + 1.
-int json_nesting_depth(std::string_view text, int limit = 32) noexcept;
-
 // Validates and parses one request line. On failure, returns false and sets error.
 bool parse_control_request(std::string_view line, std::size_t max_bytes, nlohmann::json& out,
                            std::string& error);
