@@ -302,7 +302,9 @@ TEST_CASE("aero2d select switches controllers at steady state without a voltage 
   DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), y), {}, false, {}});
   REQUIRE(d.wait_ready(socket));
   ControlClient c(socket);
-  const auto names = c.request(R"({"cmd":"status"})").at("controllers");
+  const auto first = c.request(R"({"cmd":"status"})");
+  const auto names = first.at("controllers");
+  for (const auto& n : names) CHECK(first.at("fallbacks").at(n.get<std::string>()) == 0);
   std::string other;
   for (const auto& n : names) {
     if (n != "lqi") other = n.get<std::string>();

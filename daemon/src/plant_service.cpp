@@ -192,6 +192,12 @@ nlohmann::json PlantService::status_json() const {
   if (std::isfinite(s.truth_pitch_rad)) j["truth_pitch_deg"] = s.truth_pitch_rad / kDeg;
   j["controller"] = controller_names_[s.controller_slot];
   j["controllers"] = controller_names_;
+  // Updates that applied a fallback law (MPC: solver late, failed or over budget), per controller. The
+  // controllers count them in atomics of their own: readable from this thread.
+  nlohmann::json fallbacks = nlohmann::json::object();
+  for (std::size_t i = 0; i < controller_names_.size(); ++i)
+    fallbacks[controller_names_[i]] = controller_ptrs_[i]->fallback_count();
+  j["fallbacks"] = fallbacks;
   j["state"] = rt::to_string(s.state);
   j["backend"] = std::string(backend_->name());
   j["amplifiers"] = backend_->amplifiers_enabled();

@@ -19,7 +19,6 @@ constexpr double kRadToDeg = 180.0 / 3.141592653589793;
 constexpr char kMagic[8] = {'A', 'E', 'R', 'O', '2', 'R', 'E', 'C'};
 constexpr std::uint32_t kVersion = 1;
 
-
 BinaryRecord to_binary(const rt::TickRecord& r) {
   const rt::Sample& s = r.sample;
   BinaryRecord b{};

@@ -88,7 +88,6 @@ class JsonWriter {
   bool ok_ = true;
 };
 
-
 }  // namespace
 
 std::size_t encode_telemetry(const TelemetryItem& item, std::span<const std::string> controller_names,

@@ -64,7 +64,8 @@ struct MpcParams {
   // Under the virtual clock (aero2-eval, tests) the budget is max_iter alone unless this is set: thread CPU
   // time is not reproducible on a VM, whose host stalls of 10–100 ms the guest accounts to the running
   // thread (measured: a 7-iteration solve "used" 11.9 ms CPU under stress-ng), and an evaluation must give
-  // the same answer twice. max_iter bounds a solve instead (40 × ≤ 0.41 ms per condensed iteration, docs/mpc.md §2).
+  // the same answer twice. max_iter bounds a solve instead (40 × ≤ 0.41 ms per condensed iteration,
+  // docs/mpc.md §2).
   bool virtual_clock_cpu_budget = false;
   double tol = 1e-8;
   bool warm_start = true;
