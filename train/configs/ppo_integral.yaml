@@ -6,7 +6,7 @@ system: ../../configs/sim.yaml
 
 environment:
   observation: [delta_rad, pitch_step_rad, pitch_rad, integral_rad_s]
-  integral_limit_rad_s: 0.5      # I = Σ Δ·T clamped to ±0.5 rad·s (anti-windup)
+  integral_limit_rad_s: 1.0      # I = Σ Δ·T clamped to ±1 rad·s (anti-windup; 0.5 vs 1.0: docs/ppo.md)
   period_ms: 100
   episode_s: 80
   reference: paper_80s
