@@ -45,8 +45,8 @@ void walk_unknown(const YAML::Node& node, const std::string& path, const Documen
 
 }  // namespace
 
-ConfigNode::ConfigNode(YAML::Node node, std::shared_ptr<DocumentState> doc, std::string path)
-    : node_(std::move(node)), doc_(std::move(doc)), path_(std::move(path)) {}
+ConfigNode::ConfigNode(const YAML::Node& node, std::shared_ptr<DocumentState> doc, std::string path)
+    : node_(node), doc_(std::move(doc)), path_(std::move(path)) {}
 
 const std::filesystem::path& ConfigNode::file_path() const {
   return doc_->file;
@@ -199,7 +199,7 @@ std::string ConfigNode::string(std::string_view key, std::string_view fallback) 
 
 std::string ConfigNode::choice(std::string_view key, std::string_view fallback,
                                const std::vector<std::string>& allowed) const {
-  const std::string v = string(key, fallback);
+  std::string v = string(key, fallback);
   for (const auto& a : allowed) {
     if (a == v) return v;
   }

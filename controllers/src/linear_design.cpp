@@ -6,12 +6,12 @@
 
 // SLICOT (Fortran 77): SB02MD solves continuous- and discrete-time algebraic Riccati equations by the Schur
 // vector method. gfortran passes the length of each CHARACTER argument as a trailing size_t.
-extern "C" void sb02md_(const char* dico, const char* hinv, const char* uplo, const char* scal,
-                        const char* sort, const int* n, double* a, const int* lda, double* g, const int* ldg,
-                        double* q, const int* ldq, double* rcond, double* wr, double* wi, double* s,
-                        const int* lds, double* u, const int* ldu, int* iwork, double* dwork,
-                        const int* ldwork, int* bwork, int* info, std::size_t, std::size_t, std::size_t,
-                        std::size_t, std::size_t);
+extern "C" void sb02md_(  // NOLINT(readability-identifier-naming): SLICOT's Fortran symbol
+    const char* dico, const char* hinv, const char* uplo, const char* scal, const char* sort, const int* n,
+    double* a, const int* lda, double* g, const int* ldg, double* q, const int* ldq, double* rcond,
+    double* wr, double* wi, double* s, const int* lds, double* u, const int* ldu, int* iwork, double* dwork,
+    const int* ldwork, int* bwork, int* info, std::size_t, std::size_t, std::size_t, std::size_t,
+    std::size_t);
 
 namespace aero2::ctl {
 

@@ -101,7 +101,7 @@ MpcProblem::Start MpcProblem::prepare_start(bool warm) {
   std::fill(x_start_.begin(), x_start_.end(), 0.0);
   cold_start(x_start_);
   get_bounds_info(n_, xl_.data(), xu_.data(), m_, gl_.data(), gu_.data());
-  constexpr double mu0 = 1e-2;
+  constexpr double kMu0 = 1e-2;
   for (std::size_t i = 0; i < x_start_.size(); ++i) {
     const double lo = xl_[i];
     const double hi = xu_[i];
@@ -112,8 +112,8 @@ MpcProblem::Start MpcProblem::prepare_start(bool warm) {
     double& x = x_start_[i];
     if (has_lo) x = std::max(x, lo + push);
     if (has_hi) x = std::min(x, hi - push);
-    zl_start_[i] = has_lo ? mu0 / (x - lo) : 0.0;
-    zu_start_[i] = has_hi ? mu0 / (hi - x) : 0.0;
+    zl_start_[i] = has_lo ? kMu0 / (x - lo) : 0.0;
+    zu_start_[i] = has_hi ? kMu0 / (hi - x) : 0.0;
   }
   std::fill(lambda_start_.begin(), lambda_start_.end(), 0.0);
   return Start::fresh;
@@ -209,7 +209,7 @@ CondensedMpcProblem::CondensedMpcProblem(const MpcParams& params, const MpcDesig
   const Index n = horizon_;
   set_layout(n, 0);
   g_lin_ = Eigen::VectorXd::Zero(n);
-  free_response_ = Eigen::VectorXd::Zero(2 * n);
+  free_response_ = Eigen::VectorXd::Zero(2 * static_cast<Eigen::Index>(n));
   // Each soft row j (1-based) holds Γ's first j entries of its state row and its slack.
   const Index per_type = 2 * (n * (n + 1) / 2 + n);
   nnz_jac_ = (pitch_slacks_ > 0 ? per_type : 0) + (rate_slacks_ > 0 ? per_type : 0);
@@ -537,8 +537,9 @@ bool SparseMpcProblem::eval_g(Index n, const Number* x, bool /*new_x*/, Index m,
     double v = x[u_index(i)];
     if (nonlinear_) v += design_.kappa * (xi(0) - std::sin(xi(0)));
     const Eigen::Vector2d residual = next - (a * xi + b * v);
-    g[2 * i] = residual(0);
-    g[2 * i + 1] = residual(1);
+    const std::ptrdiff_t row = 2 * static_cast<std::ptrdiff_t>(i);
+    g[row] = residual(0);
+    g[row + 1] = residual(1);
   }
   return true;
 }
@@ -604,7 +605,8 @@ bool SparseMpcProblem::eval_h(Index n, const Number* x, bool /*new_x*/, Number o
     if (nonlinear_ && j < horizon_ && values != nullptr && x != nullptr && lambda != nullptr) {
       // θ_j drives rows 2j, 2j+1 through −b κ (θ − sin θ): second derivative −b κ sin θ_j.
       const double s = design_.kappa * std::sin(state_value(x, j)(0));
-      curvature = -(lambda[2 * j] * b(0) + lambda[2 * j + 1] * b(1)) * s;
+      const std::ptrdiff_t row = 2 * static_cast<std::ptrdiff_t>(j);
+      curvature = -(lambda[row] * b(0) + lambda[row + 1] * b(1)) * s;
     }
     const int nt = state_terms(j, terms);
     for (int p = 0; p < nt; ++p) {

@@ -40,7 +40,7 @@ GetrusageFn real_getrusage() noexcept {
   }();
   return fn;
 }
-[[maybe_unused]] const GetrusageFn g_resolved_at_start =
+[[maybe_unused]] const GetrusageFn kResolvedAtStart =
     real_getrusage();  // resolve before any solver thread runs
 }  // namespace
 

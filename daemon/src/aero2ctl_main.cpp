@@ -232,8 +232,8 @@ int listen(const std::string& where, double duration_s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string socket =
-      std::getenv("AERO2_SOCKET") != nullptr ? std::getenv("AERO2_SOCKET") : "/run/aero2/aero2d.sock";
+  const char* socket_env = std::getenv("AERO2_SOCKET");
+  std::string socket = socket_env != nullptr ? socket_env : "/run/aero2/aero2d.sock";
   std::vector<std::string> args;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];

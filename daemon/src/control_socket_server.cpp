@@ -163,7 +163,7 @@ void ControlSocketServer::queue_reply(Client& c, const nlohmann::json& reply) no
   }
 }
 
-void ControlSocketServer::handle_line(Client& c, std::string_view line) noexcept {
+void ControlSocketServer::handle_line(Client& c, std::string_view line) {
   if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
   if (line.find_first_not_of(" \t") == std::string_view::npos) return;  // blank lines are keep-alives
   requests_.fetch_add(1, std::memory_order_relaxed);
@@ -182,7 +182,7 @@ void ControlSocketServer::handle_line(Client& c, std::string_view line) noexcept
   queue_reply(c, reply);
 }
 
-void ControlSocketServer::read_client(Client& c) noexcept {
+void ControlSocketServer::read_client(Client& c) {
   char buf[16384];
   const auto limit = static_cast<std::size_t>(params_.max_request_bytes);
   for (;;) {
@@ -272,7 +272,13 @@ void ControlSocketServer::run() noexcept {
     for (std::size_t i = 0; i < clients_.size(); ++i) {
       Client& c = clients_[i];
       const short rev = fds[i + 2].revents;
-      if ((rev & POLLIN) != 0 && !c.closing) read_client(c);
+      try {
+        if ((rev & POLLIN) != 0 && !c.closing) read_client(c);
+      } catch (...) {
+        // Out of memory while buffering or answering this client: drop it, keep serving the others.
+        c.out.clear();
+        c.closing = true;
+      }
       if ((rev & (POLLERR | POLLNVAL)) != 0) {
         c.out.clear();
         c.closing = true;

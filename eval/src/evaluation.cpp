@@ -15,7 +15,7 @@ constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
 std::string step_name(double target_deg) {
   char buf[32];
-  std::snprintf(buf, sizeof buf, "step_%+.0f", target_deg);
+  (void)std::snprintf(buf, sizeof buf, "step_%+.0f", target_deg);
   return buf;
 }
 }  // namespace

@@ -161,12 +161,12 @@ int text_width(std::string_view s, int scale) {
   return n == 0 ? 0 : (n * font::kCellWidth - 1) * scale;
 }
 
-enum class TextDir { kRight, kUp };
+enum class TextDir { right, up };
 
-// kRight: (x, y) is the top-left corner of the capital height. kUp: the text is turned a quarter turn
+// right: (x, y) is the top-left corner of the capital height. up: the text is turned a quarter turn
 // counter-clockwise and reads bottom to top; (x, y) is its left edge (the capital tops) and its start.
 void draw_text(Canvas& c, int x, int y, std::string_view s, int scale, Rgb colour,
-               TextDir dir = TextDir::kRight) {
+               TextDir dir = TextDir::right) {
   const std::u32string text = decode_utf8(s);
   for (std::size_t i = 0; i < text.size(); ++i) {
     const font::Glyph& g = font::glyph(text[i]);
@@ -175,7 +175,7 @@ void draw_text(Canvas& c, int x, int y, std::string_view s, int scale, Rgb colou
       const unsigned bits = g[static_cast<std::size_t>(row)];
       for (int col = 0; col < font::kGlyphWidth; ++col) {
         if ((bits & (1U << (font::kGlyphWidth - 1 - col))) == 0) continue;
-        if (dir == TextDir::kRight) {
+        if (dir == TextDir::right) {
           const int px = x + (advance + col) * scale;
           const int py = y + row * scale;
           c.fill({px, py, px + scale - 1, py + scale - 1}, colour);
@@ -710,7 +710,7 @@ Image render(const Figure& figure) {
     if (!panel.y_label.empty()) {
       const int w = text_width(panel.y_label, st.scale);
       draw_text(canvas, st.pad, std::min(height - 1, (area.y0 + area.y1 + w) / 2), panel.y_label, st.scale,
-                kText, TextDir::kUp);
+                kText, TextDir::up);
     }
     draw_legend(canvas, panel, colours[pi], area, mask, st);
   }

@@ -105,9 +105,9 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
       enter_fault(static_cast<hal::FaultCode>(requested), "stop requested: safe state");
     } else if (!std::isfinite(meas_.pitch_rad) || std::abs(meas_.pitch_rad) > config_.pitch_limit_rad) {
       char text[96];
-      std::snprintf(text, sizeof text, "pitch %.1f deg beyond the soft limit %.1f deg",
-                    meas_.pitch_rad * 180.0 / 3.141592653589793,
-                    config_.pitch_limit_rad * 180.0 / 3.141592653589793);
+      (void)std::snprintf(text, sizeof text, "pitch %.1f deg beyond the soft limit %.1f deg",
+                          meas_.pitch_rad * 180.0 / 3.141592653589793,
+                          config_.pitch_limit_rad * 180.0 / 3.141592653589793);
       enter_fault(hal::FaultCode::pitch_limit, text);
     }
   }

@@ -191,7 +191,7 @@ const RealtimeSetup& RealtimeRunner::start() {
 
   pthread_attr_t attr;
   pthread_attr_init(&attr);
-  pthread_attr_setstacksize(&attr, params_.stack_bytes + 64 * 1024);
+  pthread_attr_setstacksize(&attr, params_.stack_bytes + std::size_t{64} * 1024);
   const int rc = pthread_create(&thread_, &attr, &RealtimeRunner::thread_entry, this);
   pthread_attr_destroy(&attr);
   if (rc != 0) throw std::system_error(rc, std::generic_category(), "pthread_create (loop thread)");

@@ -31,7 +31,7 @@ struct DocumentState;
 // A view of one YAML mapping in a configuration file, with typed, range-checked accessors.
 class ConfigNode {
  public:
-  ConfigNode(YAML::Node node, std::shared_ptr<DocumentState> doc, std::string path);
+  ConfigNode(const YAML::Node& node, std::shared_ptr<DocumentState> doc, std::string path);
 
   bool has(std::string_view key) const;
   // Keys present in this mapping, in file order.

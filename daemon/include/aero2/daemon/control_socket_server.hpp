@@ -65,9 +65,9 @@ class ControlSocketServer {
 
   void run() noexcept;
   void accept_clients() noexcept;
-  void read_client(Client& c) noexcept;
+  void read_client(Client& c);  // may throw std::bad_alloc: run() closes that client
   void write_client(Client& c) noexcept;
-  void handle_line(Client& c, std::string_view line) noexcept;
+  void handle_line(Client& c, std::string_view line);
   void queue_reply(Client& c, const nlohmann::json& reply) noexcept;
 
   ControlSocketParams params_;

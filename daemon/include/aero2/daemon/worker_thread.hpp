@@ -23,7 +23,8 @@ class WorkerThread {
   ~WorkerThread() { join(); }
 
   // Starts body on a new thread named `name` (≤ 15 characters). Throws std::runtime_error on failure.
-  void start(std::string name, std::function<void()> body, std::size_t stack_bytes = 256 * 1024) {
+  void start(std::string name, std::function<void()> body,
+             std::size_t stack_bytes = std::size_t{256} * 1024) {
     if (running_) throw std::logic_error("WorkerThread '" + name + "' already started");
     name_ = std::move(name);
     body_ = std::move(body);

@@ -22,12 +22,15 @@ using t_uint = t_uint32;
 using t_boolean = char;  // 8-bit, 0 = false
 using t_double = double;
 
-// Digital output states for the watchdog's expiration state (a C enum: int-sized).
+// Digital output states for the watchdog's expiration state (a C enum: int-sized). Quanser's names, as in
+// its C headers.
+// NOLINTBEGIN(readability-identifier-naming)
 enum t_digital_state : std::uint32_t {
   DIGITAL_STATE_LOW = 0,
   DIGITAL_STATE_HIGH = 1,
   DIGITAL_STATE_TRISTATE = 2,
 };
+// NOLINTEND(readability-identifier-naming)
 
 static_assert(sizeof(t_digital_state) == 4, "libhil passes t_digital_state as a 32-bit C enum");
 static_assert(sizeof(t_boolean) == 1, "libhil's t_boolean is 8-bit");

@@ -40,7 +40,7 @@ struct RealtimeParams {
   bool require = false;          // a set-up problem is fatal instead of a degraded run
   bool lock_memory = true;       // mlockall(MCL_CURRENT | MCL_FUTURE)
   bool hold_dma_latency = true;  // hold /dev/cpu_dma_latency at 0 µs where it exists
-  std::size_t stack_bytes = 512 * 1024;  // loop thread stack, prefaulted
+  std::size_t stack_bytes = std::size_t{512} * 1024;  // loop thread stack, prefaulted
 };
 
 // What the real-time set-up achieved, and why not where it did not.

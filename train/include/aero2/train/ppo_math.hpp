@@ -102,11 +102,7 @@ ActorLoss actor_loss(std::span<const S> mean, std::span<const S> actions, std::s
     if (std::abs(ratio - 1.0) > clip_range) out.clip_fraction += inv_n;
     // d(−min)/dρ: through the unclipped term when it is the smaller one, else through clip (0 outside range).
     double d_ratio = 0.0;
-    if (s1 <= s2) {
-      d_ratio = -a * inv_n;
-    } else if (ratio > 1.0 - clip_range && ratio < 1.0 + clip_range) {
-      d_ratio = -a * inv_n;
-    }
+    if (s1 <= s2 || (ratio > 1.0 - clip_range && ratio < 1.0 + clip_range)) d_ratio = -a * inv_n;
     const double d_logp = d_ratio * ratio;
     d_mean[i] = static_cast<S>(d_logp * diff * inv_var);  // ∂logp/∂μ = (a − μ)/σ²
     g_log_std += d_logp * (diff * diff * inv_var - 1.0);  // ∂logp/∂logσ = (a − μ)²/σ² − 1
