@@ -127,6 +127,7 @@ struct MpcSolver::Impl {
   MpcParams params;  // copies: the problem keeps references to these
   MpcDesign design;
   Ipopt::SmartPtr<MpcProblem> problem;
+  Ipopt::SmartPtr<Ipopt::TNLP> tnlp;  // the same object as Ipopt's interface type, made once
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app;
   int warm_mode = -1;  // options currently set for: 1 warm, 0 cold
   bool forget = false;
@@ -144,8 +145,7 @@ struct MpcSolver::Impl {
 
   Ipopt::ApplicationReturnStatus run(bool first) {
     try {
-      return first ? app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(problem)))
-                   : app->ReOptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(problem)));
+      return first ? app->OptimizeTNLP(tnlp) : app->ReOptimizeTNLP(tnlp);
     } catch (...) {
       return Ipopt::NonIpopt_Exception_Thrown;
     }
@@ -161,6 +161,7 @@ MpcSolver::MpcSolver(const MpcParams& params, const MpcDesign& design)
   } else {
     s.problem = new SparseMpcProblem(s.params, s.design);
   }
+  s.tnlp = GetRawPtr(s.problem);
   // No console journal at all: the solver never writes to stdout (and print_level/sb silence the rest).
   s.app = new Ipopt::IpoptApplication(/*create_console_out=*/false);
   auto opts = s.app->Options();
@@ -223,6 +224,7 @@ MpcSolver::~MpcSolver() {
   if (!impl_) return;
   const std::lock_guard<std::mutex> lock(ipopt_mutex());
   impl_->app = nullptr;
+  impl_->tnlp = nullptr;
   impl_->problem = nullptr;
 }
 
