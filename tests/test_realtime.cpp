@@ -283,13 +283,17 @@ TEST_CASE("Switching controllers under the real clock is bumpless", "[realtime]"
   for (std::size_t i = 1; i < n; ++i) {
     if (sink[i].sample.controller_slot == 1 && sink[i - 1].sample.controller_slot == 0) s = i;
   }
-  REQUIRE(s > 25);
-  REQUIRE(s + 25 < n);
+  // Means over 0.5 s on either side: the stiff design's quantisation chatter (the 0.18° encoder step times
+  // its larger gain) moves 50-ms means by up to ≈ 1 V on its own (measured 1.05 V once in CI); over 250 ticks
+  // it averages out, while a bump — a different steady-state voltage — would not.
+  constexpr std::size_t kWindow = 250;
+  REQUIRE(s > kWindow);
+  REQUIRE(s + kWindow < n);
   const double jump = std::abs(sink[s].sample.voltage - sink[s - 1].sample.voltage);
   double before = 0.0, after = 0.0;
-  for (std::size_t i = s - 25; i < s; ++i) before += sink[i].sample.voltage / 25.0;
-  for (std::size_t i = s; i < s + 25; ++i) after += sink[i].sample.voltage / 25.0;
-  std::printf("switch at tick %llu: u %.3f → %.3f V (jump %.3f V), 50-ms means %.3f → %.3f V\n",
+  for (std::size_t i = s - kWindow; i < s; ++i) before += sink[i].sample.voltage / kWindow;
+  for (std::size_t i = s; i < s + kWindow; ++i) after += sink[i].sample.voltage / kWindow;
+  std::printf("switch at tick %llu: u %.3f → %.3f V (jump %.3f V), 0.5-s means %.3f → %.3f V\n",
               static_cast<unsigned long long>(sink[s].sample.tick), sink[s - 1].sample.voltage,
               sink[s].sample.voltage, jump, before, after);
   CHECK(std::abs(sink[s - 1].sample.pitch_rad / kDeg - 10.0) < 0.5);  // it was at steady state
