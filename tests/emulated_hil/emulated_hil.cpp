@@ -260,6 +260,18 @@ bool unplugged(const Board& b) {
   return b.cycles >= b.opt.unplug_after;
 }
 
+// What every read call checks before it touches a channel, in the order the board reports it: the card, the
+// unplugged device, an injected read error. Counts the read and starts the next cycle. Caller holds g_mutex.
+t_error start_read(t_card card) {
+  if (!valid(card)) return kErrCard;
+  Board& b = *g_board;
+  ++b.calls_read;
+  begin_read(b);
+  if (unplugged(b)) return kErrDisconnected;
+  if (b.cycles >= b.opt.read_error_after) return kErrReadInjected;
+  return 0;
+}
+
 std::int32_t noise_free_counts(const Board& b) {
   const double counts =
       b.plant->state().pitch_rad / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
@@ -364,29 +376,19 @@ AERO2_HIL_EXPORT t_error hil_close(t_card card) {
 AERO2_HIL_EXPORT t_error hil_read_encoder(t_card card, const t_uint32 channels[], t_uint32 n,
                                           t_int32 buffer[]) {
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
-  if (!valid(card)) {
-    rc = kErrCard;
-  } else {
+  t_error rc = start_read(card);
+  if (rc == 0) {
     Board& b = *g_board;
-    ++b.calls_read;
-    begin_read(b);
-    if (unplugged(b)) {
-      rc = kErrDisconnected;
-    } else if (b.cycles >= b.opt.read_error_after) {
-      rc = kErrReadInjected;
-    } else {
-      for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-        if (channels[i] == aero2_channels::kPitchEncoder) {
-          std::int32_t c = b.plant->encoder_counts() - b.pitch_base + b.pitch_value;
-          if (b.stuck) c = b.stuck_count;
-          b.last_pitch_count = c;
-          buffer[i] = c;
-        } else if (channels[i] < 4) {
-          buffer[i] = b.other_encoders[channels[i]];  // motor and yaw encoders are not modelled
-        } else {
-          rc = kErrChannel;
-        }
+    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
+      if (channels[i] == aero2_channels::kPitchEncoder) {
+        std::int32_t c = b.plant->encoder_counts() - b.pitch_base + b.pitch_value;
+        if (b.stuck) c = b.stuck_count;
+        b.last_pitch_count = c;
+        buffer[i] = c;
+      } else if (channels[i] < 4) {
+        buffer[i] = b.other_encoders[channels[i]];  // motor and yaw encoders are not modelled
+      } else {
+        rc = kErrChannel;
       }
     }
   }
@@ -400,29 +402,19 @@ AERO2_HIL_EXPORT t_error hil_read_encoder(t_card card, const t_uint32 channels[]
 AERO2_HIL_EXPORT t_error hil_read_analog(t_card card, const t_uint32 channels[], t_uint32 n,
                                          t_double buffer[]) {
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
-  if (!valid(card)) {
-    rc = kErrCard;
-  } else {
+  t_error rc = start_read(card);
+  if (rc == 0) {
     Board& b = *g_board;
-    ++b.calls_read;
-    begin_read(b);
-    if (unplugged(b)) {
-      rc = kErrDisconnected;
-    } else if (b.cycles >= b.opt.read_error_after) {
-      rc = kErrReadInjected;
-    } else {
-      for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-        const t_uint32 c = channels[i];
-        if (c > 1) {
-          rc = kErrChannel;
-          break;
-        }
-        // A stand-in for the motor's current, not a motor model: i = u/R while the amplifier is enabled.
-        double current = b.dout[c] ? b.ao[c] / b.opt.resistance_ohm : 0.0;
-        if (c == 0 && b.cycles >= b.opt.overcurrent_after) current += b.opt.overcurrent_a;
-        buffer[i] = current;
+    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
+      const t_uint32 c = channels[i];
+      if (c > 1) {
+        rc = kErrChannel;
+        break;
       }
+      // A stand-in for the motor's current, not a motor model: i = u/R while the amplifier is enabled.
+      double current = b.dout[c] ? b.ao[c] / b.opt.resistance_ohm : 0.0;
+      if (c == 0 && b.cycles >= b.opt.overcurrent_after) current += b.opt.overcurrent_a;
+      buffer[i] = current;
     }
   }
   if (g_board && g_board->opt.log_reads) {
@@ -435,29 +427,19 @@ AERO2_HIL_EXPORT t_error hil_read_analog(t_card card, const t_uint32 channels[],
 AERO2_HIL_EXPORT t_error hil_read_other(t_card card, const t_uint32 channels[], t_uint32 n,
                                         t_double buffer[]) {
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
-  if (!valid(card)) {
-    rc = kErrCard;
-  } else {
+  t_error rc = start_read(card);
+  if (rc == 0) {
     Board& b = *g_board;
-    ++b.calls_read;
-    begin_read(b);
-    if (unplugged(b)) {
-      rc = kErrDisconnected;
-    } else if (b.cycles >= b.opt.read_error_after) {
-      rc = kErrReadInjected;
-    } else {
-      for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-        const t_uint32 c = channels[i];
-        if (c == aero2_channels::kPitchRate) {
-          // The true rate at the encoder's scaling (counts/s), unquantised.
-          buffer[i] =
-              b.plant->state().rate_rad_s / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
-        } else if (c == 14000 || c == 14001) {
-          buffer[i] = 0.0;  // motor tachometers: not modelled
-        } else {
-          rc = kErrChannel;
-        }
+    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
+      const t_uint32 c = channels[i];
+      if (c == aero2_channels::kPitchRate) {
+        // The true rate at the encoder's scaling (counts/s), unquantised.
+        buffer[i] =
+            b.plant->state().rate_rad_s / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
+      } else if (c == 14000 || c == 14001) {
+        buffer[i] = 0.0;  // motor tachometers: not modelled
+      } else {
+        rc = kErrChannel;
       }
     }
   }
