@@ -464,6 +464,9 @@ TEST_CASE("MPC configuration: the paper's values load, bad values are start-up e
       {"      poles: [-5, -6, -7]", "      poles: [-5, 6, -7]", "poles"},
       {"      formulation: auto ", "      formulation: bogus ", "formulation"},
       {"    horizon: 60", "    horizon: 60\n    horizn: 60", "horizn"},
+      // rt.priority is 80 in sim.yaml: a solver thread at 90 could preempt the loop.
+      {"      mu_strategy: adaptive", "      mu_strategy: adaptive\n      thread_priority: 90",
+       "thread_priority"},
   };
   for (const auto& b : bad) {
     const std::string text = sim_yaml_with(b.old_text, b.new_text);

@@ -48,6 +48,12 @@ SystemConfig parse(const ConfigDocument& doc) {
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg);
+  // A SCHED_FIFO solver thread at or above the loop's priority could preempt the base tick with a solve.
+  if (c.mpc.solver_thread_priority > 0 && c.mpc.solver_thread_priority >= c.daemon.rt.priority) {
+    controllers.child_or_empty("mpc").child_or_empty("solver").fail(
+        "thread_priority", "must be below rt.priority (" + std::to_string(c.daemon.rt.priority) +
+                               ") so that a solve never preempts the 2-ms loop");
+  }
   doc.reject_unknown_keys();
   return c;
 }
