@@ -20,6 +20,7 @@ class ObservedBackend final : public hal::Backend {
   explicit ObservedBackend(std::unique_ptr<hal::Backend> inner) : inner_(std::move(inner)) {}
 
   std::string_view name() const noexcept override { return inner_->name(); }
+  bool physical() const noexcept override { return inner_->physical(); }
   void configure() override { inner_->configure(); }
   void activate() override {
     inner_->activate();

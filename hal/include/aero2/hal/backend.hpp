@@ -81,6 +81,9 @@ class Backend {
   Backend& operator=(const Backend&) = delete;
 
   virtual std::string_view name() const noexcept = 0;
+  // True when the backend moves real hardware (aero2, can): such a backend starts disarmed, latches faults
+  // and refuses switches that are not bumpless unless forced. A simulated plant returns false.
+  virtual bool physical() const noexcept { return true; }
 
   virtual void configure() = 0;
   virtual void activate() = 0;

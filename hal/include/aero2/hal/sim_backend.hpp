@@ -17,6 +17,7 @@ class SimBackend final : public Backend {
   explicit SimBackend(const SimBackendParams& params);
 
   std::string_view name() const noexcept override { return "sim"; }
+  bool physical() const noexcept override { return false; }
   void configure() override;
   void activate() override;
   IoStatus read(double now_s, Measurement& out) noexcept override;
