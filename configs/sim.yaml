@@ -52,6 +52,16 @@ controllers:
       tol: 1.0e-8
       warm_start: true
       mu_strategy: adaptive
+  # Beyond the paper: near-time-optimal tracking (docs/fast.md). A bang-bang trajectory planned on the
+  # nonlinear model at each set-point change, followed by LQ feedback with an integrator.
+  fast:
+    period_ms: 2
+    plan_voltage_fraction: 0.95    # push at 0.95 × loop.voltage_limit
+    brake_voltage_fraction: 0.85   # brake at 0.85 × (margin for a beam heavier than the model)
+    Q: [10, 1, 100]                # LQ weights of the tracking feedback (the paper's LQI weights)
+    R: 0.001
+    observer_poles: [-4, -5, -6]
+    max_plan_s: 4
   # The paper's PPO agent (§III-C): a frozen policy every 100 ms, trained by aero2-train (docs/ppo.md,
   # policies/README.md for the command that reproduces it).
   ppo:

@@ -1,4 +1,4 @@
-add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp)
+add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp)
 # PPO runtime: safetensors reader/writer, the frozen policy, its observation and the controller.
 target_sources(aero2_controllers PRIVATE src/safetensors.cpp src/ppo_observation.cpp src/ppo_policy.cpp
                                          src/ppo_controller.cpp)

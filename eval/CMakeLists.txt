@@ -1,4 +1,5 @@
-add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/png_plot.cpp)
+add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/png_plot.cpp
+                              src/tracking_limit.cpp)
 target_include_directories(aero2_eval PUBLIC include)
 target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PNG::PNG)
 

@@ -44,6 +44,7 @@ SystemConfig parse(const ConfigDocument& doc) {
   c.lqi = ctl::parse_lqi(controllers.child_or_empty("lqi"), c.model, c.loop.voltage_limit);
   c.mpc = ctl::parse_mpc(controllers.child_or_empty("mpc"), c.model, c.loop.voltage_limit,
                          c.loop.pitch_limit_rad);
+  c.fast = ctl::parse_fast_tracking(controllers.child_or_empty("fast"), c.model, c.loop.voltage_limit);
   if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
@@ -73,12 +74,12 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
 }
 
 std::vector<std::string> controller_names() {
-  return {"lqi", "mpc", "ppo"};
+  return {"lqi", "mpc", "ppo", "fast"};
 }
 
 bool controller_configured(const SystemConfig& config, std::string_view name) {
   if (name == "ppo") return config.ppo.policy != nullptr;
-  return name == "lqi" || name == "mpc";
+  return name == "lqi" || name == "mpc" || name == "fast";
 }
 
 bool controller_solver_serialised(std::string_view name) {
@@ -102,6 +103,7 @@ std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std
   try {
     if (name == "lqi") return std::make_unique<ctl::LqiController>(config.lqi);
     if (name == "mpc") return std::make_unique<ctl::MpcController>(config.mpc);
+    if (name == "fast") return std::make_unique<ctl::FastTrackingController>(config.fast);
     if (name == "ppo") {
       if (!config.ppo.policy) {
         throw ConfigError(config.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 #include "aero2/controllers/mpc_params.hpp"
 #include "aero2/controllers/ppo_controller.hpp"
@@ -35,6 +36,8 @@ struct SystemConfig {
   std::string controller = "lqi";  // selected at start
   ctl::LqiParams lqi;
   ctl::MpcParams mpc;  // controllers.mpc (docs/mpc.md); `model: nonlinear` makes it the NMPC
+  ctl::FastTrackingParams
+      fast;            // controllers.fast: near-time-optimal tracking (docs/fast.md), beyond the paper
   ctl::PpoParams ppo;  // controllers.ppo (docs/ppo.md); without that section there is no policy to run
   daemon::DaemonParams daemon;  // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
 };
@@ -46,8 +49,8 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
 
 // Names of the controllers this build can make, in the order of the paper's table.
 std::vector<std::string> controller_names();
-// Whether the file configures controller `name`: lqi and mpc always (their defaults are the paper's), ppo
-// only with a policy file. "all" in aero2-eval and the daemon's selectable set mean the configured ones.
+// Whether the file configures controller `name`: lqi, mpc and fast always (their defaults are the paper's),
+// ppo only with a policy file. "all" in aero2-eval and the daemon's selectable set mean the configured ones.
 bool controller_configured(const SystemConfig& config, std::string_view name);
 // Whether controller `name` solves through a process-wide serialised solver (MPC: Ipopt with MUMPS, which
 // is not thread-safe, mpc_solver.cpp). Callers running many instances in parallel keep those on one thread.
