@@ -12,6 +12,7 @@ endif()
 
 option(AERO2_WERROR "Treat compiler warnings as errors" ON)
 option(AERO2_BUILD_TESTS "Build the test suite" ON)
+option(AERO2_FUZZ "Build the libFuzzer harnesses (clang; scripts/fuzz.sh)" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
@@ -54,6 +55,9 @@ add_subdirectory(systemd)
 if(AERO2_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(AERO2_BUILD_TESTS OR AERO2_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml")

@@ -1,8 +1,11 @@
 #include "aero2/config/config_node.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <map>
 #include <sstream>
+#include <yaml-cpp/depthguard.h>
 
 namespace aero2::config {
 
@@ -25,6 +28,70 @@ std::string format_number(double v) {
   std::ostringstream s;
   s << v;
   return s.str();
+}
+
+constexpr int kMaxNesting = 64;             // mappings and lists; the real files nest 4 levels
+constexpr std::size_t kMaxNodes = 100'000;  // aliases can make a small file a huge tree: refuse it
+
+std::string mark_text(const std::filesystem::path& file, const YAML::Mark& mark) {
+  std::ostringstream s;
+  s << file.string();
+  if (mark.line >= 0) s << ":" << (mark.line + 1) << ":" << (mark.column + 1);
+  return s.str();
+}
+
+// yaml-cpp keeps the first of two equal keys and never shows the second; it also lets a mapping or a list be
+// a key, which the accessors cannot name. Both are refused here, for the whole tree, before any parser reads
+// it, with the file, line and key.
+void check_structure(const YAML::Node& node, const std::string& path, const std::filesystem::path& file,
+                     int depth, std::size_t& budget) {
+  const std::string here = path.empty() ? "(top level)" : path;
+  if (budget == 0)
+    throw ConfigError(mark_text(file, node.Mark()) + ": " + here + ": more than " +
+                      std::to_string(kMaxNodes) + " YAML nodes (aliases expanding?)");
+  --budget;
+  if (depth > kMaxNesting)
+    throw ConfigError(mark_text(file, node.Mark()) + ": " + here + ": nested deeper than " +
+                      std::to_string(kMaxNesting) + " levels");
+  if (node.IsMap()) {
+    std::map<std::string, int> seen;  // key -> line of its first occurrence
+    for (const auto& kv : node) {
+      if (!kv.first.IsScalar()) {
+        throw ConfigError(mark_text(file, kv.first.Mark()) + ": " + here + ": " + describe(kv.first) +
+                          " used as a key (keys are plain names)");
+      }
+      const std::string& key = kv.first.Scalar();
+      const std::string full = path.empty() ? key : path + "." + key;
+      const auto [it, fresh] = seen.emplace(key, kv.first.Mark().line + 1);
+      if (!fresh) {
+        throw ConfigError(mark_text(file, kv.first.Mark()) + ": " + full + ": duplicate key (first at line " +
+                          std::to_string(it->second) + ")");
+      }
+      check_structure(kv.second, full, file, depth + 1, budget);
+    }
+  } else if (node.IsSequence()) {
+    std::size_t i = 0;
+    for (const auto& e : node)
+      check_structure(e, here + "[" + std::to_string(i++) + "]", file, depth + 1, budget);
+  }
+}
+
+// The line of the first document marker (--- or ...) after the first document's content, for a second
+// document whose node has no position (an empty document).
+int marker_line(std::string_view text) {
+  int line = 1;
+  bool content = false;
+  std::size_t pos = 0;
+  while (pos <= text.size()) {
+    const std::size_t nl = std::min(text.find('\n', pos), text.size());
+    const std::string_view l = text.substr(pos, nl - pos);
+    const bool marker = l.substr(0, 3) == "---" || l.substr(0, 3) == "...";
+    if (marker && content) return line;
+    if (!marker && !l.empty() && l.front() != '#') content = true;
+    pos = nl + 1;
+    ++line;
+  }
+  return line - 1;
 }
 
 void walk_unknown(const YAML::Node& node, const std::string& path, const DocumentState& doc) {
@@ -285,17 +352,33 @@ ConfigDocument ConfigDocument::load_file(const std::filesystem::path& file) {
 ConfigDocument ConfigDocument::load_string(std::string_view text, const std::filesystem::path& pretend_file) {
   auto state = std::make_shared<DocumentState>();
   state->file = pretend_file;
+  std::vector<YAML::Node> documents;
   try {
-    state->root = YAML::Load(std::string(text));
+    // LoadAll, not Load: Load reads the first document and ignores everything after `---` or `...` unread.
+    documents = YAML::LoadAll(std::string(text));
+  } catch (const YAML::DeepRecursion& e) {
+    throw ConfigError(mark_text(pretend_file, e.mark) + ": nested deeper than the YAML reader's limit (" +
+                      std::to_string(e.depth()) + " levels)");
   } catch (const YAML::Exception& e) {
     std::ostringstream msg;
     msg << pretend_file.string() << ":" << (e.mark.line + 1) << ":" << (e.mark.column + 1)
         << ": YAML syntax error: " << e.msg;
     throw ConfigError(msg.str());
   }
-  if (state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
+  if (documents.size() > 1) {
+    const YAML::Mark mark = documents[1].Mark();
+    const std::string where = mark.line >= 0
+                                  ? mark_text(pretend_file, mark)
+                                  : pretend_file.string() + ":" + std::to_string(marker_line(text)) + ":1";
+    throw ConfigError(where +
+                      ": a second YAML document (after --- or ...): a configuration file is one document");
+  }
+  if (!documents.empty()) state->root = documents.front();
+  if (!state->root || state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
   if (!state->root.IsMap())
     throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
+  std::size_t budget = kMaxNodes;
+  check_structure(state->root, "", pretend_file, 0, budget);
   return ConfigDocument(std::move(state));
 }
 

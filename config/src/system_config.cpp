@@ -1,5 +1,7 @@
 #include "aero2/config/system_config.hpp"
 
+#include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "aero2/config/config_node.hpp"
@@ -15,6 +17,12 @@ namespace aero2::config {
 namespace {
 
 constexpr double kDeg = std::numbers::pi / 180.0;
+
+std::string format_ms(double seconds) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", seconds * 1e3);
+  return text;
+}
 
 rt::LoopConfig parse_loop(const ConfigNode& node) {
   rt::LoopConfig c;
@@ -54,6 +62,21 @@ SystemConfig parse(const ConfigDocument& doc) {
         "thread_priority", "must be below rt.priority (" + std::to_string(c.daemon.rt.priority) +
                                ") so that a solve never preempts the 2-ms loop");
   }
+  // Each controller runs every N-th base tick: a period that is no whole multiple cannot be run (the loop
+  // would refuse it later without the file and line).
+  const auto check_period = [&](const char* name, double period_s) {
+    const double ratio = period_s / c.loop.base_period_s;
+    const double n = std::round(ratio);
+    if (n < 1.0 || std::abs(ratio - n) > 1e-6 * ratio) {
+      controllers.child_or_empty(name).fail("period_ms",
+                                            "period " + format_ms(period_s) +
+                                                " ms is not a whole multiple of loop.base_period_ms (" +
+                                                format_ms(c.loop.base_period_s) + " ms)");
+    }
+  };
+  check_period("lqi", c.lqi.period_s);
+  check_period("mpc", c.mpc.period_s);
+  if (c.ppo.policy) check_period("ppo", c.ppo.period_s);
   doc.reject_unknown_keys();
   return c;
 }

@@ -187,6 +187,10 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   if (n < 2) fail("header too short to be a JSON object");
   const std::string_view text(reinterpret_cast<const char*>(bytes.data() + 8), static_cast<std::size_t>(n));
   if (text.front() != '{') fail("header must start with '{'");
+  // The JSON parser stops at a NUL byte as if the input ended there: whatever follows it (padding, a second
+  // object) would be accepted unread. The format pads with spaces only.
+  if (const auto nul = text.find('\0'); nul != std::string_view::npos)
+    fail("header holds a NUL byte at offset " + std::to_string(nul) + " (padding must be spaces)");
   if (config::json_nesting_depth(text, limits.max_json_depth) > limits.max_json_depth)
     fail("header nesting deeper than " + std::to_string(limits.max_json_depth));
 
@@ -215,13 +219,29 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   std::sort(file.tensors_.begin(), file.tensors_.end(), [](const TensorInfo& a, const TensorInfo& b) {
     return a.begin != b.begin ? a.begin < b.begin : a.end < b.end;
   });
-  std::uint64_t cursor = 0;
+  // Each tensor's range is checked on its own first, so that an out-of-range tensor is the one named (sorted
+  // by offset it would otherwise show up as a gap after its neighbour).
   for (const auto& t : file.tensors_) {
-    if (t.begin != cursor) {
+    if (t.end > buffer_size) {
+      fail("tensor \"" + t.name + "\": data_offsets [" + std::to_string(t.begin) + ", " +
+           std::to_string(t.end) + "] run past the end of the buffer (" + std::to_string(buffer_size) +
+           " bytes)");
+    }
+  }
+  std::uint64_t cursor = 0;
+  const TensorInfo* previous = nullptr;
+  for (const auto& t : file.tensors_) {
+    if (t.begin < cursor) {
+      fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) + ", inside tensor \"" +
+           previous->name + "\" (which ends at " + std::to_string(cursor) + "): overlap");
+    }
+    if (t.begin > cursor) {
       fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) +
-           " but the previous data ends at " + std::to_string(cursor) + " (gap or overlap)");
+           " but the data before it ends at " + std::to_string(cursor) + ": a gap of " +
+           std::to_string(t.begin - cursor) + " bytes");
     }
     cursor = t.end;
+    previous = &t;
   }
   if (cursor != buffer_size) {
     fail("tensor data ends at byte " + std::to_string(cursor) + " but the buffer holds " +

@@ -63,11 +63,8 @@ ControlSocketServer::ControlSocketServer(const ControlSocketParams& params, Cont
   const sockaddr_un addr = socket_address(params_.path);
   const auto parent = params_.path.parent_path();
   std::error_code ec;
-  if (!parent.empty() && !std::filesystem::exists(parent, ec)) {
-    if (::mkdir(parent.c_str(), 0755) != 0 && errno != EEXIST) {
-      throw std::runtime_error("control socket: cannot create folder " + parent.string() + ": " +
-                               std::strerror(errno));
-    }
+  if (!parent.empty() && !std::filesystem::create_directories(parent, ec) && ec) {
+    throw std::runtime_error("control socket: cannot create folder " + parent.string() + ": " + ec.message());
   }
   // A socket file that exists: either another daemon serves it (refuse) or it is stale (replace it).
   struct stat st {};

@@ -246,6 +246,7 @@ nlohmann::json PlantService::status_json() const {
     const auto c = telemetry_->counters();
     j["telemetry"] = {{"enabled", true},
                       {"destination", telemetry_->destination()},
+                      {"source", telemetry_->source_address()},
                       {"decimation", telemetry_->decimation()},
                       {"offered", c.offered},
                       {"sent", c.sent},
@@ -399,6 +400,11 @@ int PlantService::run(int signal_fd) {
   std::optional<std::size_t> start_profile;
   if (!params_.start.profile.empty()) start_profile = reference_->find(params_.start.profile);
 
+  // The single-instance check (binding the control socket) comes before anything touches an output: a
+  // second daemon with the same configuration must leave the first one's recording, telemetry and device
+  // alone. The server answers nobody until server_->start() below.
+  server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
+
   backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
   guard_ = std::make_unique<BackendGuard>(*backend_);
   backend_->configure();
@@ -408,7 +414,6 @@ int PlantService::run(int signal_fd) {
   recorder_ = std::make_unique<SampleRecorder>(params_.record, controller_names_, config_.loop.base_period_s);
   rt::TickSink* sinks[] = {this};
   runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
-  server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
 
   // activate
   backend_->activate();

@@ -1,6 +1,8 @@
 #include "aero2/daemon/telemetry_sender.hpp"
 
+#include <arpa/inet.h>
 #include <netdb.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <sys/eventfd.h>
 #include <time.h>
@@ -12,6 +14,8 @@
 #include <cstdio>
 #include <cstring>
 #include <stdexcept>
+
+#include "aero2/daemon/bounded_number.hpp"
 
 namespace aero2::daemon {
 
@@ -28,7 +32,9 @@ class JsonWriter {
   void number(const char* key, double v, int precision = 6) noexcept {
     if (!std::isfinite(v)) return;  // JSON has no NaN: leave the field out
     comma();
-    printf_append("\"%s\":%.*f", key, precision, v);
+    char text[kBoundedNumberChars];  // ±1e308 in exponent form: the datagram stays within its MTU
+    format_bounded_number(text, sizeof text, v, precision);
+    printf_append("\"%s\":%s", key, text);
   }
   void integer(const char* key, std::uint64_t v) noexcept {
     comma();
@@ -87,6 +93,14 @@ class JsonWriter {
   bool first_ = true;
   bool ok_ = true;
 };
+
+bool is_loopback(const sockaddr_storage& a) {
+  if (a.ss_family == AF_INET)
+    return (ntohl(reinterpret_cast<const sockaddr_in*>(&a)->sin_addr.s_addr) >> 24) == 127;
+  if (a.ss_family == AF_INET6)
+    return IN6_IS_ADDR_LOOPBACK(&reinterpret_cast<const sockaddr_in6*>(&a)->sin6_addr);
+  return false;
+}
 
 }  // namespace
 
@@ -151,11 +165,46 @@ TelemetrySender::TelemetrySender(const TelemetryParams& params, std::vector<std:
   freeaddrinfo(found);
   socket_ = ::socket(family, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
   if (socket_ < 0) throw std::runtime_error(std::string("telemetry: socket(): ") + std::strerror(errno));
+  // A loopback destination gets a loopback source: bound explicitly, the socket is reachable from this
+  // machine only (unbound, the first sendto would bind it to the wildcard address on a random port).
+  if (is_loopback(address_)) {
+    sockaddr_storage local{};
+    std::memcpy(&local, &address_, sizeof local);
+    if (family == AF_INET6) {
+      reinterpret_cast<sockaddr_in6*>(&local)->sin6_port = 0;
+    } else {
+      reinterpret_cast<sockaddr_in*>(&local)->sin_port = 0;
+    }
+    if (::bind(socket_, reinterpret_cast<const sockaddr*>(&local), address_len_) != 0) {
+      const int err = errno;
+      ::close(socket_);
+      socket_ = -1;
+      throw std::runtime_error(std::string("telemetry: cannot bind to loopback: ") + std::strerror(err));
+    }
+  }
   const int sndbuf = 1 << 20;  // absorbs bursts when the sender thread was delayed
   setsockopt(socket_, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf);
   wake_fd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (wake_fd_ < 0) throw std::runtime_error(std::string("telemetry: eventfd: ") + std::strerror(errno));
   destination_ = (family == AF_INET6 ? "[" + params.host + "]" : params.host) + ":" + port;
+}
+
+std::string TelemetrySender::source_address() const {
+  sockaddr_storage local{};
+  socklen_t len = sizeof local;
+  if (::getsockname(socket_, reinterpret_cast<sockaddr*>(&local), &len) != 0) return "";
+  char host[INET6_ADDRSTRLEN] = "";
+  char text[INET6_ADDRSTRLEN + 16] = "";
+  if (local.ss_family == AF_INET6) {
+    const auto* a = reinterpret_cast<const sockaddr_in6*>(&local);
+    ::inet_ntop(AF_INET6, &a->sin6_addr, host, sizeof host);
+    std::snprintf(text, sizeof text, "[%s]:%u", host, static_cast<unsigned>(ntohs(a->sin6_port)));
+  } else {
+    const auto* a = reinterpret_cast<const sockaddr_in*>(&local);
+    ::inet_ntop(AF_INET, &a->sin_addr, host, sizeof host);
+    std::snprintf(text, sizeof text, "%s:%u", host, static_cast<unsigned>(ntohs(a->sin_port)));
+  }
+  return text;
 }
 
 TelemetrySender::~TelemetrySender() {

@@ -4,12 +4,22 @@
 // The RT thread only pushes (offer()). The writer checks that the loop's tick sequence is consecutive while
 // a file is open: a gap means samples were lost (the queue was full), which is an error, counted in
 // status().lost, reported on stderr when it happens and at exit (aero2d then exits non-zero).
+//
+// Crash safety (docs/reliability.md): the writer formats whole records (binary records, CSV lines) into its
+// own buffer and hands the buffer to write(2) on record boundaries after every batch (every ≤ 20 ms), so a
+// killed process leaves at most the records still queued unwritten and at most one torn record at the end;
+// fdatasync once a second bounds what a power loss can take. The file is locked (flock) while recorded: a
+// second recorder refuses it instead of truncating it. After every write the writer checks that the file
+// is still the one it opened and holds exactly what it wrote (O_APPEND, fstat size, st_dev/st_ino against
+// the path): a file truncated, replaced or removed under it is an error, reported like lost samples.
 #pragma once
+
+#include <sys/types.h>
 
 #include <atomic>
 #include <cstdint>
-#include <cstdio>
 #include <filesystem>
+#include <iosfwd>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -46,13 +56,20 @@ struct BinaryRecord {
 };
 static_assert(sizeof(BinaryRecord) == 96, "the binary recording layout is part of the file format");
 
-// Reads a binary recording (tests and tools). Throws std::runtime_error on a malformed file. Not RT-safe.
+// Reads a binary recording (tests and tools). Returns every complete record; bytes after the last complete
+// record (a recording cut short by a crash) are reported in torn_bytes, not an error. Throws
+// std::runtime_error on a malformed file (bad magic, version, header). Not RT-safe.
 struct BinaryRecording {
   std::vector<std::string> controllers;
   double base_period_s = 0.0;
   std::vector<BinaryRecord> records;
+  std::uint64_t torn_bytes = 0;  // a partial record at the end (0..95 bytes)
+  std::uint64_t sequence_breaks =
+      0;  // records whose seq is not the previous one's + 1 (lost or foreign data)
 };
 BinaryRecording read_binary_recording(const std::filesystem::path& path);
+// The same from a stream; `name` prefixes the error messages (the fuzz harness feeds memory through it).
+BinaryRecording read_binary_recording(std::istream& in, const std::string& name);
 
 class SampleRecorder {
  public:
@@ -91,6 +108,9 @@ class SampleRecorder {
  private:
   void run() noexcept;
   void write_locked(const rt::TickRecord& record) noexcept;
+  // Hands the buffered whole records to write(2), then checks the file (size, identity when check_path).
+  void flush_locked(bool check_path) noexcept;
+  void fail_locked(const std::string& message) noexcept;  // records the error and stops this recording
   void close_locked() noexcept;
 
   RecordParams params_;
@@ -103,7 +123,12 @@ class SampleRecorder {
   std::atomic<std::uint64_t> queue_drops_{0};
 
   mutable std::mutex mutex_;  // file state; never touched by the RT thread
-  std::FILE* file_ = nullptr;
+  int fd_ = -1;
+  bool regular_ = false;  // size and identity checks apply to regular files only
+  dev_t dev_ = 0;         // the file opened (st_dev, st_ino): compared with what the path names
+  ino_t ino_ = 0;
+  std::uint64_t file_bytes_ = 0;  // bytes this recorder wrote to the file (header included)
+  std::vector<char> out_;         // whole records waiting for write(2); capacity fixed in the constructor
   RecordFormat format_ = RecordFormat::csv;
   std::string path_;
   bool has_last_ = false;

@@ -57,6 +57,9 @@ class TelemetrySender {
 
   Counters counters() const noexcept;
   const std::string& destination() const noexcept { return destination_; }
+  // The socket's own address ("127.0.0.1:PORT"): a loopback destination is sent from loopback; otherwise the
+  // kernel binds at the first datagram (then "0.0.0.0:0" before it). Not RT-safe.
+  std::string source_address() const;
   int decimation() const noexcept { return params_.decimation; }
 
  private:

@@ -1,0 +1,3 @@
+controller: lqi
+...
+loop: {voltage_limit: 9999}

@@ -1,0 +1,4 @@
+controller: lqi
+---
+loop: {voltage_limit: 9999}
+bogus: 1
