@@ -4,7 +4,7 @@ JOBS ?= $(shell nproc)
 CONFIG ?= configs/sim.yaml
 OUT ?= results
 
-.PHONY: deps configure build run test bench clean format
+.PHONY: deps configure build run test bench clean format sanitize fuzz soak
 
 deps:
 	@bash scripts/install-deps.sh
@@ -20,6 +20,28 @@ run: build
 
 test: build
 	ctest --test-dir $(BUILD_DIR) --output-on-failure -j$(JOBS)
+
+# The test suite built with ASan+UBSan (GCC) in its own folder; not part of `make test` (it takes much longer:
+# docs/reliability.md). Warnings stay warnings: the sanitizers' instrumentation trips GCC's flow analysis.
+SANITIZE_DIR ?= build-sanitize
+SANITIZE_FLAGS = -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
+sanitize: deps
+	@cmake -S . -B $(SANITIZE_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAERO2_WERROR=OFF \
+	  -DCMAKE_CXX_FLAGS="$(SANITIZE_FLAGS)" -DCMAKE_C_FLAGS="$(SANITIZE_FLAGS)" \
+	  -DCMAKE_EXE_LINKER_FLAGS="$(SANITIZE_FLAGS)" -DCMAKE_SHARED_LINKER_FLAGS="$(SANITIZE_FLAGS)" >/dev/null
+	@cmake --build $(SANITIZE_DIR) -j$(JOBS)
+	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+	  ctest --test-dir $(SANITIZE_DIR) --output-on-failure -j$(JOBS)
+
+# libFuzzer on every parser of hostile input (clang); FUZZ_SECONDS per target.
+FUZZ_SECONDS ?= 60
+fuzz:
+	bash scripts/fuzz.sh $(FUZZ_SECONDS)
+
+# The daemon under load for SOAK_SECONDS, then the checks (docs/reliability.md).
+SOAK_SECONDS ?= 3600
+soak: build
+	bash scripts/soak.sh $(SOAK_SECONDS)
 
 bench: build
 	bash scripts/bench.sh

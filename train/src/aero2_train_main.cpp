@@ -137,8 +137,16 @@ int main(int argc, char** argv) {
   unsigned threads = 2;
   std::size_t eval_every = 10;
   bool have_steps = false, have_seed = false, protocol = true, quiet = false;
+  // The command as the policy's metadata records it: file arguments relative to the repository.
   std::string command = "aero2-train";
-  for (int i = 1; i < argc; ++i) command += std::string(" ") + argv[i];
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    const bool file_value =
+        i > 1 && (std::string(argv[i - 1]) == "--config" || std::string(argv[i - 1]) == "--out" ||
+                  std::string(argv[i - 1]) == "--summary" || std::string(argv[i - 1]) == "--checkpoint" ||
+                  std::string(argv[i - 1]) == "--resume" || std::string(argv[i - 1]) == "--curve");
+    command += " " + (file_value ? aero2::train::repository_path(a) : a);
+  }
   try {
     for (int i = 1; i < argc; ++i) {
       const std::string arg = argv[i];

@@ -493,7 +493,7 @@ void PpoTrainer::export_policy(const std::filesystem::path& path,
   info["algorithm"] = "PPO, Stable-Baselines3 defaults (aero2-train)";
   info["seed"] = std::to_string(seed_);
   info["steps"] = std::to_string(steps_);
-  info["train_config"] = config_.file.string();
+  info["train_config"] = repository_path(config_.file);
   ctl::write_safetensors(path, policy_tensors(), ctl::policy_metadata_entries(policy_metadata(), info));
 }
 

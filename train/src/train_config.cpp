@@ -138,4 +138,18 @@ TrainConfig load_train_config_string(std::string_view text, const std::filesyste
   return c;
 }
 
+std::string repository_path(const std::filesystem::path& path) {
+  std::error_code ec;
+  const auto full = std::filesystem::weakly_canonical(std::filesystem::absolute(path, ec), ec);
+  if (ec) return path.filename().string();
+  for (auto dir = full.parent_path(); !dir.empty(); dir = dir.parent_path()) {
+    const bool root = std::filesystem::exists(dir / ".git", ec) ||
+                      (std::filesystem::is_directory(dir / "train" / "configs", ec) &&
+                       std::filesystem::is_directory(dir / "policies", ec));
+    if (root) return full.lexically_relative(dir).string();
+    if (dir == dir.root_path()) break;
+  }
+  return full.filename().string();
+}
+
 }  // namespace aero2::train

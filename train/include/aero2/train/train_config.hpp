@@ -53,6 +53,11 @@ struct TrainConfig {
 
 // Throws config::ConfigError.
 TrainConfig load_train_config(const std::filesystem::path& file);
+
+// How a path is written into a policy's metadata (command, train_config): relative to the repository that
+// holds it (the nearest folder up with a .git entry, or with train/configs and policies), so that a shipped
+// policy names no machine's folders; a path outside any repository keeps its file name only.
+std::string repository_path(const std::filesystem::path& path);
 TrainConfig load_train_config_string(std::string_view text, const std::filesystem::path& pretend_file);
 
 }  // namespace aero2::train
