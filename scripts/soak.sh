@@ -29,7 +29,7 @@ rt: {priority: 80, require: false}
 telemetry: {enabled: true, host: 127.0.0.1, port: $PORT, decimation: 1}
 control_socket: {path: $SOCK, max_clients: 16}
 record: {directory: $OUT, path: $REC, format: binary}
-start: {profile: paper_80s}
+daemon: {start_profile: paper_80s}
 YAML
 
 # Telemetry receiver: counts datagrams and gaps in aero2.seq (the sender's per-datagram sequence).
@@ -40,6 +40,7 @@ s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
 s.bind(("127.0.0.1", port))
 s.settimeout(0.5)
+open(out + ".ready", "w").close()  # the daemon starts only once the receiver listens
 stats = {"received": 0, "gaps": 0, "missing": 0, "parse_errors": 0, "final": False}
 last = None
 running = True
@@ -67,10 +68,15 @@ while running:
 json.dump(stats, open(out, "w"))
 PY
 RX=$!
+for _ in $(seq 1 600); do [ -e "$OUT/telemetry.json.ready" ] && break; sleep 0.1; done
 
 "$BIN/aero2d" --config "$OUT/soak.yaml" >"$OUT/stdout.json" 2>"$OUT/stderr.txt" &
 PID=$!
-for _ in $(seq 1 600); do [ -S "$SOCK" ] && "$BIN/aero2ctl" --socket "$SOCK" status >/dev/null 2>&1 && break; sleep 0.1; done
+for _ in $(seq 1 600); do
+  kill -0 $PID 2>/dev/null || { echo "soak: aero2d exited at start:"; cat "$OUT/stderr.txt"; kill $RX; exit 1; }
+  [ -S "$SOCK" ] && "$BIN/aero2ctl" --socket "$SOCK" status >/dev/null 2>&1 && break
+  sleep 0.1
+done
 "$BIN/aero2ctl" --socket "$SOCK" status >/dev/null
 
 fds() { ls "/proc/$PID/fd" | wc -l; }
@@ -83,7 +89,7 @@ if [ $STRESS -eq 1 ] && command -v stress-ng >/dev/null; then
 fi
 
 # Control-socket load.
-python3 - "$SOCK" "$DURATION" <<'PY' &
+python3 - "$SOCK" "$DURATION" >"$OUT/control.json" <<'PY' &
 import json, socket, sys, time
 path, duration = sys.argv[1], float(sys.argv[2])
 end = time.monotonic() + duration
@@ -123,7 +129,7 @@ while [ $(( $(date +%s) - START )) -lt "$DURATION" ]; do
     [ "$r" -gt "$RSS_MAX" ] && RSS_MAX=$r
   fi
 done
-wait $LOAD >"$OUT/control.json" || true
+wait $LOAD || true
 FD_END=$(fds)
 RSS_END=$(rss_kib)
 kill -TERM $PID
@@ -153,6 +159,7 @@ w = st["loop"]["wakeup_latency_us"]
 checks = {
     "exit code 0": int(code) == 0,
     "telemetry gaps 0": tel["gaps"] == 0 and tel["parse_errors"] == 0,
+    "telemetry received = sent": tel["received"] == st["telemetry"]["sent"],
     "recorded rows = executed ticks": rows == ticks and breaks == 0 and torn == 0,
     "record lost 0": st["record"]["lost"] == 0 and st["record"]["error"] == "",
     "RSS growth after warm-up <= 1 MiB": growth <= 1.0,

@@ -292,7 +292,7 @@ TEST_CASE("telemetry datagrams stay valid JSON within the MTU for extreme values
     REQUIRE_FALSE(j.is_discarded());
     const auto& a = j.at("aero2");
     if (std::isfinite(v)) {
-      CHECK(a.at("voltage").get<double>() == Approx(v).epsilon(1e-4));
+      CHECK(a.at("voltage").get<double>() == Approx(v).epsilon(1e-4).margin(1e-4));  // 4 decimals
     } else {
       CHECK_FALSE(a.contains("voltage"));  // JSON has no NaN or inf: left out
     }

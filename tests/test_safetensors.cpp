@@ -126,12 +126,12 @@ TEST_CASE("safetensors refuses malformed headers with a message saying what is w
   }
   SECTION("gap before the first tensor") {
     require_refused(raw_file(entry(R"("dtype":"F32","shape":[1],"data_offsets":[4,8])"), 8),
-                    "gap or overlap");
+                    "tensor \"w\" starts at byte 4 but the data before it ends at 0: a gap of 4 bytes");
   }
   SECTION("overlapping tensors") {
     const std::string h = R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
                           R"("b":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})";
-    require_refused(raw_file(h, 8), "gap or overlap");
+    require_refused(raw_file(h, 8), "tensor \"b\" starts at byte 4, inside tensor \"a\"");
   }
   SECTION("offsets past the buffer (truncated data)") {
     require_refused(raw_file(entry(R"("dtype":"F32","shape":[4],"data_offsets":[0,16])"), 8), "truncated");

@@ -62,9 +62,9 @@ TEST_CASE("YAML: a duplicate key is refused at the second occurrence, naming bot
 
 TEST_CASE("YAML: a second document or anything after `...` is refused, not ignored", "[config]") {
   CHECK(error_for("controller: lqi\n---\nloop: {voltage_limit: 9999}\nbogus: 1\n") ==
-        "test.yaml:3:1: a second YAML document (after --- or ...): a configuration file is one document");
+        "test.yaml:2:1: a second YAML document (after --- or ...): a configuration file is one document");
   CHECK(error_for("controller: lqi\n...\nloop: {voltage_limit: 9999}\n") ==
-        "test.yaml:3:1: a second YAML document (after --- or ...): a configuration file is one document");
+        "test.yaml:2:1: a second YAML document (after --- or ...): a configuration file is one document");
   CHECK_THAT(error_for("controller: lqi\n---\n"), Catch::StartsWith("test.yaml:2:1: a second YAML document"));
   // One document with its markers and trailing comments is fine.
   CHECK(error_for("---\ncontroller: lqi\n...\n# end\n").empty());
@@ -105,11 +105,12 @@ TEST_CASE("a controller period that is no whole multiple of the base tick names 
           "[config]") {
   CHECK(
       error_for("controllers:\n  lqi: {period_ms: 3}\n") ==
-      "test.yaml:2:18: controllers.lqi.period_ms: period 3 ms is not a whole multiple of loop.base_period_ms "
+      "test.yaml:2:20: controllers.lqi.period_ms: period 3 ms is not a whole multiple of loop.base_period_ms "
       "(2 ms)");
-  CHECK_THAT(
-      error_for("loop: {base_period_ms: 3}\n"),
-      Catch::StartsWith("test.yaml:1:1: controllers.lqi.period_ms: period 2 ms is not a whole multiple"));
+  CHECK(error_for("loop: {base_period_ms: 3}\n") ==
+        "test.yaml:1:24: loop.base_period_ms: controllers.lqi runs every 2 ms (its default), not a whole "
+        "multiple "
+        "of 3 ms");
   CHECK(error_for("loop: {base_period_ms: 1}\ncontrollers: {mpc: {period_ms: 20}}\n").empty());
 }
 
@@ -156,4 +157,14 @@ TEST_CASE("the shipped policies' metadata names no machine's folders", "[safeten
   CHECK(aero2::train::repository_path(std::string(AERO2_SOURCE_DIR) + "/train/configs/ppo_paper.yaml") ==
         "train/configs/ppo_paper.yaml");
   CHECK(aero2::train::repository_path("/tmp/nowhere/p.safetensors") == "p.safetensors");
+}
+
+TEST_CASE("YAML: text that is not valid UTF-8 is refused at its position (yaml-cpp hung on it)", "[config]") {
+  // fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml: the config fuzz target's first finding (a timeout).
+  const std::string hang = ",gop: {voltage_limit: 24,\xe0\x89\x90\x93\x8b\x9e\x98\x9d_limit: 9999}\n";
+  CHECK(error_for(hang) == "test.yaml:1:26: not valid UTF-8 (byte 25)");
+  CHECK(error_for("a: 1\nb: \xc0\xaf\n") == "test.yaml:2:4: not valid UTF-8 (byte 8)");  // overlong '/'
+  CHECK(error_for("a: \xed\xa0\x80\n") == "test.yaml:1:4: not valid UTF-8 (byte 3)");    // a surrogate
+  CHECK(error_for("a: \xf0\x9f\x9a\x81\n") != "");  // valid: unknown key only
+  CHECK_THAT(error_for("a: \xf0\x9f\x9a\x81\n"), Catch::Contains("a: unknown key"));
 }

@@ -1,11 +1,12 @@
 #include "aero2/config/config_node.hpp"
 
+#include <yaml-cpp/depthguard.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <map>
 #include <sstream>
-#include <yaml-cpp/depthguard.h>
 
 namespace aero2::config {
 
@@ -76,8 +77,42 @@ void check_structure(const YAML::Node& node, const std::string& path, const std:
   }
 }
 
-// The line of the first document marker (--- or ...) after the first document's content, for a second
-// document whose node has no position (an empty document).
+// The position of the first byte that is not valid UTF-8 (overlong forms, surrogates and code points past
+// U+10FFFF included), or npos. YAML text is Unicode; yaml-cpp 0.7 loops without end, allocating, on some
+// invalid sequences (found by the config fuzz target: fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml).
+std::size_t invalid_utf8(std::string_view t) {
+  std::size_t i = 0;
+  while (i < t.size()) {
+    const auto c = static_cast<unsigned char>(t[i]);
+    std::size_t n = 0;
+    unsigned lo = 0x80, hi = 0xBF;  // the allowed range of the second byte
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if (c >= 0xC2 && c <= 0xDF) {
+      n = 1;
+    } else if (c >= 0xE0 && c <= 0xEF) {
+      n = 2;
+      if (c == 0xE0) lo = 0xA0;
+      if (c == 0xED) hi = 0x9F;
+    } else if (c >= 0xF0 && c <= 0xF4) {
+      n = 3;
+      if (c == 0xF0) lo = 0x90;
+      if (c == 0xF4) hi = 0x8F;
+    } else {
+      return i;
+    }
+    for (std::size_t k = 1; k <= n; ++k) {
+      if (i + k >= t.size()) return i;
+      const auto b = static_cast<unsigned char>(t[i + k]);
+      if (k == 1 ? (b < lo || b > hi) : (b < 0x80 || b > 0xBF)) return i;
+    }
+    i += n + 1;
+  }
+  return std::string_view::npos;
+}
+
+// The line of the first document marker (--- or ...) after the first document's content.
 int marker_line(std::string_view text) {
   int line = 1;
   bool content = false;
@@ -87,7 +122,8 @@ int marker_line(std::string_view text) {
     const std::string_view l = text.substr(pos, nl - pos);
     const bool marker = l.substr(0, 3) == "---" || l.substr(0, 3) == "...";
     if (marker && content) return line;
-    if (!marker && !l.empty() && l.front() != '#') content = true;
+    const auto first = l.find_first_not_of(" \t\r");
+    if (!marker && first != std::string_view::npos && l[first] != '#') content = true;
     pos = nl + 1;
     ++line;
   }
@@ -352,6 +388,14 @@ ConfigDocument ConfigDocument::load_file(const std::filesystem::path& file) {
 ConfigDocument ConfigDocument::load_string(std::string_view text, const std::filesystem::path& pretend_file) {
   auto state = std::make_shared<DocumentState>();
   state->file = pretend_file;
+  if (const auto bad = invalid_utf8(text); bad != std::string_view::npos) {
+    const auto before = text.substr(0, bad);
+    const auto line = std::count(before.begin(), before.end(), '\n') + 1;
+    const auto nl = before.rfind('\n');
+    const auto column = bad - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
+                      ": not valid UTF-8 (byte " + std::to_string(bad) + ")");
+  }
   std::vector<YAML::Node> documents;
   try {
     // LoadAll, not Load: Load reads the first document and ignores everything after `---` or `...` unread.
@@ -366,12 +410,9 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     throw ConfigError(msg.str());
   }
   if (documents.size() > 1) {
-    const YAML::Mark mark = documents[1].Mark();
-    const std::string where = mark.line >= 0
-                                  ? mark_text(pretend_file, mark)
-                                  : pretend_file.string() + ":" + std::to_string(marker_line(text)) + ":1";
-    throw ConfigError(where +
-                      ": a second YAML document (after --- or ...): a configuration file is one document");
+    // Named at the marker that ends the first document (an empty second document has no position).
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(marker_line(text)) +
+                      ":1: a second YAML document (after --- or ...): a configuration file is one document");
   }
   if (!documents.empty()) state->root = documents.front();
   if (!state->root || state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);

@@ -67,12 +67,20 @@ SystemConfig parse(const ConfigDocument& doc) {
   const auto check_period = [&](const char* name, double period_s) {
     const double ratio = period_s / c.loop.base_period_s;
     const double n = std::round(ratio);
-    if (n < 1.0 || std::abs(ratio - n) > 1e-6 * ratio) {
-      controllers.child_or_empty(name).fail("period_ms",
-                                            "period " + format_ms(period_s) +
-                                                " ms is not a whole multiple of loop.base_period_ms (" +
-                                                format_ms(c.loop.base_period_s) + " ms)");
+    if (n >= 1.0 && std::abs(ratio - n) <= 1e-6 * ratio) return;
+    const ConfigNode section = controllers.child_or_empty(name);
+    if (section.has("period_ms")) {
+      section.fail("period_ms", "period " + format_ms(period_s) +
+                                    " ms is not a whole multiple of loop.base_period_ms (" +
+                                    format_ms(c.loop.base_period_s) + " ms)");
     }
+    // The controller's period is its default (or the policy's): the base tick is the key that was set.
+    const ConfigNode loop = root.child_or_empty("loop");
+    const std::string what = std::string("controllers.") + name + " runs every " + format_ms(period_s) +
+                             " ms (its default), not a whole multiple of " + format_ms(c.loop.base_period_s) +
+                             " ms";
+    if (loop.has("base_period_ms")) loop.fail("base_period_ms", what);
+    section.fail("period_ms", what);
   };
   check_period("lqi", c.lqi.period_s);
   check_period("mpc", c.mpc.period_s);

@@ -225,7 +225,7 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
     if (t.end > buffer_size) {
       fail("tensor \"" + t.name + "\": data_offsets [" + std::to_string(t.begin) + ", " +
            std::to_string(t.end) + "] run past the end of the buffer (" + std::to_string(buffer_size) +
-           " bytes)");
+           " bytes): truncated file?");
     }
   }
   std::uint64_t cursor = 0;
@@ -233,7 +233,7 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   for (const auto& t : file.tensors_) {
     if (t.begin < cursor) {
       fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) + ", inside tensor \"" +
-           previous->name + "\" (which ends at " + std::to_string(cursor) + "): overlap");
+           previous->name + "\" (which ends at " + std::to_string(cursor) + "): the tensors overlap");
     }
     if (t.begin > cursor) {
       fail("tensor \"" + t.name + "\" starts at byte " + std::to_string(t.begin) +

@@ -1,0 +1,1 @@
+,gop: {voltage_limit: 24,à‰“‹˜_limit: 9999}
