@@ -1,7 +1,11 @@
 #include "aero2/config/config_node.hpp"
 
+#include <yaml-cpp/depthguard.h>
+
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <map>
 #include <sstream>
 
 namespace aero2::config {
@@ -25,6 +29,105 @@ std::string format_number(double v) {
   std::ostringstream s;
   s << v;
   return s.str();
+}
+
+constexpr int kMaxNesting = 64;             // mappings and lists; the real files nest 4 levels
+constexpr std::size_t kMaxNodes = 100'000;  // aliases can make a small file a huge tree: refuse it
+
+std::string mark_text(const std::filesystem::path& file, const YAML::Mark& mark) {
+  std::ostringstream s;
+  s << file.string();
+  if (mark.line >= 0) s << ":" << (mark.line + 1) << ":" << (mark.column + 1);
+  return s.str();
+}
+
+// yaml-cpp keeps the first of two equal keys and never shows the second; it also lets a mapping or a list be
+// a key, which the accessors cannot name. Both are refused here, for the whole tree, before any parser reads
+// it, with the file, line and key.
+void check_structure(const YAML::Node& node, const std::string& path, const std::filesystem::path& file,
+                     int depth, std::size_t& budget) {
+  const std::string here = path.empty() ? "(top level)" : path;
+  if (budget == 0)
+    throw ConfigError(mark_text(file, node.Mark()) + ": " + here + ": more than " +
+                      std::to_string(kMaxNodes) + " YAML nodes (aliases expanding?)");
+  --budget;
+  if (depth > kMaxNesting)
+    throw ConfigError(mark_text(file, node.Mark()) + ": " + here + ": nested deeper than " +
+                      std::to_string(kMaxNesting) + " levels");
+  if (node.IsMap()) {
+    std::map<std::string, int> seen;  // key -> line of its first occurrence
+    for (const auto& kv : node) {
+      if (!kv.first.IsScalar()) {
+        throw ConfigError(mark_text(file, kv.first.Mark()) + ": " + here + ": " + describe(kv.first) +
+                          " used as a key (keys are plain names)");
+      }
+      const std::string& key = kv.first.Scalar();
+      const std::string full = path.empty() ? key : path + "." + key;
+      const auto [it, fresh] = seen.emplace(key, kv.first.Mark().line + 1);
+      if (!fresh) {
+        throw ConfigError(mark_text(file, kv.first.Mark()) + ": " + full + ": duplicate key (first at line " +
+                          std::to_string(it->second) + ")");
+      }
+      check_structure(kv.second, full, file, depth + 1, budget);
+    }
+  } else if (node.IsSequence()) {
+    std::size_t i = 0;
+    for (const auto& e : node)
+      check_structure(e, here + "[" + std::to_string(i++) + "]", file, depth + 1, budget);
+  }
+}
+
+// The position of the first byte that is not valid UTF-8 (overlong forms, surrogates and code points past
+// U+10FFFF included), or npos. YAML text is Unicode; yaml-cpp 0.7 loops without end, allocating, on some
+// invalid sequences (found by the config fuzz target: fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml).
+std::size_t invalid_utf8(std::string_view t) {
+  std::size_t i = 0;
+  while (i < t.size()) {
+    const auto c = static_cast<unsigned char>(t[i]);
+    std::size_t n = 0;
+    unsigned lo = 0x80, hi = 0xBF;  // the allowed range of the second byte
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if (c >= 0xC2 && c <= 0xDF) {
+      n = 1;
+    } else if (c >= 0xE0 && c <= 0xEF) {
+      n = 2;
+      if (c == 0xE0) lo = 0xA0;
+      if (c == 0xED) hi = 0x9F;
+    } else if (c >= 0xF0 && c <= 0xF4) {
+      n = 3;
+      if (c == 0xF0) lo = 0x90;
+      if (c == 0xF4) hi = 0x8F;
+    } else {
+      return i;
+    }
+    for (std::size_t k = 1; k <= n; ++k) {
+      if (i + k >= t.size()) return i;
+      const auto b = static_cast<unsigned char>(t[i + k]);
+      if (k == 1 ? (b < lo || b > hi) : (b < 0x80 || b > 0xBF)) return i;
+    }
+    i += n + 1;
+  }
+  return std::string_view::npos;
+}
+
+// The line of the first document marker (--- or ...) after the first document's content.
+int marker_line(std::string_view text) {
+  int line = 1;
+  bool content = false;
+  std::size_t pos = 0;
+  while (pos <= text.size()) {
+    const std::size_t nl = std::min(text.find('\n', pos), text.size());
+    const std::string_view l = text.substr(pos, nl - pos);
+    const bool marker = l.substr(0, 3) == "---" || l.substr(0, 3) == "...";
+    if (marker && content) return line;
+    const auto first = l.find_first_not_of(" \t\r");
+    if (!marker && first != std::string_view::npos && l[first] != '#') content = true;
+    pos = nl + 1;
+    ++line;
+  }
+  return line - 1;
 }
 
 void walk_unknown(const YAML::Node& node, const std::string& path, const DocumentState& doc) {
@@ -285,17 +388,38 @@ ConfigDocument ConfigDocument::load_file(const std::filesystem::path& file) {
 ConfigDocument ConfigDocument::load_string(std::string_view text, const std::filesystem::path& pretend_file) {
   auto state = std::make_shared<DocumentState>();
   state->file = pretend_file;
+  if (const auto bad = invalid_utf8(text); bad != std::string_view::npos) {
+    const auto before = text.substr(0, bad);
+    const auto line = std::count(before.begin(), before.end(), '\n') + 1;
+    const auto nl = before.rfind('\n');
+    const auto column = bad - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
+                      ": not valid UTF-8 (byte " + std::to_string(bad) + ")");
+  }
+  std::vector<YAML::Node> documents;
   try {
-    state->root = YAML::Load(std::string(text));
+    // LoadAll, not Load: Load reads the first document and ignores everything after `---` or `...` unread.
+    documents = YAML::LoadAll(std::string(text));
+  } catch (const YAML::DeepRecursion& e) {
+    throw ConfigError(mark_text(pretend_file, e.mark) + ": nested deeper than the YAML reader's limit (" +
+                      std::to_string(e.depth()) + " levels)");
   } catch (const YAML::Exception& e) {
     std::ostringstream msg;
     msg << pretend_file.string() << ":" << (e.mark.line + 1) << ":" << (e.mark.column + 1)
         << ": YAML syntax error: " << e.msg;
     throw ConfigError(msg.str());
   }
-  if (state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
+  if (documents.size() > 1) {
+    // Named at the marker that ends the first document (an empty second document has no position).
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(marker_line(text)) +
+                      ":1: a second YAML document (after --- or ...): a configuration file is one document");
+  }
+  if (!documents.empty()) state->root = documents.front();
+  if (!state->root || state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
   if (!state->root.IsMap())
     throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
+  std::size_t budget = kMaxNodes;
+  check_structure(state->root, "", pretend_file, 0, budget);
   return ConfigDocument(std::move(state));
 }
 
