@@ -21,6 +21,7 @@ rt::LoopConfig parse_loop(const ConfigNode& node) {
   c.base_period_s = node.number_in("base_period_ms", c.base_period_s * 1e3, 0.1, 100.0) * 1e-3;
   c.voltage_limit = node.number_in("voltage_limit", c.voltage_limit, 0.1, 24.0);
   c.pitch_limit_rad = node.number_in("pitch_limit_deg", c.pitch_limit_rad / kDeg, 1.0, 180.0) * kDeg;
+  c.switch_slew_v_per_s = node.number_in("switch_slew_v_per_s", c.switch_slew_v_per_s, 0.0, 1e6);
   return c;
 }
 

@@ -74,6 +74,16 @@ Eigen::VectorXcd LqiController::closed_loop_poles() const {
 }
 
 void LqiController::reset(const ControlInput& input) noexcept {
+  // Tracked up to the previous tick: the estimator follows the plant and the integrator reproduces the
+  // voltage applied then; the next update simply continues the law (u_k = u_{k−1} − K·Δz), which stays a
+  // closed loop however often the operator switches.
+  const double since = input.time_s - track_time_;
+  if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
+    first_update_ = false;
+    track_time_ = std::numeric_limits<double>::quiet_NaN();
+    return;
+  }
+  track_time_ = std::numeric_limits<double>::quiet_NaN();
   x_hat_ << input.pitch_rad, 0.0, 0.0;
   rate_estimate_ = 0.0;
   last_pitch_ = input.pitch_rad;
@@ -110,8 +120,40 @@ double LqiController::estimate_rate(double pitch, double applied_voltage) noexce
   return rate_estimate_;
 }
 
+void LqiController::track(const ControlInput& input) noexcept {
+  const double pitch = input.pitch_rad;
+  const double since = input.time_s - track_time_;
+  if (!(std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s)) {
+    if (std::isnan(track_time_) && !first_update_) {
+      // It ran until the previous tick: its estimator is current, continue from it.
+    } else {
+      x_hat_ << pitch, 0.0, 0.0;
+      rate_estimate_ = 0.0;
+      last_pitch_ = pitch;
+    }
+    track_step_time_ = input.time_s;
+    track_voltage_sum_ = 0.0;
+    track_voltage_count_ = 0;
+  } else {
+    track_voltage_sum_ += input.applied_voltage;
+    ++track_voltage_count_;
+    // The estimator is discretised at the controller's period: step it there, with the mean voltage of
+    // the period (its zero-order-hold equivalent when another controller changed it in between).
+    if (input.time_s - track_step_time_ >= params_.period_s * (1.0 - 1e-6)) {
+      (void)estimate_rate(pitch, track_voltage_sum_ / track_voltage_count_);
+      track_step_time_ = input.time_s;
+      track_voltage_sum_ = 0.0;
+      track_voltage_count_ = 0;
+    }
+  }
+  track_time_ = input.time_s;
+  const double u = std::isfinite(input.command_voltage) ? input.command_voltage : input.applied_voltage;
+  integral_ = -(u + k_(0) * pitch + k_(1) * rate_estimate_) / k_(2);
+}
+
 ControlOutput LqiController::update(const ControlInput& input) noexcept {
   const double pitch = input.pitch_rad;
+  track_time_ = std::numeric_limits<double>::quiet_NaN();  // running: track() continues from this state
   double rate = 0.0;
   if (first_update_) {
     // The first update after reset has no history: use the reset state.

@@ -147,6 +147,17 @@ void MpcController::reset(const ControlInput& input) noexcept {
   const double limit = params_.input_limit;
   const double u_applied =
       std::isfinite(input.applied_voltage) ? std::clamp(input.applied_voltage, -limit, limit) : 0.0;
+  startup_u_ = u_applied;
+  first_update_ = true;
+  cold_next_ = true;
+  const double since = input.time_s - track_time_;
+  track_time_ = std::numeric_limits<double>::quiet_NaN();
+  if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
+    // Tracked until the previous tick: x̂ (rate and disturbance included) follows the plant. The first update
+    // holds the applied voltage for one period while the first plan is solved from that estimate.
+    target_ = steady_target(design_, params_, input.reference_rad, x_hat_(2));
+    return;
+  }
   // The model's equilibrium pitch for the voltage being applied; the disturbance explains the difference to
   // the measurement, so the observer starts at rest in equilibrium and the first target reproduces u_applied.
   double theta_eq = input.pitch_rad;
@@ -158,13 +169,43 @@ void MpcController::reset(const ControlInput& input) noexcept {
   const double d0 = input.pitch_rad - theta_eq;
   x_hat_ << theta_eq, 0.0, d0;
   target_ = steady_target(design_, params_, input.reference_rad, d0);
-  startup_u_ = u_applied;
-  first_update_ = true;
-  cold_next_ = true;
+  has_estimate_ = true;
+}
+
+void MpcController::track(const ControlInput& input) noexcept {
+  const double since = input.time_s - track_time_;
+  const double u = std::isfinite(input.applied_voltage)
+                       ? std::clamp(input.applied_voltage, -params_.input_limit, params_.input_limit)
+                       : 0.0;
+  if (!(std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s)) {
+    // Start tracking: from the running estimate if it ran until now, else from the bumpless equilibrium.
+    if (!(std::isnan(track_time_) && has_estimate_)) reset(input);
+    track_step_time_ = input.time_s;
+    track_pitch_ = input.pitch_rad;
+    track_voltage_sum_ = 0.0;
+    track_voltage_count_ = 0;
+  } else {
+    track_voltage_sum_ += u;
+    ++track_voltage_count_;
+    if (input.time_s - track_step_time_ >= params_.period_s * (1.0 - 1e-6)) {
+      // The predictor observer of update(): x̂_{k+1|k} from y_k (measured at the last grid point) and the
+      // voltage held over [k, k+1] — here the mean of what the loop applied, its zero-order-hold equivalent.
+      x_hat_ = observer_step(design_, params_.prediction, x_hat_, track_voltage_sum_ / track_voltage_count_,
+                             track_pitch_);
+      if (!x_hat_.allFinite()) x_hat_ << input.pitch_rad, 0.0, 0.0;
+      track_step_time_ = input.time_s;
+      track_pitch_ = input.pitch_rad;
+      track_voltage_sum_ = 0.0;
+      track_voltage_count_ = 0;
+    }
+  }
+  track_time_ = input.time_s;
 }
 
 ControlOutput MpcController::update(const ControlInput& input) noexcept {
   ControlOutput out;
+  track_time_ = std::numeric_limits<double>::quiet_NaN();  // running: track() continues from this state
+  has_estimate_ = true;
   double u = 0.0;
   if (first_update_) {
     u = startup_u_;  // no plan exists yet: hold what is applied (bumpless)

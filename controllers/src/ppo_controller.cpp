@@ -51,8 +51,37 @@ double PpoController::evaluate(std::span<const double> obs) noexcept {
   return params_.policy->voltage(obs, workspace_);
 }
 
+void PpoController::track(const ControlInput& input) noexcept {
+  const double since = input.time_s - track_time_;
+  if (!(std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s)) {
+    grid_time_[0] = grid_time_[1] = input.time_s;
+    grid_pitch_[0] = grid_pitch_[1] = input.pitch_rad;
+  } else if (input.time_s - grid_time_[1] >= params_.period_s * (1.0 - 1e-6)) {
+    grid_time_[0] = grid_time_[1];
+    grid_pitch_[0] = grid_pitch_[1];
+    grid_time_[1] = input.time_s;
+    grid_pitch_[1] = input.pitch_rad;
+  }
+  track_time_ = input.time_s;
+}
+
 void PpoController::reset(const ControlInput& input) noexcept {
-  builder_.reset(input.pitch_rad);
+  // The pitch one period ago: interpolated between the tracked grid points (the plant is smooth over a
+  // period), or the current pitch (a zero step) when there is no tracked history.
+  double previous = input.pitch_rad;
+  const double since = input.time_s - track_time_;
+  if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
+    const double when = input.time_s - params_.period_s;
+    const double span = grid_time_[1] - grid_time_[0];
+    if (span > 0.0) {
+      const double f = std::clamp((when - grid_time_[0]) / span, 0.0, 1.0);
+      previous = grid_pitch_[0] + f * (grid_pitch_[1] - grid_pitch_[0]);
+    } else {
+      previous = grid_pitch_[1];
+    }
+  }
+  track_time_ = std::numeric_limits<double>::quiet_NaN();
+  builder_.reset(previous);
   if (!builder_.has_integral()) return;
   // Bumpless start: the integral I for which the first update reproduces the applied voltage, by bisection
   // over [−limit, limit] (the policy is assumed monotonic in I there; otherwise the better end is kept).
@@ -67,7 +96,7 @@ void PpoController::reset(const ControlInput& input) noexcept {
   const double f_hi = output(hi);
   if (!std::isfinite(f_lo) || !std::isfinite(f_hi)) return;
   if ((f_lo > 0.0) == (f_hi > 0.0)) {
-    builder_.reset(input.pitch_rad, std::abs(f_lo) < std::abs(f_hi) ? lo : hi);
+    builder_.reset(previous, std::abs(f_lo) < std::abs(f_hi) ? lo : hi);
     return;
   }
   for (int i = 0; i < 40; ++i) {
@@ -80,10 +109,11 @@ void PpoController::reset(const ControlInput& input) noexcept {
       hi = mid;
     }
   }
-  builder_.reset(input.pitch_rad, 0.5 * (lo + hi));
+  builder_.reset(previous, 0.5 * (lo + hi));
 }
 
 ControlOutput PpoController::update(const ControlInput& input) noexcept {
+  track_time_ = std::numeric_limits<double>::quiet_NaN();
   builder_.observe(input.pitch_rad, input.reference_rad, observation_);
   const double u = evaluate(observation_);
   if (!std::isfinite(u)) return ControlOutput{0.0, UpdateStatus::fault};

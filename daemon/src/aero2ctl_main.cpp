@@ -1,6 +1,6 @@
 // aero2ctl: the command-line client of aero2d's control socket, and a telemetry receiver (docs/daemon.md).
 //
-//   aero2ctl [--socket PATH] status | set-reference DEG | select NAME | run-profile NAME | arm | disarm |
+//   aero2ctl [--socket PATH] status | set-reference DEG | select NAME [--force] | run-profile NAME | arm | disarm |
 //            stop | record FILE [csv|binary] | record-stop | send JSON | watch [--interval MS] [--count N]
 //   aero2ctl listen [HOST:]PORT [--duration S]
 #include <arpa/inet.h>
@@ -37,7 +37,8 @@ void usage(std::FILE* out) {
                "  status                 print the daemon's status (JSON)\n"
                "  set-reference DEG      hold the pitch reference at DEG degrees\n"
                "  run-profile NAME       play a reference profile (paper_80s, paper_steps, step_10, ...)\n"
-               "  select NAME            switch controller (bumpless)\n"
+               "  select NAME [--force]  switch controller (a switch that is not bumpless needs --force\n"
+               "                         on a physical backend)\n"
                "  arm | disarm           run the controller / hold 0 V\n"
                "  stop                   stop the daemon (0 V, amplifiers off)\n"
                "  record FILE [FORMAT]   record to FILE in the daemon's recording folder (csv|binary)\n"
@@ -72,7 +73,13 @@ class Connection {
     std::size_t sent = 0;
     while (sent < out.size()) {
       const ssize_t n = ::send(fd_, out.data() + sent, out.size() - sent, MSG_NOSIGNAL);
-      if (n <= 0) throw std::runtime_error(std::string("send: ") + std::strerror(errno));
+      if (n <= 0) {
+        // The daemon may have answered and closed before reading (e.g. "too many clients"): its reply is
+        // still in our receive buffer. Print that rather than the broken pipe.
+        const int err = errno;
+        if (read_pending_reply()) break;
+        throw std::runtime_error(std::string("send: ") + std::strerror(err));
+      }
       sent += static_cast<std::size_t>(n);
     }
     for (;;) {
@@ -97,6 +104,18 @@ class Connection {
   }
 
  private:
+  // Whatever the daemon already sent, without waiting; true when it holds a whole reply line.
+  bool read_pending_reply() {
+    char buf[65536];
+    for (;;) {
+      const ssize_t n = ::recv(fd_, buf, sizeof buf, MSG_DONTWAIT);
+      if (n <= 0) break;
+      buffer_.append(buf, static_cast<std::size_t>(n));
+      if (buffer_.size() > kMaxReplyBytes) break;
+    }
+    return buffer_.find('\n') != std::string::npos;
+  }
+
   int fd_ = -1;
   std::string buffer_;
 };
@@ -288,6 +307,10 @@ int main(int argc, char** argv) {
     } else if (cmd == "select") {
       need(1);
       req = {{"cmd", "select"}, {"controller", args[1]}};
+      if (args.size() > 2) {
+        if (args[2] != "--force") throw std::invalid_argument("select NAME [--force], got " + args[2]);
+        req["force"] = true;
+      }
     } else if (cmd == "run-profile") {
       need(1);
       req = {{"cmd", "run_profile"}, {"name", args[1]}};

@@ -19,6 +19,8 @@ namespace aero2::daemon {
 namespace {
 
 constexpr std::size_t kMaxUnsentBytes = 1 << 20;  // replies a client has not read: beyond this it is dropped
+// Unread replies beyond which the server stops taking that client's requests until it reads (back-pressure).
+constexpr std::size_t kMaxUnreadBeforePause = 64 * 1024;
 constexpr int kMaxDepth = 32;
 
 sockaddr_un socket_address(const std::filesystem::path& path) {
@@ -38,17 +40,49 @@ nlohmann::json error_reply(std::string_view message) {
 
 bool parse_control_request(std::string_view line, std::size_t max_bytes, nlohmann::json& out,
                            std::string& error) {
-  if (line.size() > max_bytes) {
-    error = "request exceeds " + std::to_string(max_bytes) + " bytes";
+  // The documented limit counts the newline that ends the line (the caller passes the line without it).
+  if (line.size() + 1 > max_bytes) {
+    error = "request exceeds " + std::to_string(max_bytes) + " bytes (newline included)";
+    return false;
+  }
+  // A NUL byte would end the parse early in some readers and hide the rest of the line: refuse it.
+  if (const auto nul = line.find('\0'); nul != std::string_view::npos) {
+    error = "request contains a NUL byte at offset " + std::to_string(nul);
     return false;
   }
   if (config::json_nesting_depth(line, kMaxDepth) > kMaxDepth) {
     error = "request nests deeper than " + std::to_string(kMaxDepth) + " levels";
     return false;
   }
-  out = nlohmann::json::parse(line, nullptr, /*allow_exceptions=*/false);
+  // Duplicate keys: nlohmann keeps the last one, so {"cmd":"disarm","cmd":"arm"} would arm. The parser
+  // callback sees every key before it is stored; one set of keys per open object (depth ≤ 32, checked).
+  std::vector<std::vector<std::string>> open_objects;
+  std::string duplicate;
+  const nlohmann::json::parser_callback_t check_keys = [&](int /*depth*/, nlohmann::json::parse_event_t event,
+                                                           nlohmann::json& parsed) {
+    using Event = nlohmann::json::parse_event_t;
+    if (event == Event::object_start) {
+      open_objects.emplace_back();
+    } else if (event == Event::object_end) {
+      if (!open_objects.empty()) open_objects.pop_back();
+    } else if (event == Event::key && !open_objects.empty()) {
+      auto& keys = open_objects.back();
+      const auto& key = parsed.get_ref<const std::string&>();
+      if (std::find(keys.begin(), keys.end(), key) != keys.end()) {
+        if (duplicate.empty()) duplicate = key;
+      } else {
+        keys.push_back(key);
+      }
+    }
+    return true;
+  };
+  out = nlohmann::json::parse(line, check_keys, /*allow_exceptions=*/false);
   if (out.is_discarded()) {
     error = "malformed JSON";
+    return false;
+  }
+  if (!duplicate.empty()) {
+    error = "duplicate key '" + duplicate + "'";
     return false;
   }
   if (!out.is_object()) {
@@ -134,7 +168,8 @@ void ControlSocketServer::accept_clients() noexcept {
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
     if (fd < 0) return;  // EAGAIN, or a transient error: poll again
-    if (clients_.size() >= static_cast<std::size_t>(params_.max_clients)) {
+    if (clients_.size() >= static_cast<std::size_t>(params_.max_clients) && !evict_idle_client()) {
+      // Every client has a request in progress: this one is refused, with a reply it can read.
       const std::string reply = error_reply("too many clients").dump() + "\n";
       (void)!::send(fd, reply.data(), reply.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
       ::close(fd);
@@ -143,9 +178,28 @@ void ControlSocketServer::accept_clients() noexcept {
     }
     Client c;
     c.fd = fd;
-    c.last_activity = std::chrono::steady_clock::now();
+    c.connected = c.last_activity = Clock::now();
     clients_.push_back(std::move(c));
   }
+}
+
+bool ControlSocketServer::evict_idle_client() noexcept {
+  // The longest-idle client with nothing in progress (no buffered request, no pending reply) makes room, so
+  // that connections that hold a slot and do nothing cannot lock an operator out.
+  Client* victim = nullptr;
+  for (auto& c : clients_) {
+    if (c.closing || c.pending || c.in.find('\n') != std::string::npos) continue;
+    if (victim == nullptr || c.last_activity < victim->last_activity) victim = &c;
+  }
+  if (victim == nullptr) return false;
+  victim->out.clear();
+  queue_reply(*victim, error_reply("too many clients: closing the longest-idle connection"));
+  write_client(*victim);
+  // Removed now (not at the end of the round) so that the new client has its slot.
+  ::close(victim->fd);
+  clients_.erase(clients_.begin() + (victim - clients_.data()));
+  evicted_.fetch_add(1, std::memory_order_relaxed);
+  return true;
 }
 
 void ControlSocketServer::queue_reply(Client& c, const nlohmann::json& reply) noexcept {
@@ -169,72 +223,87 @@ void ControlSocketServer::handle_line(Client& c, std::string_view line) {
   requests_.fetch_add(1, std::memory_order_relaxed);
   nlohmann::json request;
   std::string error;
+  // The newline is not in `line`: the limit passed on counts it.
   if (!parse_control_request(line, static_cast<std::size_t>(params_.max_request_bytes), request, error)) {
     rejected_.fetch_add(1, std::memory_order_relaxed);
     queue_reply(c, error_reply(error));
     return;
   }
-  nlohmann::json reply = handler_.handle(request);
+  AppliedCheck applied;
+  nlohmann::json reply = handler_.handle(request, applied);
   if (!reply.is_object()) reply = error_reply("internal error: handler reply is not an object");
   if (reply.value("ok", false) == false) rejected_.fetch_add(1, std::memory_order_relaxed);
   const auto id = request.find("id");
   if (id != request.end()) reply["id"] = *id;
+  if (applied && reply.value("ok", false)) {
+    c.pending = std::move(applied);
+    c.pending_reply = std::move(reply);
+    c.pending_since = Clock::now();
+    return;
+  }
   queue_reply(c, reply);
 }
 
+void ControlSocketServer::finish_pending(Client& c, bool applied) noexcept {
+  c.pending = nullptr;
+  try {
+    c.pending_reply["applied"] = applied;
+  } catch (...) {
+  }
+  queue_reply(c, c.pending_reply);
+  c.pending_reply = nullptr;
+}
+
 void ControlSocketServer::read_client(Client& c) {
+  // Read only while the client's unhandled input and unread replies are small: beyond that the bytes stay
+  // in the kernel's socket buffer and the client's own writes block (its problem, nobody else's).
+  const std::size_t max_buffered = static_cast<std::size_t>(params_.max_request_bytes) + 16384;
   char buf[16384];
-  const auto limit = static_cast<std::size_t>(params_.max_request_bytes);
-  for (;;) {
+  while (c.in.size() < max_buffered && c.out.size() < kMaxUnreadBeforePause) {
     const ssize_t n = ::recv(c.fd, buf, sizeof buf, MSG_DONTWAIT);
     if (n == 0) {
-      c.closing = true;  // the client closed its end; replies still queued are flushed if it reads them
-      c.in.clear();
+      c.closing = true;  // the client closed its end; requests already received are still answered
       return;
     }
     if (n < 0) {
       if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) return;
       c.out.clear();
+      c.in.clear();
       c.closing = true;
       return;
     }
-    c.last_activity = std::chrono::steady_clock::now();
-    std::string_view chunk(buf, static_cast<std::size_t>(n));
-    while (!chunk.empty()) {
-      const auto nl = chunk.find('\n');
-      if (c.discarding) {
-        if (nl == std::string_view::npos) break;
-        c.discarding = false;
-        chunk.remove_prefix(nl + 1);
-        continue;
+    c.last_activity = Clock::now();
+    c.sent_any = true;
+    c.in.append(buf, static_cast<std::size_t>(n));
+  }
+}
+
+bool ControlSocketServer::next_line(Client& c, std::string& line) {
+  const auto limit = static_cast<std::size_t>(params_.max_request_bytes);
+  for (;;) {
+    const auto nl = c.in.find('\n');
+    if (c.discarding) {
+      if (nl == std::string::npos) {
+        c.in.clear();
+        return false;
       }
-      if (nl == std::string_view::npos) {
-        c.in.append(chunk);
-        if (c.in.size() > limit) {
-          rejected_.fetch_add(1, std::memory_order_relaxed);
-          requests_.fetch_add(1, std::memory_order_relaxed);
-          queue_reply(c, error_reply("request exceeds " + std::to_string(limit) + " bytes"));
-          c.in.clear();
-          c.discarding = true;
-        }
-        break;
-      }
-      if (c.in.size() + nl > limit) {
+      c.discarding = false;
+      c.in.erase(0, nl + 1);
+      continue;
+    }
+    if (nl == std::string::npos) {
+      if (c.in.size() >= limit) {  // its newline, still to come, would be byte limit + 1
         rejected_.fetch_add(1, std::memory_order_relaxed);
         requests_.fetch_add(1, std::memory_order_relaxed);
-        queue_reply(c, error_reply("request exceeds " + std::to_string(limit) + " bytes"));
+        queue_reply(c, error_reply("request exceeds " + std::to_string(limit) + " bytes (newline included)"));
         c.in.clear();
-      } else if (c.in.empty()) {
-        handle_line(c, chunk.substr(0, nl));
-      } else {
-        c.in.append(chunk.substr(0, nl));
-        const std::string line = std::move(c.in);
-        c.in.clear();
-        handle_line(c, line);
+        c.discarding = true;
       }
-      chunk.remove_prefix(nl + 1);
-      if (c.closing) return;
+      return false;
     }
+    line.assign(c.in, 0, nl);
+    c.in.erase(0, nl + 1);
+    return true;  // an oversized complete line is refused by parse_control_request
   }
 }
 
@@ -243,7 +312,6 @@ void ControlSocketServer::write_client(Client& c) noexcept {
     const ssize_t n = ::send(c.fd, c.out.data(), c.out.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
     if (n > 0) {
       c.out.erase(0, static_cast<std::size_t>(n));
-      c.last_activity = std::chrono::steady_clock::now();
       continue;
     }
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) return;
@@ -253,20 +321,41 @@ void ControlSocketServer::write_client(Client& c) noexcept {
   }
 }
 
+namespace {
+
+// `stop` and `disarm` go first in a round: they only ever make the plant safer. A cheap textual test on the
+// raw line (the request is parsed and checked in full when it is handled).
+bool is_priority_request(std::string_view line) {
+  return line.find("\"stop\"") != std::string_view::npos || line.find("\"disarm\"") != std::string_view::npos;
+}
+
+}  // namespace
+
 void ControlSocketServer::run() noexcept {
   std::vector<pollfd> fds;
   fds.reserve(static_cast<std::size_t>(params_.max_clients) + 2);
+  std::vector<std::string> lines;  // this round's request per client ("" : none)
   const auto idle_limit = std::chrono::duration<double>(params_.idle_timeout_s);
+  const auto first_byte_limit = std::chrono::duration<double>(params_.first_request_timeout_s);
+  constexpr auto kPendingLimit = std::chrono::milliseconds(100);
   while (!stopping_.load(std::memory_order_acquire)) {
     fds.clear();
     fds.push_back({listen_fd_, POLLIN, 0});
     fds.push_back({wake_fd_, POLLIN, 0});
+    bool buffered = false;  // a whole request waits in some client's buffer: do not sleep
+    bool pending = false;   // a reply waits for the loop: look again within a millisecond
     for (const auto& c : clients_) {
-      short events = c.closing ? 0 : POLLIN;
+      const bool can_read =
+          !c.closing && c.in.size() < static_cast<std::size_t>(params_.max_request_bytes) + 16384 &&
+          c.out.size() < kMaxUnreadBeforePause;
+      short events = can_read ? POLLIN : 0;
       if (!c.out.empty()) events = static_cast<short>(events | POLLOUT);
       fds.push_back({c.fd, events, 0});
+      if (c.pending) pending = true;
+      if (!c.pending && c.in.find('\n') != std::string::npos) buffered = true;
     }
-    const int rc = ::poll(fds.data(), fds.size(), 250);
+    const int timeout_ms = buffered ? 0 : pending ? 1 : 250;
+    const int rc = ::poll(fds.data(), fds.size(), timeout_ms);
     if (rc < 0 && errno != EINTR) break;
     if (stopping_.load(std::memory_order_acquire)) break;
     for (std::size_t i = 0; i < clients_.size(); ++i) {
@@ -275,33 +364,74 @@ void ControlSocketServer::run() noexcept {
       try {
         if ((rev & POLLIN) != 0 && !c.closing) read_client(c);
       } catch (...) {
-        // Out of memory while buffering or answering this client: drop it, keep serving the others.
+        // Out of memory while buffering this client: drop it, keep serving the others.
         c.out.clear();
+        c.in.clear();
         c.closing = true;
       }
-      if ((rev & (POLLERR | POLLNVAL)) != 0) {
-        c.out.clear();
-        c.closing = true;
-      }
-      if (!c.out.empty()) write_client(c);
-      if ((rev & POLLHUP) != 0 && (rev & POLLIN) == 0) {
+      if ((rev & (POLLERR | POLLNVAL)) != 0 || ((rev & POLLHUP) != 0 && (rev & POLLIN) == 0)) {
         c.out.clear();  // both directions are gone
-        c.closing = true;
-      }
-      const auto now = std::chrono::steady_clock::now();
-      if (now - c.last_activity > idle_limit) {
-        if (!c.closing) {
-          queue_reply(c, error_reply("idle timeout: closing"));
-          write_client(c);
-        }
-        c.out.clear();  // also drops replies a half-closed client never reads
+        c.in.clear();
+        c.pending = nullptr;
         c.closing = true;
       }
     }
-    // Remove clients that are done: closed by either side and nothing left to write.
+    // Replies that waited for the loop.
+    const auto now = Clock::now();
+    for (auto& c : clients_) {
+      if (!c.pending) continue;
+      bool applied = false;
+      try {
+        applied = c.pending();
+      } catch (...) {
+      }
+      if (applied || now - c.pending_since > kPendingLimit) finish_pending(c, applied);
+    }
+    // This round's requests: at most one per client, stop/disarm first.
+    lines.assign(clients_.size(), std::string());
+    for (std::size_t i = 0; i < clients_.size(); ++i) {
+      Client& c = clients_[i];
+      if (c.pending || c.out.size() >= kMaxUnreadBeforePause) continue;
+      try {
+        while (lines[i].empty() && next_line(c, lines[i])) {
+          std::string_view l = lines[i];
+          if (l.find_first_not_of(" \t\r") == std::string_view::npos) lines[i].clear();  // keep-alive
+        }
+      } catch (...) {
+        c.closing = true;
+      }
+    }
+    for (const bool priority : {true, false}) {
+      for (std::size_t i = 0; i < clients_.size(); ++i) {
+        if (lines[i].empty() || is_priority_request(lines[i]) != priority) continue;
+        try {
+          handle_line(clients_[i], lines[i]);
+        } catch (...) {
+          clients_[i].out.clear();
+          clients_[i].closing = true;
+        }
+        lines[i].clear();
+      }
+    }
+    for (auto& c : clients_) {
+      if (!c.out.empty()) write_client(c);
+      const auto t = Clock::now();
+      const bool silent = !c.sent_any && t - c.connected > first_byte_limit;
+      if (!c.closing && !c.pending && (silent || t - c.last_activity > idle_limit)) {
+        queue_reply(c, error_reply(silent ? "idle timeout: no request since connecting: closing"
+                                       : "idle timeout: closing"));
+        write_client(c);
+        c.out.clear();  // also drops replies a client never reads
+        c.closing = true;
+      } else if (c.closing && !c.out.empty() && t - c.last_activity > idle_limit) {
+        c.out.clear();  // a half-closed client that never reads what is left
+      }
+    }
+    // Remove clients that are done: closed by either side, nothing left to answer or write.
     clients_.erase(std::remove_if(clients_.begin(), clients_.end(),
                                   [](const Client& c) {
-                                    if (c.closing && c.out.empty()) {
+                                    const bool unanswered = c.pending || c.in.find('\n') != std::string::npos;
+                                    if (c.closing && c.out.empty() && !unanswered) {
                                       ::close(c.fd);
                                       return true;
                                     }

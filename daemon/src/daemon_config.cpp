@@ -1,5 +1,6 @@
 #include "aero2/daemon/daemon_config.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <stdexcept>
 
@@ -57,6 +58,9 @@ ControlSocketParams parse_control_socket(const config::ConfigNode& node, double 
   p.max_request_bytes =
       static_cast<int>(node.integer_in("max_request_bytes", p.max_request_bytes, 256, 1 << 20));
   p.idle_timeout_s = node.number_in("idle_timeout_s", p.idle_timeout_s, 0.1, 86400.0);
+  p.first_request_timeout_s =
+      node.number_in("first_request_timeout_s", std::min(p.first_request_timeout_s, p.idle_timeout_s), 0.05,
+                     p.idle_timeout_s);
   p.max_reference_deg = node.number_in("max_reference_deg", p.max_reference_deg, 0.0, 180.0);
   if (p.max_reference_deg >= pitch_limit_deg) {
     node.fail("max_reference_deg", "must be below the soft limit loop.pitch_limit_deg");

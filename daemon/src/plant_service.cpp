@@ -13,6 +13,7 @@
 #include <numbers>
 #include <set>
 #include <thread>
+#include <utility>
 
 #include "aero2/rt/reference_profile.hpp"
 
@@ -37,7 +38,7 @@ const std::vector<std::string>* allowed_fields(const std::string& cmd) {
   static const std::vector<std::string> none;
   static const std::vector<std::string> reference{"deg"};
   static const std::vector<std::string> profile{"name"};
-  static const std::vector<std::string> select{"controller"};
+  static const std::vector<std::string> select{"controller", "force"};
   static const std::vector<std::string> record{"file", "format"};
   if (cmd == "status" || cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "record_stop")
     return &none;
@@ -46,17 +47,6 @@ const std::vector<std::string>* allowed_fields(const std::string& cmd) {
   if (cmd == "select") return &select;
   if (cmd == "record") return &record;
   return nullptr;
-}
-
-// Requests take effect at the next tick: wait for it (≤ 100 ms, polling the published record) so that a
-// reply, and any status after it, shows the change. False when the loop did not apply it in time.
-template <typename Predicate>
-bool wait_until_applied(Predicate applied) {
-  for (int i = 0; i < 50; ++i) {
-    if (applied()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(2));
-  }
-  return applied();
 }
 
 void keep_off_cpu(int cpu) {
@@ -268,12 +258,22 @@ nlohmann::json PlantService::status_json() const {
   return j;
 }
 
-nlohmann::json PlantService::handle(const nlohmann::json& request) noexcept {
+nlohmann::json PlantService::handle(const nlohmann::json& request, AppliedCheck& applied) noexcept {
+  pending_check_ = nullptr;
   try {
-    return handle_checked(request);
+    nlohmann::json reply = handle_checked(request);
+    applied = std::move(pending_check_);
+    return reply;
   } catch (const std::exception& e) {
     return error_reply(std::string("internal error: ") + e.what());
   }
+}
+
+// Requests take effect at the next tick. The reply waits for it without blocking the server thread: the
+// server asks `applied` again each round (≤ 1 ms apart, ≤ 100 ms) and then sends the reply with "applied",
+// so that a reply, and any status after it, shows the change.
+void PlantService::reply_when_applied(AppliedCheck applied) {
+  pending_check_ = std::move(applied);
 }
 
 nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
@@ -302,9 +302,8 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
       return error_reply("reference must be within ±" + std::to_string(limit) + " deg");
     }
     if (!reference_->request_constant(value * kDeg)) return error_reply("busy: too many pending requests");
-    const bool applied =
-        wait_until_applied([&] { return runner_->latest().sample.reference_rad == value * kDeg; });
-    return {{"ok", true}, {"reference_deg", value}, {"applied", applied}};
+    reply_when_applied([this, value] { return runner_->latest().sample.reference_rad == value * kDeg; });
+    return {{"ok", true}, {"reference_deg", value}, {"applied", false}};
   }
   if (cmd == "run_profile") {
     const auto name = request.find("name");
@@ -317,12 +316,12 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
       return error_reply("unknown profile '" + name->get<std::string>() + "' (profiles: " + list + ")");
     }
     if (!reference_->request_profile(*index)) return error_reply("busy: too many pending requests");
-    const bool applied =
-        wait_until_applied([&] { return reference_->status().profile == static_cast<int>(*index); });
+    const int wanted = static_cast<int>(*index);
+    reply_when_applied([this, wanted] { return reference_->status().profile == wanted; });
     return {{"ok", true},
             {"profile", reference_->profiles()[*index].name()},
             {"duration_s", reference_->profiles()[*index].duration_s()},
-            {"applied", applied}};
+            {"applied", false}};
   }
   if (cmd == "select") {
     const auto name = request.find("controller");
@@ -335,10 +334,22 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
       return error_reply("unknown controller '" + name->get<std::string>() + "' (available: " + list + ")");
     }
     const auto slot = static_cast<std::size_t>(it - controller_names_.begin());
+    const auto force = request.find("force");
+    if (force != request.end() && !force->is_boolean()) return error_reply("\"force\" must be true or false");
+    const bool forced = force != request.end() && force->get<bool>();
+    // A switch that is not bumpless moves the voltage at once (a mechanical shock on a real motor): on a
+    // physical backend it happens only when the request says so. The slew limit applies either way.
+    if (backend_->physical() && !controller_ptrs_[slot]->bumpless() && !forced &&
+        runner_->latest().sample.controller_slot != slot) {
+      return error_reply("select " + *it +
+                         ": the switch is not bumpless (the voltage would jump); refused on a physical "
+                         "backend unless the request has \"force\": true");
+    }
     loop_->request_select(slot);
     // The switch happens at the next tick; the reply says whether it took effect.
-    const bool applied = wait_until_applied([&] { return runner_->latest().sample.controller_slot == slot; });
-    return {{"ok", true}, {"controller", *it}, {"applied", applied}};
+    reply_when_applied([this, slot] { return runner_->latest().sample.controller_slot == slot; });
+    return {{"ok", true}, {"controller", *it}, {"bumpless", controller_ptrs_[slot]->bumpless()},
+            {"applied", false}};
   }
   if (cmd == "arm" || cmd == "disarm") {
     if (runner_->latest().sample.state == rt::LoopState::faulted)
@@ -348,9 +359,12 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
   }
   if (cmd == "stop") {
     stop_requested_.store(true);
+    // The loop's stop tick (0 V) is the next one: asked here directly, not via the main thread's wake-up.
+    runner_->request_stop();
     const std::uint64_t one = 1;
     (void)!::write(stop_fd_, &one, sizeof one);
-    return {{"ok", true}, {"stopping", true}};
+    // The last tick the loop had published when the stop was taken: its stop tick follows it.
+    return {{"ok", true}, {"stopping", true}, {"tick", runner_->latest().sample.tick}};
   }
   if (cmd == "record") {
     const auto file = request.find("file");

@@ -40,6 +40,8 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
   if (controllers_.empty()) throw std::invalid_argument("control loop: no controller");
   if (active_ >= controllers_.size()) throw std::invalid_argument("control loop: active slot out of range");
   if (!(config_.base_period_s > 0.0)) throw std::invalid_argument("control loop: base period must be > 0");
+  if (!(config_.switch_slew_v_per_s >= 0.0))
+    throw std::invalid_argument("control loop: switch slew limit must be ≥ 0");
   for (const auto* c : controllers_) {
     const double ratio = c->period_s() / config_.base_period_s;
     const auto n = static_cast<std::uint64_t>(std::llround(ratio));
@@ -58,6 +60,7 @@ void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {
   state_ = LoopState::faulted;
   held_voltage_ = 0.0;
   applied_voltage_ = 0.0;
+  slewing_ = false;
   // The safe state is reached in this tick: 0 V, then amplifiers off.
   (void)backend_.write(hal::Command{0.0});
   backend_.deactivate();
@@ -72,6 +75,7 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
       // Bumpless: the new controller starts from the voltage being applied now.
       controllers_[active_]->reset(input);
       phase_tick_ = next_due_tick_ = tick;  // the new controller updates in this very tick
+      slewing_ = config_.switch_slew_v_per_s > 0.0;
     }
   }
   const int arm = arm_request_.exchange(-1, std::memory_order_acq_rel);
@@ -82,7 +86,21 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
   } else if (arm == 0 && state_ == LoopState::armed) {
     state_ = LoopState::disarmed;
     held_voltage_ = 0.0;
+    slewing_ = false;
   }
+}
+
+double ControlLoop::slew_limited(double target, bool& limited) noexcept {
+  limited = false;
+  if (!slewing_) return target;
+  const double step = config_.switch_slew_v_per_s * config_.base_period_s;
+  const double delta = target - applied_voltage_;
+  if (std::abs(delta) <= step) {
+    slewing_ = false;  // caught up: the new controller's output is applied as it is from now on
+    return target;
+  }
+  limited = true;
+  return applied_voltage_ + (delta > 0.0 ? step : -step);
 }
 
 LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
@@ -145,8 +163,10 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   }
 
   double command = 0.0;
-  if (state_ == LoopState::armed)
-    command = std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit);
+  if (state_ == LoopState::armed) {
+    command = slew_limited(std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit),
+                           s.slew_limited);
+  }
   const auto t3 = TimingClock::now();
   if (state_ != LoopState::faulted && backend_.write(hal::Command{command}) != hal::IoStatus::ok) {
     enter_fault(backend_.fault().code, backend_.fault().message());
@@ -155,6 +175,16 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   const auto t4 = TimingClock::now();
   s.write_us = micros_since(t3, t4);
   applied_voltage_ = command;
+
+  // Tracking mode: every controller that did not run in this tick follows the plant and the voltage just
+  // commanded (controller.hpp). Cheap by contract (no solve).
+  if (state_ != LoopState::faulted) {
+    in.command_voltage = command;
+    for (std::size_t i = 0; i < controllers_.size(); ++i) {
+      if (state_ == LoopState::armed && i == active_) continue;
+      controllers_[i]->track(in);
+    }
+  }
 
   s.pitch_rad = meas_.pitch_rad;
   s.truth_pitch_rad = meas_.truth_pitch_rad;

@@ -4,10 +4,18 @@
 // Real-time rules: configure-time work (gain synthesis, solver set-up, loading a policy) happens in the
 // constructor or in prepare(); reset() and update() are real-time safe — no allocation, locking, logging or
 // syscalls — because the loop calls them on the RT thread (reset() at activation and when the operator
-// switches controllers).
+// switches controllers, track() every tick in which the controller does not run).
+//
+// Tracking mode (bumpless transfer under repeated switches): every configured controller that is not the
+// one running — inactive, or all of them while the loop is disarmed — is given each tick's measured pitch
+// and the voltage actually applied, so that its observer, integrator, rate filter and observation history
+// follow the plant. reset() then takes over from that state: the first update continues the controller's
+// own law from what the plant is doing, instead of re-deriving a state from one measurement (which, repeated
+// at every tick, holds the applied voltage open-loop and lets the beam drift: issue 10).
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <string_view>
 
 namespace aero2::ctl {
@@ -23,6 +31,9 @@ struct ControlInput {
   double pitch_rad = 0.0;         // measured (quantised) pitch θ
   double pitch_rate_rad_s = 0.0;  // a hardware rate channel, NaN when there is none
   double applied_voltage = 0.0;   // what the loop actually applied last tick, after the safety clamp
+  // track() only: the voltage the loop commanded in this very tick (after the clamp and slew limit), held
+  // until the next tick. update() and reset() get NaN.
+  double command_voltage = std::numeric_limits<double>::quiet_NaN();
 };
 
 enum class UpdateStatus : std::uint8_t {
@@ -69,6 +80,17 @@ class Controller {
 
   // One update at the controller's period. Real-time safe.
   virtual ControlOutput update(const ControlInput& input) noexcept = 0;
+
+  // Tracking mode: called at the end of every base tick in which this controller did not run, with that
+  // tick's measurement, input.applied_voltage as update() would get it and input.command_voltage, what the
+  // loop commanded in this tick. Must be cheap (a 2-ms tick calls it for every inactive controller: no
+  // solve). Real-time safe. The default keeps no state.
+  virtual void track(const ControlInput& /*input*/) noexcept {}
+
+  // Whether a switch into this controller is bumpless: its first update after reset() reproduces the
+  // applied voltage. False (e.g. a PPO policy without the integral term) means a switch moves the voltage;
+  // the daemon refuses such a switch on a physical backend unless the request forces it.
+  virtual bool bumpless() const noexcept { return true; }
 
   // Counters for the evaluation summary and telemetry.
   virtual std::uint64_t fallback_count() const noexcept { return 0; }

@@ -16,6 +16,7 @@
 
 #include <Eigen/Dense>
 #include <array>
+#include <limits>
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
@@ -47,6 +48,9 @@ class LqiController final : public Controller {
   double period_s() const noexcept override { return params_.period_s; }
   void reset(const ControlInput& input) noexcept override;
   ControlOutput update(const ControlInput& input) noexcept override;
+  // Runs the rate estimator on the measured pitch and applied voltage, and back-calculates the integrator so
+  // that −K·[θ, ω̂, x_i] equals the voltage the loop commanded (integrator tracking).
+  void track(const ControlInput& input) noexcept override;
 
   // K = [k_θ, k_ω, k_i] with u = −K·[θ, ω, x_i].
   const Eigen::RowVector3d& gain() const { return k_; }
@@ -69,6 +73,12 @@ class LqiController final : public Controller {
   double last_pitch_ = 0.0;
   double derivative_alpha_ = 0.0;
   bool first_update_ = true;
+  // Tracking: loop time of the last track() call (NaN: none since construction or the last update), and of
+  // the last estimator step it made (the estimator steps at the controller's own period).
+  double track_time_ = std::numeric_limits<double>::quiet_NaN();
+  double track_step_time_ = 0.0;
+  double track_voltage_sum_ = 0.0;  // applied voltage summed since that step (its mean drives the next one)
+  int track_voltage_count_ = 0;
 };
 
 }  // namespace aero2::ctl

@@ -26,6 +26,7 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <thread>
 
@@ -88,6 +89,9 @@ class MpcController final : public Controller {
   // measured pitch; the first update applies input.applied_voltage (bumpless). Real-time safe.
   void reset(const ControlInput& input) noexcept override;
   ControlOutput update(const ControlInput& input) noexcept override;
+  // Runs the observer at the controller's period on the measured pitch and the mean applied voltage of the
+  // period (no solve: a few multiply-adds per tick). reset() then starts from the tracked estimate.
+  void track(const ControlInput& input) noexcept override;
   std::uint64_t fallback_count() const noexcept override {
     return fallbacks_.load(std::memory_order_relaxed);
   }
@@ -141,6 +145,14 @@ class MpcController final : public Controller {
   bool first_update_ = true;
   bool cold_next_ = true;
   std::uint64_t seq_ = 0;  // sequence number of the last posted request
+  // Tracking (RT thread): loop time of the last track() call (NaN: running, or never tracked), the grid
+  // point of the last observer step, the pitch measured there, and the applied voltage summed since.
+  double track_time_ = std::numeric_limits<double>::quiet_NaN();
+  double track_step_time_ = 0.0;
+  double track_pitch_ = 0.0;
+  double track_voltage_sum_ = 0.0;
+  int track_voltage_count_ = 0;
+  bool has_estimate_ = false;  // x_hat_ came from an update or tracking (not the constructor's zero)
   Result inline_result_;   // virtual clock: the result waiting for the next update
   std::atomic<std::uint64_t> fallbacks_{0};
   std::atomic<std::uint64_t> late_{0};

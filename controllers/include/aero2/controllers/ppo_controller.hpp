@@ -17,6 +17,7 @@
 // safe: no allocation, the forward pass uses buffers allocated at construction.
 #pragma once
 
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -46,6 +47,11 @@ class PpoController final : public Controller {
   double period_s() const noexcept override { return params_.period_s; }
   void reset(const ControlInput& input) noexcept override;
   ControlOutput update(const ControlInput& input) noexcept override;
+  // Remembers the measured pitch at the controller's own period, so that the first observation after a
+  // switch has the pitch step over one whole period, as in training.
+  void track(const ControlInput& input) noexcept override;
+  // Only a policy with the integral term can reproduce the applied voltage at a switch.
+  bool bumpless() const noexcept override { return builder_.has_integral(); }
 
   const PpoPolicy& policy() const { return *params_.policy; }
   // The last observation given to the policy (tests, telemetry).
@@ -58,6 +64,10 @@ class PpoController final : public Controller {
   PpoObservation builder_;
   std::vector<double> observation_;
   std::vector<double> workspace_;
+  // Tracking: the pitch at the last two period-spaced grid points (times NaN: not tracking).
+  double track_time_ = std::numeric_limits<double>::quiet_NaN();
+  double grid_time_[2] = {0.0, 0.0};
+  double grid_pitch_[2] = {0.0, 0.0};
 };
 
 }  // namespace aero2::ctl

@@ -49,7 +49,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   // exit code; prints the cause of any failure to stderr and the final status as one JSON line to stdout.
   int run(int signal_fd);
 
-  nlohmann::json handle(const nlohmann::json& request) noexcept override;
+  nlohmann::json handle(const nlohmann::json& request, AppliedCheck& applied) noexcept override;
   void on_tick(const rt::TickRecord& record) noexcept override;
 
  private:
@@ -57,6 +57,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   void build_profiles();
   nlohmann::json status_json() const;
   nlohmann::json handle_checked(const nlohmann::json& request);
+  void reply_when_applied(AppliedCheck applied);
   std::string status_line() const;
   int shutdown(const std::string& cause, int code);
 
@@ -85,6 +86,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::unique_ptr<ControlSocketServer> server_;
 
   std::atomic<bool> stop_requested_{false};
+  AppliedCheck pending_check_;  // set by handle_checked() for a reply that waits for the loop (server thread)
   double loop_last_command_ =
       0.0;  // the last voltage the loop itself wrote, read after the loop thread ended
 };

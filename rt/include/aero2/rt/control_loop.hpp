@@ -21,6 +21,9 @@ struct LoopConfig {
   double base_period_s = 0.002;
   double voltage_limit = 24.0;      // safety clamp on |u| (≤ the amplifier's limit)
   double pitch_limit_rad = 1.0472;  // |θ| beyond this → 0 V and fault (soft limit, default 60°)
+  // After a controller switch the commanded voltage moves towards the new controller's output by at most
+  // this rate until it has caught up (then the limit is released). 0: no limit.
+  double switch_slew_v_per_s = 200.0;
 };
 
 enum class LoopState : std::uint8_t {
@@ -47,6 +50,7 @@ struct Sample {
   float write_us = 0.0F;    // compute time of backend.write()
   std::uint8_t controller_slot = 0;
   bool controller_ran = false;
+  bool slew_limited = false;  // the command was held back by the post-switch slew limit this tick
   ctl::UpdateStatus update_status = ctl::UpdateStatus::ok;
   LoopState state = LoopState::disarmed;
   hal::FaultCode fault = hal::FaultCode::none;
@@ -86,6 +90,7 @@ class ControlLoop {
  private:
   void enter_fault(hal::FaultCode code, const char* text) noexcept;
   void apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept;
+  double slew_limited(double target, bool& limited) noexcept;
 
   LoopConfig config_;
   hal::Backend& backend_;
@@ -100,6 +105,7 @@ class ControlLoop {
   Sample last_;
   double held_voltage_ = 0.0;  // controller output held between updates (before the clamp)
   double applied_voltage_ = 0.0;
+  bool slewing_ = false;  // after a switch, until the command has caught up with the controller's output
   std::uint64_t fallbacks_ = 0;
   std::atomic<int> arm_request_{-1};
   std::atomic<int> select_request_{-1};

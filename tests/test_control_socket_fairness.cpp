@@ -1,0 +1,168 @@
+// Issue 10 item 3, real clock: no client can delay another's `status` or `stop`, and an operator can always
+// connect. The review saw 4.98 s for a status behind 2,000 pipelined set_reference, lock-outs by 16 silent
+// connections, and aero2ctl printing "send: Broken pipe" instead of the daemon's "too many clients".
+//
+// This VM has 10–100 ms host stalls (other builds share its 2 cores): each latency bound is checked on the
+// median of repeated attempts, and the distribution is printed, rather than on every single attempt.
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <atomic>
+#include <catch2/catch.hpp>
+#include <cstdio>
+#include <memory>
+#include <thread>
+#include <vector>
+
+#include "test_daemon_harness.hpp"
+
+using aero2::test::Clock;
+using aero2::test::ControlClient;
+using aero2::test::DaemonProcess;
+using aero2::test::seconds_since;
+using aero2::test::TelemetryReceiver;
+using aero2::test::TempDir;
+
+namespace {
+
+std::string fair_yaml(const TempDir& dir, int telemetry_port, int max_clients, const std::string& extra = "") {
+  std::ostringstream y;
+  y << "controller: lqi\n"
+    << "rt: {priority: 80, require: false}\n"
+    << "telemetry: {enabled: true, host: 127.0.0.1, port: " << telemetry_port << ", decimation: 1}\n"
+    << "control_socket: {path: " << (dir.path() / "ctl.sock").string() << ", max_clients: " << max_clients
+    << ", idle_timeout_s: 600, first_request_timeout_s: 600" << extra << "}\n"
+    << "record: {directory: " << dir.path().string() << "}\n";
+  return y.str();
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
+
+// One client that pipelines n set_reference requests in one burst and reads its replies on its own thread.
+struct Pipeliner {
+  Pipeliner(const std::filesystem::path& socket, int n) : client(socket) {
+    std::string burst;
+    for (int i = 0; i < n; ++i) burst += R"({"cmd":"set_reference","deg":)" + std::to_string(i % 2 == 0 ? 1 : 2) + "}\n";
+    writer = std::thread([this, burst = std::move(burst)] {
+      try {
+        client.send_raw(burst);
+      } catch (...) {
+      }
+    });
+    reader = std::thread([this] {
+      while (!done.load() && !client.read_line(0.5).empty()) ++replies;
+    });
+  }
+  ~Pipeliner() {
+    done.store(true);
+    ::shutdown(client.fd(), SHUT_RDWR);
+    writer.join();
+    reader.join();
+  }
+  ControlClient client;
+  std::atomic<bool> done{false};
+  std::atomic<int> replies{0};
+  std::thread writer;
+  std::thread reader;
+};
+
+}  // namespace
+
+TEST_CASE("with one client pipelining 10,000 set_reference and 16 connections that never read, a new "
+          "client's status answers within 20 ms and its stop commands 0 V within one tick",
+          "[control_socket][daemon][fairness]") {
+  constexpr int kAttempts = 5;
+  std::vector<double> status_ms, stop_ms, stop_ticks;
+  int stop_ok = 0;
+  for (int attempt = 0; attempt < kAttempts; ++attempt) {
+    TempDir dir;
+    TelemetryReceiver rx;
+    const auto socket = dir.path() / "ctl.sock";
+    DaemonProcess d(dir, {fair_yaml(dir, rx.port(), 16), {}, false, {}});
+    REQUIRE(d.wait_ready(socket));
+    // 16 connections that never read: 8 silent ones, 8 that flood status requests.
+    std::vector<std::unique_ptr<ControlClient>> others;
+    for (int i = 0; i < 16; ++i) {
+      others.push_back(std::make_unique<ControlClient>(socket));
+      if (i % 2 == 1) {
+        std::string flood;
+        for (int k = 0; k < 2000; ++k) flood += "{\"cmd\":\"status\"}\n";
+        try {
+          others.back()->send_raw(flood);
+        } catch (...) {
+        }
+      }
+    }
+    // The pipeliner is the 17th connection: the table is full, the longest-idle silent one makes room.
+    Pipeliner p(socket, 10000);
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));  // everything queued and flowing
+
+    // The operator: a new connection, then status and stop.
+    const auto t_connect = Clock::now();
+    ControlClient op(socket);
+    const auto st = op.request(R"({"cmd":"status"})", 5.0);
+    status_ms.push_back(seconds_since(t_connect) * 1e3);
+    CHECK(st.at("ok") == true);
+    const auto t_stop = Clock::now();
+    const auto stop = op.request(R"({"cmd":"stop"})", 5.0);
+    stop_ms.push_back(seconds_since(t_stop) * 1e3);
+    REQUIRE(stop.at("ok") == true);
+    REQUIRE(d.wait_exit(15.0) == 0);
+    const auto fin = d.final_status();
+    // The loop's last tick commands 0 V; how many ticks after the one published when stop was handled.
+    const double ticks = fin.at("tick").get<double>() - stop.at("tick").get<double>();
+    stop_ticks.push_back(ticks);
+    CHECK(fin.at("exit").at("last_loop_command_v") == 0.0);
+    if (ticks <= 2.0) ++stop_ok;  // the next tick (the one in progress may complete first)
+    std::printf("attempt %d: %d of 10000 set_reference answered in 0.5 s; status %.2f ms after connect, stop "
+                "reply %.2f ms, 0 V %g ticks after the tick stop saw\n",
+                attempt, p.replies.load(), status_ms.back(), stop_ms.back(), ticks);
+  }
+  std::sort(status_ms.begin(), status_ms.end());
+  std::printf("status after connect, %d attempts: median %.2f ms, max %.2f ms; stop reply median %.2f ms\n",
+              kAttempts, median(status_ms), status_ms.back(), median(stop_ms));
+  CHECK(median(status_ms) <= 20.0);
+  CHECK(median(stop_ms) <= 20.0);
+  CHECK(stop_ok >= kAttempts / 2 + 1);
+}
+
+TEST_CASE("a full table evicts the longest-idle connection; with every slot busy the daemon's reply reaches "
+          "aero2ctl", "[control_socket][daemon][fairness]") {
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  DaemonProcess d(dir, {fair_yaml(dir, rx.port(), 2), {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  ControlClient silent1(socket);
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  ControlClient silent2(socket);
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  // A third client: the longest-idle (silent1) is told why and closed.
+  ControlClient op(socket);
+  CHECK(op.request(R"({"cmd":"status"})", 5.0).at("ok") == true);
+  CHECK(silent1.read_line(2.0).find("too many clients") != std::string::npos);
+  CHECK(silent1.at_eof(2.0));
+
+  // Both slots busy (each has thousands of requests queued): a new client is refused with a reply, and
+  // aero2ctl prints that reply (exit 1), not "send: Broken pipe".
+  Pipeliner a(socket, 10000);
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  Pipeliner b(socket, 10000);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const std::string cmd = std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() + " status 2>&1";
+  std::FILE* pipe = ::popen(cmd.c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  std::string out;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
+  const int status = ::pclose(pipe);
+  INFO(out);
+  CHECK(out.find("too many clients") != std::string::npos);
+  CHECK(out.find("Broken pipe") == std::string::npos);
+  CHECK(WEXITSTATUS(status) == 1);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+}
