@@ -25,7 +25,8 @@ using aero2::test::TempDir;
 
 namespace {
 
-std::string fair_yaml(const TempDir& dir, int telemetry_port, int max_clients, const std::string& extra = "") {
+std::string fair_yaml(const TempDir& dir, int telemetry_port, int max_clients,
+                      const std::string& extra = "") {
   std::ostringstream y;
   y << "controller: lqi\n"
     << "rt: {priority: 80, require: false}\n"
@@ -45,7 +46,8 @@ double median(std::vector<double> v) {
 struct Pipeliner {
   Pipeliner(const std::filesystem::path& socket, int n) : client(socket) {
     std::string burst;
-    for (int i = 0; i < n; ++i) burst += R"({"cmd":"set_reference","deg":)" + std::to_string(i % 2 == 0 ? 1 : 2) + "}\n";
+    for (int i = 0; i < n; ++i)
+      burst += R"({"cmd":"set_reference","deg":)" + std::to_string(i % 2 == 0 ? 1 : 2) + "}\n";
     writer = std::thread([this, burst = std::move(burst)] {
       try {
         client.send_raw(burst);
@@ -71,9 +73,10 @@ struct Pipeliner {
 
 }  // namespace
 
-TEST_CASE("with one client pipelining 10,000 set_reference and 16 connections that never read, a new "
-          "client's status answers within 20 ms and its stop commands 0 V within one tick",
-          "[control_socket][daemon][fairness]") {
+TEST_CASE(
+    "with one client pipelining 10,000 set_reference and 16 connections that never read, a new "
+    "client's status answers within 20 ms and its stop commands 0 V within one tick",
+    "[control_socket][daemon][fairness]") {
   constexpr int kAttempts = 5;
   std::vector<double> status_ms, stop_ms, stop_ticks;
   int stop_ok = 0;
@@ -117,9 +120,10 @@ TEST_CASE("with one client pipelining 10,000 set_reference and 16 connections th
     stop_ticks.push_back(ticks);
     CHECK(fin.at("exit").at("last_loop_command_v") == 0.0);
     if (ticks <= 2.0) ++stop_ok;  // the next tick (the one in progress may complete first)
-    std::printf("attempt %d: %d of 10000 set_reference answered in 0.5 s; status %.2f ms after connect, stop "
-                "reply %.2f ms, 0 V %g ticks after the tick stop saw\n",
-                attempt, p.replies.load(), status_ms.back(), stop_ms.back(), ticks);
+    std::printf(
+        "attempt %d: %d of 10000 set_reference answered in 0.5 s; status %.2f ms after connect, stop "
+        "reply %.2f ms, 0 V %g ticks after the tick stop saw\n",
+        attempt, p.replies.load(), status_ms.back(), stop_ms.back(), ticks);
   }
   std::sort(status_ms.begin(), status_ms.end());
   std::printf("status after connect, %d attempts: median %.2f ms, max %.2f ms; stop reply median %.2f ms\n",
@@ -129,8 +133,10 @@ TEST_CASE("with one client pipelining 10,000 set_reference and 16 connections th
   CHECK(stop_ok >= kAttempts / 2 + 1);
 }
 
-TEST_CASE("a full table evicts the longest-idle connection; with every slot busy the daemon's reply reaches "
-          "aero2ctl", "[control_socket][daemon][fairness]") {
+TEST_CASE(
+    "a full table evicts the longest-idle connection; with every slot busy the daemon's reply reaches "
+    "aero2ctl",
+    "[control_socket][daemon][fairness]") {
   TempDir dir;
   TelemetryReceiver rx;
   const auto socket = dir.path() / "ctl.sock";
@@ -152,7 +158,8 @@ TEST_CASE("a full table evicts the longest-idle connection; with every slot busy
   std::this_thread::sleep_for(std::chrono::milliseconds(100));
   Pipeliner b(socket, 10000);
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const std::string cmd = std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() + " status 2>&1";
+  const std::string cmd =
+      std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() + " status 2>&1";
   std::FILE* pipe = ::popen(cmd.c_str(), "r");
   REQUIRE(pipe != nullptr);
   std::string out;

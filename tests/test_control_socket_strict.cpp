@@ -27,8 +27,8 @@ TEST_CASE("request pre-checks refuse duplicate keys, NUL bytes and a line over t
   CHECK(parse_control_request(R"({"cmd":"status","id":{"cmd":1}})", 4096, j, error));
   CHECK_FALSE(parse_control_request(R"({"cmd":"status","id":{"a":1,"a":2}})", 4096, j, error));
   CHECK(error == "duplicate key 'a'");
-  const std::string nul = std::string(R"({"cmd":"select","controller":"lqi"})") + '\0' +
-                          R"({"cmd":"select","controller":"mpc"})";
+  const std::string nul =
+      std::string(R"({"cmd":"select","controller":"lqi"})") + '\0' + R"({"cmd":"select","controller":"mpc"})";
   CHECK_FALSE(parse_control_request(nul, 4096, j, error));
   CHECK(error == "request contains a NUL byte at offset 35");
   // 4,095 bytes + newline = the limit: accepted; 4,096 + newline: refused.

@@ -21,12 +21,12 @@ TEST_CASE("on a physical backend a select that is not bumpless is refused unless
   yaml += "rt: {priority: 80, require: false}\ndaemon: {arm_at_start: false}\n";
   // The emulator reads the plant from the same file (AERO2_HIL_EMU_CONFIG).
   std::ofstream(cfg) << yaml;
-  DaemonProcess d(dir, {yaml,
-                        {},
-                        false,
-                        {"AERO2_HIL_EMU_CONFIG=" + cfg.string(), "AERO2_HIL_EMU_LOG=" +
-                                                                     (dir.path() / "calls.log").string(),
-                         "AERO2_HIL_EMU_LOG_READS=0"}});
+  DaemonProcess d(
+      dir, {yaml,
+            {},
+            false,
+            {"AERO2_HIL_EMU_CONFIG=" + cfg.string(),
+             "AERO2_HIL_EMU_LOG=" + (dir.path() / "calls.log").string(), "AERO2_HIL_EMU_LOG_READS=0"}});
   REQUIRE(d.wait_ready(socket));
   ControlClient c(socket);
   const auto st = c.request(R"({"cmd":"status"})");

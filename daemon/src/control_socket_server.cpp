@@ -345,9 +345,9 @@ void ControlSocketServer::run() noexcept {
     bool buffered = false;  // a whole request waits in some client's buffer: do not sleep
     bool pending = false;   // a reply waits for the loop: look again within a millisecond
     for (const auto& c : clients_) {
-      const bool can_read =
-          !c.closing && c.in.size() < static_cast<std::size_t>(params_.max_request_bytes) + 16384 &&
-          c.out.size() < kMaxUnreadBeforePause;
+      const bool can_read = !c.closing &&
+                            c.in.size() < static_cast<std::size_t>(params_.max_request_bytes) + 16384 &&
+                            c.out.size() < kMaxUnreadBeforePause;
       short events = can_read ? POLLIN : 0;
       if (!c.out.empty()) events = static_cast<short>(events | POLLOUT);
       fds.push_back({c.fd, events, 0});
@@ -419,7 +419,7 @@ void ControlSocketServer::run() noexcept {
       const bool silent = !c.sent_any && t - c.connected > first_byte_limit;
       if (!c.closing && !c.pending && (silent || t - c.last_activity > idle_limit)) {
         queue_reply(c, error_reply(silent ? "idle timeout: no request since connecting: closing"
-                                       : "idle timeout: closing"));
+                                          : "idle timeout: closing"));
         write_client(c);
         c.out.clear();  // also drops replies a client never reads
         c.closing = true;

@@ -348,7 +348,9 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
     loop_->request_select(slot);
     // The switch happens at the next tick; the reply says whether it took effect.
     reply_when_applied([this, slot] { return runner_->latest().sample.controller_slot == slot; });
-    return {{"ok", true}, {"controller", *it}, {"bumpless", controller_ptrs_[slot]->bumpless()},
+    return {{"ok", true},
+            {"controller", *it},
+            {"bumpless", controller_ptrs_[slot]->bumpless()},
             {"applied", false}};
   }
   if (cmd == "arm" || cmd == "disarm") {

@@ -153,7 +153,7 @@ class MpcController final : public Controller {
   double track_voltage_sum_ = 0.0;
   int track_voltage_count_ = 0;
   bool has_estimate_ = false;  // x_hat_ came from an update or tracking (not the constructor's zero)
-  Result inline_result_;   // virtual clock: the result waiting for the next update
+  Result inline_result_;       // virtual clock: the result waiting for the next update
   std::atomic<std::uint64_t> fallbacks_{0};
   std::atomic<std::uint64_t> late_{0};
 

@@ -12,8 +12,8 @@
 //     closed; with the table full, a new connection evicts the longest-idle client that has no request in
 //     progress, so an operator can always connect.
 // Each request line is checked before it is parsed — at most max_request_bytes with its newline, no NUL
-// byte, JSON nesting depth ≤ 32, no duplicate key — then parsed without exceptions; anything malformed gets an
-// error reply and reaches no handler. The handler's reply echoes the request's "id" when there is one.
+// byte, JSON nesting depth ≤ 32, no duplicate key — then parsed without exceptions; anything malformed gets
+// an error reply and reaches no handler. The handler's reply echoes the request's "id" when there is one.
 #pragma once
 
 #include <atomic>
@@ -73,8 +73,8 @@ class ControlSocketServer {
   using Clock = std::chrono::steady_clock;
   struct Client {
     int fd = -1;
-    std::string in;   // bytes received and not yet handled (bounded: see read_client)
-    std::string out;  // replies not yet written
+    std::string in;           // bytes received and not yet handled (bounded: see read_client)
+    std::string out;          // replies not yet written
     bool discarding = false;  // inside an oversized line: drop bytes up to its newline
     bool closing = false;     // close once `out` is written
     bool sent_any = false;    // has sent at least one byte

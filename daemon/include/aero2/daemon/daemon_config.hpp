@@ -24,10 +24,10 @@ struct ControlSocketParams {
   std::filesystem::path path = "/run/aero2/aero2d.sock";
   unsigned mode = 0660;  // file mode of the socket
   int max_clients = 16;
-  int max_request_bytes = 4096;     // one request line, newline included
-  double idle_timeout_s = 600.0;    // a client that sends nothing for this long is disconnected
+  int max_request_bytes = 4096;          // one request line, newline included
+  double idle_timeout_s = 600.0;         // a client that sends nothing for this long is disconnected
   double first_request_timeout_s = 5.0;  // a client that has not sent one byte this long after connecting
-  double max_reference_deg = 45.0;  // set_reference beyond ±this is refused
+  double max_reference_deg = 45.0;       // set_reference beyond ±this is refused
 };
 
 enum class RecordFormat : std::uint8_t { csv, binary };
