@@ -56,4 +56,37 @@ if(AERO2_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
+# The installed layout (docs/bench.md "Install"): programs in bin/, configurations in etc/aero2/, the policies
+# and the docs in share/aero2/. A configuration's relative path (controllers.ppo.policy:
+# ../policies/ppo_paper.safetensors) is looked up beside the file first, then under share/aero2/ (ConfigNode).
 install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml")
+install(DIRECTORY policies/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/policies FILES_MATCHING
+        PATTERN "*.safetensors" PATTERN "*.md" PATTERN "*.csv")
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/docs FILES_MATCHING PATTERN "*.md" PATTERN "*.png")
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/docs)
+
+# `make package` (root Makefile) → build-deb/aero2_<version>_<arch>.deb, a Debian package a lab installs with
+# `apt-get install ./aero2_*.deb`. Built from a tree configured with CMAKE_INSTALL_PREFIX=/usr and
+# CMAKE_INSTALL_SYSCONFDIR=/etc so that the unit's ExecStart and the configurations are where Debian puts
+# them.
+set(CPACK_GENERATOR "DEB")
+set(CPACK_PACKAGE_NAME "aero2")
+set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
+set(CPACK_PACKAGE_CONTACT "aero2 maintainers <maintainers@users.noreply.github.com>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "Real-time control of the Quanser Aero 2 (1-DOF pitch): aero2d, aero2ctl, sim")
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SECTION "science")
+set(CPACK_SET_DESTDIR ON)  # absolute destinations (/etc) are staged too
+# Shared-library dependencies (Ipopt, yaml-cpp, libusb, libsystemd, libpng, ...) found by dpkg-shlibdeps; the
+# rest by name. Quanser's SDK (libhil) is loaded at run time and is not a Debian package: docs/bench.md.
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "systemd, udev")
+configure_file(${PROJECT_SOURCE_DIR}/systemd/debian/postinst.in ${CMAKE_BINARY_DIR}/debian/postinst @ONLY)
+file(GLOB AERO2_CONFFILES RELATIVE ${PROJECT_SOURCE_DIR}/configs ${PROJECT_SOURCE_DIR}/configs/*.yaml)
+set(AERO2_CONFFILES_TEXT "")
+foreach(f IN LISTS AERO2_CONFFILES)
+  string(APPEND AERO2_CONFFILES_TEXT "${CMAKE_INSTALL_FULL_SYSCONFDIR}/aero2/${f}\n")
+endforeach()
+file(WRITE ${CMAKE_BINARY_DIR}/debian/conffiles "${AERO2_CONFFILES_TEXT}")
+set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA "${CMAKE_BINARY_DIR}/debian/postinst;${CMAKE_BINARY_DIR}/debian/conffiles")
+include(CPack)

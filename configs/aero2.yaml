@@ -55,3 +55,10 @@ controllers:
     R: 0.001
     rate_estimator: observer
     observer_poles: [-4, -5, -6]
+
+# Nothing moves until a person arms it: aero2d starts disarmed (0 V, amplifiers off) even when udev starts
+# it on plug-in or systemd at boot. `aero2ctl arm` enables the amplifiers and runs the controller; a fault
+# is latched until `aero2ctl reset` (docs/bench.md, docs/daemon.md). false is the default on physical
+# backends; it is written here so that nobody has to know that.
+daemon:
+  arm_at_start: false

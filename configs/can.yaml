@@ -66,3 +66,8 @@ can:
     period_ms: 2
     command_timeout_ms: 50       # realtime: no command for this long → 0 V
     send_rate: false
+
+# A physical backend: aero2d starts disarmed (0 V, amplifiers off) and latches faults until
+# `aero2ctl reset`; `aero2ctl arm` runs the controller (docs/daemon.md). false is the default for can.
+daemon:
+  arm_at_start: false

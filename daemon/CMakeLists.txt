@@ -10,7 +10,7 @@ target_link_libraries(aero2_daemon_config PUBLIC aero2_config aero2_rt PRIVATE a
 # Everything of aero2d except main(): telemetry, recording, control socket, the service itself (the tests
 # link it too).
 add_library(aero2_daemon STATIC src/telemetry_sender.cpp src/sample_recorder.cpp src/control_socket_server.cpp
-                                src/service_notifier.cpp src/plant_service.cpp)
+                                src/service_notifier.cpp src/plant_service.cpp src/run_state_store.cpp src/commissioning.cpp)
 target_include_directories(aero2_daemon PUBLIC include)
 target_link_libraries(aero2_daemon PUBLIC aero2_system aero2_daemon_config nlohmann_json::nlohmann_json Threads::Threads
                       PRIVATE aero2_warnings)

@@ -23,6 +23,7 @@
 #include "aero2/rt/reference_profile.hpp"
 #include "aero2/rt/virtual_run.hpp"
 #include "emulated_hil/hil_test_support.hpp"
+#include "test_daemon_harness.hpp"
 
 using namespace aero2;
 using aero2::hil_test::HilCall;
@@ -124,7 +125,54 @@ std::string daemon_yaml(const TempDir& dir, const std::string& daemon_section,
   return aero2::hil_test::bench_yaml("aero2", extra_aero2) +
          "telemetry: {enabled: false}\ncontrol_socket: {path: " + (dir / "aero2d.sock").string() +
          "}\nrecord: {path: " + (dir / "run.csv").string() + ", directory: " + dir.path().string() +
-         "}\ndaemon: {" + daemon_section + "}\n";
+         "}\ndaemon: {state_directory: " + dir.path().string() + (daemon_section.empty() ? "" : ", ") +
+         daemon_section + "}\n";
+}
+
+// Polls the daemon's stderr for `text` (true) until it exits or the timeout passes (false).
+bool wait_for_stderr(Daemon& d, const std::string& text, double timeout_s) {
+  const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (Clock::now() < deadline) {
+    if (d.err().find(text) != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return d.err().find(text) != std::string::npos;
+}
+
+// A control-socket client once the daemon listens (it binds after the loop's first tick).
+std::unique_ptr<aero2::test::ControlClient> connect_when_ready(const std::filesystem::path& socket,
+                                                               double timeout_s) {
+  const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (Clock::now() < deadline) {
+    if (std::filesystem::exists(socket)) {
+      try {
+        return std::make_unique<aero2::test::ControlClient>(socket);
+      } catch (const std::exception&) {
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return nullptr;
+}
+
+// Polls status until pred(status) holds (true) or the timeout passes.
+template <typename Pred>
+bool wait_status(aero2::test::ControlClient& c, Pred pred, double timeout_s, nlohmann::json& last) {
+  const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (Clock::now() < deadline) {
+    last = c.request(R"({"cmd":"status"})");
+    if (pred(last)) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
+
+// True when the emulator saw an amplifier-enable write with a line high.
+bool amplifiers_were_enabled(const std::vector<HilCall>& calls) {
+  for (const auto& c : calls) {
+    if (c.name == "hil_write_digital" && c.ok() && !aero2::hil_test::all_zero(c.arg("v"))) return true;
+  }
+  return false;
 }
 
 std::vector<std::pair<std::string, std::string>> emulator_env(
@@ -288,8 +336,7 @@ TEST_CASE("aero2d: SIGTERM through the emulated libhil ends in the safe sequence
   CHECK(aero2::hil_test::check_safe_end(calls) == "");
 }
 
-TEST_CASE("aero2d: each injected fault ends in the safe state with a non-zero exit and the cause",
-          "[aero2][daemon]") {
+TEST_CASE("aero2d: each injected fault ends in the latched safe state with the cause", "[aero2][daemon]") {
   if (!have_aero2d()) return;
   struct Case {
     const char* name;
@@ -335,11 +382,23 @@ TEST_CASE("aero2d: each injected fault ends in the safe state with a non-zero ex
           dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_reference_deg: 5", c.extra_aero2));
       ScopedEnv env(emulator_env(dir, c.env));
       Daemon d(dir, {"--config", cfg.string()});
-      const int status = d.wait(60.0);
+      // A physical backend latches the fault: the daemon stays up in the safe state until told otherwise.
+      const bool latched = wait_for_stderr(d, "fault latched", 60.0);
+      INFO(d.err());
+      REQUIRE(latched);
+      auto client = connect_when_ready(dir / "aero2d.sock", 10.0);
+      REQUIRE(client);
+      const auto st = client->request(R"({"cmd":"status"})");
+      CHECK(st["latched"] == true);
+      CHECK(st["state"] == "faulted");
+      CHECK(st["amplifiers"] == false);
+      CHECK(st["voltage"] == 0.0);
+      d.signal(SIGTERM);
+      const int status = d.wait(20.0);
       const std::string err = d.err();
       INFO(err);
       REQUIRE(status != -1);
-      CHECK(exit_code(status) == 1);
+      CHECK(exit_code(status) == 0);
       CHECK_THAT(err, Catch::Contains(c.cause));
       const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
       const HilCall* ev = aero2::hil_test::find_event(calls, c.event);
@@ -367,4 +426,143 @@ TEST_CASE("aero2d: the whole 80-s run through the emulated libhil matches the si
           "[.][aero2][daemon80]") {
   if (!have_aero2d()) return;
   protocol_through_daemon(80.0);
+}
+
+TEST_CASE("aero2d on the aero2 backend starts disarmed: 0 V and amplifiers off until arm",
+          "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_disarmed");
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, ""));
+  ScopedEnv env(emulator_env(dir, {}));
+  Daemon d(dir, {"--config", cfg.string()});
+  auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+  INFO(d.err());
+  REQUIRE(client);
+  // Two seconds of disarmed running: the loop reads and writes, never enables an amplifier.
+  nlohmann::json st;
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["time_s"].get<double>() >= 2.0; }, 30.0, st));
+  CHECK(st["state"] == "disarmed");
+  CHECK(st["amplifiers"] == false);
+  CHECK(st["voltage"] == 0.0);
+  CHECK(st["physical"] == true);
+  auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  CHECK_FALSE(amplifiers_were_enabled(calls));
+  for (const auto& c : calls) {
+    if (c.name == "hil_write_analog") CHECK(aero2::hil_test::all_zero(c.arg("v")));
+  }
+  // A reference before arm moves nothing either.
+  CHECK(client->request(R"({"cmd":"set_reference","deg":10})")["ok"] == true);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  CHECK_FALSE(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
+  // `arm`: amplifiers on, the controller runs and lifts the beam.
+  const auto arm = client->request(R"({"cmd":"arm"})");
+  INFO(arm.dump());
+  REQUIRE(arm["ok"] == true);
+  REQUIRE(wait_status(
+      *client,
+      [](const nlohmann::json& j) { return j["state"] == "armed" && j["pitch_deg"].get<double>() > 2.0; },
+      30.0, st));
+  CHECK(st["amplifiers"] == true);
+  CHECK(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
+  d.signal(SIGTERM);
+  REQUIRE(d.wait(20.0) != -1);
+  calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  CHECK(aero2::hil_test::check_safe_end(calls) == "");
+}
+
+TEST_CASE("aero2d on the aero2 backend: a fault latches; arm is refused until reset, then reset + arm resume",
+          "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_latch");
+  const auto cfg =
+      aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, "start_reference_deg: 5"));
+  // Motor 0 draws 2.5 A more from control cycle 2500 (5 s) after each hil_open: beyond the 2 A peak.
+  ScopedEnv env(emulator_env(
+      dir, {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "2500"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "2.5"}}));
+  Daemon d(dir, {"--config", cfg.string()});
+  auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+  INFO(d.err());
+  REQUIRE(client);
+  REQUIRE(client->request(R"({"cmd":"arm"})")["ok"] == true);
+  nlohmann::json st;
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["latched"] == true; }, 60.0, st));
+  INFO(st.dump());
+  CHECK(st["state"] == "faulted");
+  CHECK(st["fault"]["code"] == "over_current");
+  CHECK_THAT(st["fault"]["message"].get<std::string>(), Catch::Contains("beyond the peak limit"));
+  CHECK(st["amplifiers"] == false);
+  CHECK(st["voltage"] == 0.0);
+  // Still up a second later, still faulted.
+  std::this_thread::sleep_for(std::chrono::seconds(1));
+  st = client->request(R"({"cmd":"status"})");
+  CHECK(st["latched"] == true);
+  // The LED shows the fault colour (aero2.led.fault, red by default) after the trip.
+  const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  const HilCall* ev = aero2::hil_test::find_event(calls, "overcurrent");
+  REQUIRE(ev != nullptr);
+  std::string led_after;
+  for (const auto& c : calls) {
+    if (c.seq > ev->seq && c.name == "hil_write_other" && c.ok()) led_after = c.arg("v");
+  }
+  CHECK(aero2::hil_test::numbers_of(led_after) == std::vector<double>{1.0, 0.0, 0.0});
+  // arm without reset: refused, nothing changes.
+  const auto refused = client->request(R"({"cmd":"arm"})");
+  CHECK(refused["ok"] == false);
+  CHECK_THAT(refused["error"].get<std::string>(), Catch::Contains("latched") && Catch::Contains("reset"));
+  CHECK(client->request(R"({"cmd":"status"})")["amplifiers"] == false);
+  // reset: configured again, disarmed, amplifiers still off.
+  const auto reset = client->request(R"({"cmd":"reset"})");
+  INFO(reset.dump());
+  REQUIRE(reset["ok"] == true);
+  st = client->request(R"({"cmd":"status"})");
+  CHECK(st["latched"] == false);
+  CHECK(st["state"] == "disarmed");
+  CHECK(st["amplifiers"] == false);
+  CHECK(st["fault"].is_null());
+  // arm: the controller runs again (the emulator's over-current comes back 5 s after the new hil_open).
+  REQUIRE(client->request(R"({"cmd":"arm"})")["ok"] == true);
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["state"] == "armed"; }, 10.0, st));
+  CHECK(st["amplifiers"] == true);
+  d.signal(SIGTERM);
+  const int status = d.wait(20.0);
+  REQUIRE(status != -1);
+  CHECK(exit_code(status) == 0);
+}
+
+TEST_CASE("aero2d restarted after a crash starts disarmed and shows the previous run", "[aero2][daemon]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_crash");
+  // arm_at_start: true on purpose: even then, the start after a crash is disarmed.
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true"));
+  {
+    ScopedEnv env(emulator_env(dir, {}));
+    Daemon first(dir, {"--config", cfg.string()});
+    REQUIRE(wait_running(dir / "calls.log", 200, 30.0));
+    first.signal(SIGKILL);  // a crash: no stop path runs
+    REQUIRE(first.wait(10.0) != -1);
+  }
+  std::filesystem::remove(dir / "calls.log");
+  std::filesystem::remove(dir / "aero2d.sock");
+  ScopedEnv env(emulator_env(dir, {}));
+  Daemon second(dir, {"--config", cfg.string()});
+  auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+  INFO(second.err());
+  REQUIRE(client);
+  nlohmann::json st;
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["time_s"].get<double>() >= 1.0; }, 30.0, st));
+  CHECK(st["state"] == "disarmed");
+  CHECK(st["amplifiers"] == false);
+  CHECK(st["previous_run"]["state"] == "running");  // it never reached its clean stop
+  CHECK_THAT(second.err(),
+             Catch::Contains("ended without a clean stop") && Catch::Contains("starting disarmed"));
+  CHECK_FALSE(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
+  second.signal(SIGTERM);
+  REQUIRE(second.wait(20.0) != -1);
+  // A clean stop is remembered: the next start is not warned about.
+  const auto saved = nlohmann::json::parse(slurp(dir / "last_run.json"));
+  CHECK(saved["state"] == "stopped");
 }

@@ -168,7 +168,8 @@ std::optional<KillResult> kill_plant_once(const TempDir& tmp, const std::vector<
   std::this_thread::sleep_for(std::chrono::milliseconds(2500));
   INFO("plant stderr: " << plant.err() << "\ndaemon stderr: " << daemon.err());
   REQUIRE(plant.running());
-  if (!daemon.running()) {
+  // The can backend is physical: a trip latches (the daemon stays up in the safe state, docs/daemon.md).
+  if (!daemon.running() || daemon.err().find("fault latched") != std::string::npos) {
     const std::string err = daemon.err();
     REQUIRE_THAT(err, Catch::Contains("lost plant"));  // anything else is a real failure
     WARN("aero2d tripped before the kill (the machine stalled it or the plant): " << err);
@@ -180,13 +181,20 @@ std::optional<KillResult> kill_plant_once(const TempDir& tmp, const std::vector<
     REQUIRE(plant.wait(10.0));
     CHECK(plant.signalled());
   }
-  REQUIRE(daemon.wait(20.0));
+  const auto latch_deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (daemon.err().find("fault latched") == std::string::npos &&
+         std::chrono::steady_clock::now() < latch_deadline && daemon.running()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   const double exit_after =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - killed_at).count();
+  CHECK(daemon.running());  // latched, not exited
+  daemon.kill(SIGTERM);
+  REQUIRE(daemon.wait(20.0));
   const std::string err = daemon.err();
   INFO("daemon stderr after the kill: " << err);
-  CHECK(daemon.exit_code() != 0);
-  CHECK_THAT(err, Catch::Contains("lost plant"));
+  CHECK(daemon.exit_code() == 0);  // stopped as asked, after the latched fault
+  CHECK_THAT(err, Catch::Contains("lost plant") && Catch::Contains("fault latched"));
   // The fault text counts the base ticks between the last measurement and the trip (the tick in which the
   // loop commands 0 V and deactivates the backend).
   std::smatch m;
@@ -196,9 +204,10 @@ std::optional<KillResult> kill_plant_once(const TempDir& tmp, const std::vector<
   const std::string before = m.prefix().str();
   r.cause = before.substr(before.rfind("can: "));
   std::printf(
-      "%s the plant (%s): aero2d exit code %d after %.3f s, safe state %d ticks (%s ms) after the last "
+      "%s the plant (%s): aero2d latched the fault after %.3f s (exit code %d on SIGTERM), safe state %d "
+      "ticks (%s ms) after the last "
       "measurement: %s\n",
-      sig == SIGKILL ? "SIGKILL" : "SIGSTOP", plant_link_args.front().c_str(), daemon.exit_code(), exit_after,
+      sig == SIGKILL ? "SIGKILL" : "SIGSTOP", plant_link_args.front().c_str(), exit_after, daemon.exit_code(),
       r.ticks, m[2].str().c_str(), r.cause.c_str());
   CHECK(r.ticks >= 1);
   CHECK(r.ticks <= 10);
@@ -300,8 +309,8 @@ TEST_CASE("aero2-plant (lockstep) serves controllers one after another at a name
 }
 
 TEST_CASE(
-    "Killing aero2-plant (named seqpacket socket) makes aero2d reach the safe state in <= 10 ticks and exit "
-    "non-zero naming the cause",
+    "Killing aero2-plant (named seqpacket socket) makes aero2d reach the safe state in <= 10 ticks and latch "
+    "the fault naming the cause",
     "[can][process][acceptance]") {
   std::string why;
   if (!have(kPlant, why) || !have(kDaemon, why)) {

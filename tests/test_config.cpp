@@ -1,4 +1,6 @@
 // Every class of configuration error is one ConfigError naming the file, the line and the key.
+#include <stdlib.h>
+
 #include <catch2/catch.hpp>
 #include <filesystem>
 #include <fstream>
@@ -100,5 +102,37 @@ TEST_CASE("missing and unreadable configuration files are errors", "[config]") {
 TEST_CASE("file keys resolve relative to the configuration file and must exist", "[config]") {
   auto doc = aero2::config::ConfigDocument::load_string("policy: missing.bin\n", "/etc/aero2/x.yaml");
   CHECK_THROWS_WITH(doc.root().file("policy", true),
-                    "/etc/aero2/x.yaml:1:9: policy: file not found: /etc/aero2/missing.bin");
+                    Catch::StartsWith("/etc/aero2/x.yaml:1:9: policy: file not found: missing.bin (tried "
+                                      "/etc/aero2/missing.bin, ") &&
+                        Catch::Contains("/share/aero2/missing.bin"));
+}
+
+TEST_CASE("a relative file path falls back to the installed share folder, leading ../ dropped", "[config]") {
+  // An installed layout in a temporary prefix: PREFIX/etc/aero2/x.yaml names ../policies/p.bin, which is in
+  // PREFIX/share/aero2/policies/ (relative_file_candidates() with the share folder of a program in
+  // PREFIX/bin).
+  char tmpl[] = "/tmp/aero2-share-XXXXXX";
+  REQUIRE(::mkdtemp(tmpl) != nullptr);
+  const std::filesystem::path prefix(tmpl);
+  const auto candidates =
+      aero2::config::relative_file_candidates(prefix / "etc/aero2/x.yaml", "../policies/p.bin");
+  REQUIRE(candidates.size() >= 2);
+  CHECK(candidates[0] == prefix / "etc/policies/p.bin");
+  // The second place: beside the running program's PREFIX/share/aero2 (the test binary is in build/bin).
+  const auto shares = aero2::config::installed_share_folders();
+  REQUIRE_FALSE(shares.empty());
+  CHECK(candidates[1] == shares[0] / "policies/p.bin");
+  // A file that exists only in the share folder is found there and nowhere else.
+  std::filesystem::create_directories(shares[0] / "policies");
+  const auto probe = shares[0] / "policies" / ("probe-" + prefix.filename().string() + ".bin");
+  std::ofstream(probe) << "x";
+  const auto text = "policy: ../policies/" + probe.filename().string() + "\n";
+  auto doc = aero2::config::ConfigDocument::load_string(text, prefix / "etc/aero2/x.yaml");
+  CHECK(doc.root().file("policy", true) == probe.lexically_normal());
+  std::filesystem::remove(probe);
+  std::error_code ec;
+  std::filesystem::remove(shares[0] / "policies", ec);  // only when empty
+  std::filesystem::remove(shares[0], ec);
+  std::filesystem::remove(shares[0].parent_path(), ec);
+  std::filesystem::remove_all(prefix);
 }

@@ -1,5 +1,6 @@
 #include "aero2/config/config_node.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -249,19 +250,68 @@ std::vector<std::string> ConfigNode::strings(std::string_view key,
   return out;
 }
 
+std::vector<std::filesystem::path> installed_share_folders() {
+  std::vector<std::filesystem::path> out;
+  // Beside the running program: PREFIX/bin/aero2d → PREFIX/share/aero2 (an install under any prefix or
+  // DESTDIR), then the folder this build was configured to install to.
+  std::error_code ec;
+  const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) out.push_back((exe.parent_path().parent_path() / "share" / "aero2").lexically_normal());
+#ifdef AERO2_INSTALL_SHARE_DIR
+  const std::filesystem::path configured(AERO2_INSTALL_SHARE_DIR);
+  if (std::find(out.begin(), out.end(), configured) == out.end()) out.push_back(configured);
+#endif
+  return out;
+}
+
+std::vector<std::filesystem::path> relative_file_candidates(const std::filesystem::path& config_file,
+                                                            const std::filesystem::path& relative) {
+  std::vector<std::filesystem::path> out{(config_file.parent_path() / relative).lexically_normal()};
+  // The source tree keeps configs/ beside policies/, so its paths begin with ../; in the installed share
+  // folder the same files are share/aero2/policies/...: drop the leading ../ components there.
+  std::filesystem::path inside;
+  bool leading = true;
+  for (const auto& part : relative) {
+    if (leading && (part == ".." || part == ".")) continue;
+    leading = false;
+    inside /= part;
+  }
+  if (!inside.empty()) {
+    for (const auto& share : installed_share_folders()) {
+      const auto p = (share / inside).lexically_normal();
+      if (std::find(out.begin(), out.end(), p) == out.end()) out.push_back(p);
+    }
+  }
+  return out;
+}
+
 std::filesystem::path ConfigNode::file(std::string_view key, std::string_view fallback,
                                        bool must_exist) const {
   const std::string raw = string(key, fallback);
   if (raw.empty()) fail(key, "must name a file");
   std::filesystem::path p(raw);
-  if (p.is_relative()) p = doc_->file.parent_path() / p;
-  if (must_exist) {
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(p, ec)) fail(key, "file not found: " + p.string());
-    std::ifstream probe(p);
-    if (!probe) fail(key, "file not readable: " + p.string());
+  if (!p.is_relative()) {
+    if (must_exist) {
+      std::error_code ec;
+      if (!std::filesystem::is_regular_file(p, ec)) fail(key, "file not found: " + p.string());
+      std::ifstream probe(p);
+      if (!probe) fail(key, "file not readable: " + p.string());
+    }
+    return p;
   }
-  return p;
+  const auto candidates = relative_file_candidates(doc_->file, p);
+  if (!must_exist) return doc_->file.parent_path() / p;
+  std::string tried;
+  for (const auto& c : candidates) {
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(c, ec)) {
+      std::ifstream probe(c);
+      if (!probe) fail(key, "file not readable: " + c.string());
+      return c;
+    }
+    tried += (tried.empty() ? "" : ", ") + c.string();
+  }
+  fail(key, "file not found: " + raw + " (tried " + tried + ")");
 }
 
 std::filesystem::path ConfigNode::file(std::string_view key, bool must_exist) const {

@@ -47,7 +47,7 @@ SystemConfig parse(const ConfigDocument& doc) {
   if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
-  c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg);
+  c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg, c.backend != "sim");
   // A SCHED_FIFO solver thread at or above the loop's priority could preempt the base tick with a solve.
   if (c.mpc.solver_thread_priority > 0 && c.mpc.solver_thread_priority >= c.daemon.rt.priority) {
     controllers.child_or_empty("mpc").child_or_empty("solver").fail(

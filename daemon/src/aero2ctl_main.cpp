@@ -1,7 +1,8 @@
 // aero2ctl: the command-line client of aero2d's control socket, and a telemetry receiver (docs/daemon.md).
 //
 //   aero2ctl [--socket PATH] status | set-reference DEG | select NAME | run-profile NAME | arm | disarm |
-//            stop | record FILE [csv|binary] | record-stop | send JSON | watch [--interval MS] [--count N]
+//            reset | stop | record FILE [csv|binary] | record-stop | send JSON | watch [--interval MS]
+//            [--count N]
 //   aero2ctl listen [HOST:]PORT [--duration S]
 #include <arpa/inet.h>
 #include <netdb.h>
@@ -39,6 +40,9 @@ void usage(std::FILE* out) {
                "  run-profile NAME       play a reference profile (paper_80s, paper_steps, step_10, ...)\n"
                "  select NAME            switch controller (bumpless)\n"
                "  arm | disarm           run the controller / hold 0 V\n"
+               "  reset                  clear a latched fault (physical backends); then `arm`\n"
+               "  commission [--yes]     walk through the bench checks (aero2 backend; docs/bench.md);\n"
+               "                         --yes: no prompts to confirm (the hand step still waits)\n"
                "  stop                   stop the daemon (0 V, amplifiers off)\n"
                "  record FILE [FORMAT]   record to FILE in the daemon's recording folder (csv|binary)\n"
                "  record-stop            close the recording\n"
@@ -109,6 +113,52 @@ int print_reply(const nlohmann::json& reply) {
 double num(const nlohmann::json& j, const char* key) {
   const auto it = j.find(key);
   return it != j.end() && it->is_number() ? it->get<double>() : std::nan("");
+}
+
+// aero2ctl commission: begin, every step with its prompt and result, finish (the report). Exit 0 when every
+// check passed, 1 when one failed or the daemon refused.
+int commission(const std::string& socket, bool assume_yes) {
+  Connection c(socket);
+  constexpr int kStepTimeoutMs = 120000;  // the hand step waits up to commissioning.hand_timeout_s
+  auto begin = c.request(R"({"cmd":"commission","step":"begin"})", kStepTimeoutMs);
+  if (!begin.value("ok", false)) return print_reply(begin);
+  const auto& limits = begin["limits"];
+  std::printf("Commissioning: the control loop is stopped; pulses limited to ±%.1f V and ±%.1f deg.\n",
+              limits.value("pulse_voltage", 0.0), limits.value("pitch_limit_deg", 0.0));
+  const bool interactive = !assume_yes && ::isatty(STDIN_FILENO) != 0;
+  bool all = true;
+  for (const auto& step : begin["steps"]) {
+    const std::string name = step.value("name", "");
+    std::printf("\n[%s] %s\n", name.c_str(), step.value("prompt", "").c_str());
+    if (interactive && name != "rate") {
+      std::printf("Press Enter to start (the step times out by itself)... ");
+      std::fflush(stdout);
+      int ch = 0;
+      while ((ch = std::getchar()) != '\n' && ch != EOF) {
+      }
+    }
+    std::fflush(stdout);
+    const nlohmann::json req = {{"cmd", "commission"}, {"step", name}};
+    const auto r = c.request(req.dump(), kStepTimeoutMs);
+    if (!r.value("ok", false)) {
+      print_reply(r);
+      all = false;
+      break;
+    }
+    for (const auto& check : r["checks"]) {
+      const bool pass = check.value("pass", false);
+      all = all && pass;
+      std::printf("  %s %-18s %s\n", pass ? "PASS" : "FAIL", check.value("name", "").c_str(),
+                  check.value("detail", "").c_str());
+    }
+  }
+  const auto fin = c.request(R"({"cmd":"commission","step":"finish"})", kStepTimeoutMs);
+  if (!fin.value("ok", false)) return print_reply(fin);
+  std::printf("\nReport: %s (%s); largest voltage %.2f V, largest pitch %.2f deg. The loop is disarmed.\n",
+              fin.value("report", "").c_str(),
+              fin.value("passed", false) ? "every check passed" : "NOT passed",
+              fin.value("max_abs_voltage", 0.0), fin.value("max_abs_pitch_deg", 0.0));
+  return all && fin.value("passed", false) ? kExitOk : kExitErrorReply;
 }
 
 int watch(const std::string& socket, int interval_ms, long count) {
@@ -266,6 +316,10 @@ int main(int argc, char** argv) {
       }
       return listen(args[1], duration);
     }
+    if (cmd == "commission") {
+      const bool yes = args.size() > 1 && args[1] == "--yes";
+      return commission(socket, yes);
+    }
     if (cmd == "watch") {
       int interval = 200;
       long count = 0;
@@ -291,7 +345,7 @@ int main(int argc, char** argv) {
     } else if (cmd == "run-profile") {
       need(1);
       req = {{"cmd", "run_profile"}, {"name", args[1]}};
-    } else if (cmd == "arm" || cmd == "disarm" || cmd == "stop") {
+    } else if (cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "reset") {
       req = {{"cmd", cmd}};
     } else if (cmd == "record") {
       need(1);

@@ -1,6 +1,7 @@
 #include "aero2/daemon/daemon_config.hpp"
 
 #include <charconv>
+#include <cstdlib>
 #include <stdexcept>
 
 namespace aero2::daemon {
@@ -78,9 +79,9 @@ RecordParams parse_record(const config::ConfigNode& node) {
   return p;
 }
 
-StartParams parse_start(const config::ConfigNode& node, double limit_deg) {
+StartParams parse_start(const config::ConfigNode& node, double limit_deg, bool physical_backend) {
   StartParams p;
-  p.arm = node.boolean("arm_at_start", p.arm);
+  p.arm = node.boolean("arm_at_start", !physical_backend);
   p.profile = node.string("start_profile", "");
   if (!p.profile.empty()) {
     p.profile = node.choice("start_profile", "", profile_names());
@@ -89,15 +90,45 @@ StartParams parse_start(const config::ConfigNode& node, double limit_deg) {
   return p;
 }
 
+CommissioningParams parse_commissioning(const config::ConfigNode& node) {
+  CommissioningParams p;
+  p.pulse_voltage = node.number_in("pulse_voltage", p.pulse_voltage, 0.5, 6.0);
+  p.pulse_s = node.number_in("pulse_s", p.pulse_s, 0.05, 1.0);
+  p.pitch_limit_deg = node.number_in("pitch_limit_deg", p.pitch_limit_deg, 0.5, 20.0);
+  p.hand_timeout_s = node.number_in("hand_timeout_s", p.hand_timeout_s, 1.0, 600.0);
+  p.hand_min_deg = node.number_in("hand_min_deg", p.hand_min_deg, 2.0, 45.0);
+  p.min_response_deg = node.number_in("min_response_deg", p.min_response_deg, 0.05, 5.0);
+  p.min_current_a = node.number_in("min_current_a", p.min_current_a, 0.001, 1.0);
+  p.watchdog_voltage = node.number_in("watchdog_voltage", p.watchdog_voltage, 0.1, 6.0);
+  if (p.watchdog_voltage > p.pulse_voltage) node.fail("watchdog_voltage", "must not exceed pulse_voltage");
+  return p;
+}
+
+std::filesystem::path default_state_directory() {
+  const char* env = std::getenv("STATE_DIRECTORY");  // systemd: StateDirectory=aero2 (may list several)
+  if (env != nullptr && *env != '\0') {
+    const std::string all(env);
+    return all.substr(0, all.find(':'));
+  }
+  return "/var/lib/aero2";
+}
+
 }  // namespace
 
-DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg) {
+DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg,
+                                 bool physical_backend) {
   DaemonParams p;
   p.rt = parse_rt(root.child_or_empty("rt"));
   p.telemetry = parse_telemetry(root.child_or_empty("telemetry"));
   p.control_socket = parse_control_socket(root.child_or_empty("control_socket"), pitch_limit_deg);
   p.record = parse_record(root.child_or_empty("record"));
-  p.start = parse_start(root.child_or_empty("daemon"), p.control_socket.max_reference_deg);
+  const config::ConfigNode daemon = root.child_or_empty("daemon");
+  p.start = parse_start(daemon, p.control_socket.max_reference_deg, physical_backend);
+  const std::string state = daemon.string("state_directory", "");
+  p.state_directory = state.empty() ? default_state_directory() : std::filesystem::path(state);
+  if (p.state_directory.is_relative())
+    p.state_directory = daemon.file_path().parent_path() / p.state_directory;
+  p.commissioning = parse_commissioning(root.child_or_empty("commissioning"));
   return p;
 }
 

@@ -39,12 +39,15 @@ const std::vector<std::string>* allowed_fields(const std::string& cmd) {
   static const std::vector<std::string> profile{"name"};
   static const std::vector<std::string> select{"controller"};
   static const std::vector<std::string> record{"file", "format"};
-  if (cmd == "status" || cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "record_stop")
+  static const std::vector<std::string> commission{"step"};
+  if (cmd == "status" || cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "record_stop" ||
+      cmd == "reset")
     return &none;
   if (cmd == "set_reference") return &reference;
   if (cmd == "run_profile") return &profile;
   if (cmd == "select") return &select;
   if (cmd == "record") return &record;
+  if (cmd == "commission") return &commission;
   return nullptr;
 }
 
@@ -205,13 +208,30 @@ nlohmann::json PlantService::status_json() const {
   j["tick"] = s.tick;
   j["uptime_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   j["stopping"] = stop_requested_.load();
-  if (runner_->finished() && s.state == rt::LoopState::faulted) {
+  if (latched_) {
+    j["fault"] = latched_fault_;
+  } else if (runner_->finished() && s.state == rt::LoopState::faulted) {
     j["fault"] = {{"code", hal::to_string(loop_->fault().code)}, {"message", loop_->fault().message()}};
   } else if (s.fault != hal::FaultCode::none) {
     j["fault"] = {{"code", hal::to_string(s.fault)}};
   } else {
     j["fault"] = nullptr;
   }
+  // Physical backends latch a fault: the loop stays in the safe state until `reset` then `arm`.
+  j["physical"] = physical_;
+  j["latched"] = latched_;
+  j["previous_run"] = previous_run_;
+  if (commissioning_) {
+    nlohmann::json checks = nlohmann::json::array();
+    for (const auto& c : commissioning_->results()) checks.push_back(to_json(c));
+    j["commissioning"] = {{"active", true},
+                          {"checks", checks},
+                          {"max_abs_voltage", commissioning_->max_abs_voltage()},
+                          {"max_abs_pitch_deg", commissioning_->max_abs_pitch_deg()}};
+  } else {
+    j["commissioning"] = {{"active", false}, {"report", commissioning_report_}};
+  }
+  if (run_state_ && !run_state_->problem().empty()) j["state_store_problem"] = run_state_->problem();
   const auto ref = reference_->status();
   if (ref.profile >= 0) {
     const auto& p = reference_->profiles()[static_cast<std::size_t>(ref.profile)];
@@ -270,6 +290,7 @@ nlohmann::json PlantService::status_json() const {
 
 nlohmann::json PlantService::handle(const nlohmann::json& request) noexcept {
   try {
+    const std::lock_guard lock(lifecycle_mutex_);
     return handle_checked(request);
   } catch (const std::exception& e) {
     return error_reply(std::string("internal error: ") + e.what());
@@ -340,9 +361,27 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
     const bool applied = wait_until_applied([&] { return runner_->latest().sample.controller_slot == slot; });
     return {{"ok", true}, {"controller", *it}, {"applied", applied}};
   }
+  if (cmd == "commission") {
+    const auto step = request.find("step");
+    if (step == request.end() || !step->is_string())
+      return error_reply("commission needs \"step\": begin, a step name, finish or abort");
+    return commission(step->get<std::string>());
+  }
+  if (commissioning_ && cmd != "record" && cmd != "record_stop") {
+    return error_reply("commissioning in progress: `" + cmd + "` refused until it finishes or is aborted");
+  }
+  if (cmd == "reset") return reset_fault();
   if (cmd == "arm" || cmd == "disarm") {
+    if (latched_) {
+      return error_reply(
+          "faulted (" + latched_fault_.value("code", std::string("?")) + ": " +
+          latched_fault_.value("message", std::string()) +
+          "): the fault is latched; check the bench, then `aero2ctl reset`, then `aero2ctl arm`");
+    }
     if (runner_->latest().sample.state == rt::LoopState::faulted)
       return error_reply("faulted: the loop cannot be armed");
+    // A physical backend starts with the amplifiers off: the first `arm` enables them (activate()).
+    if (cmd == "arm" && physical_ && !backend_->amplifiers_enabled()) return arm_physical();
     loop_->request_arm(cmd == "arm");
     return {{"ok", true}, {"state_requested", cmd == "arm" ? "armed" : "disarmed"}};
   }
@@ -400,8 +439,56 @@ int PlantService::run(int signal_fd) {
   if (!params_.start.profile.empty()) start_profile = reference_->find(params_.start.profile);
 
   backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
+  physical_ = backend_->physical();
+  run_state_ = std::make_unique<RunStateStore>(params_.state_directory);
+  previous_run_ = run_state_->begin_run(std::string(backend_->name()), config_.file.string());
+  bool arm_at_start = params_.start.arm;
+  if (RunStateStore::ended_uncleanly(previous_run_)) {
+    // The previous aero2d died without its stop path (crash, SIGKILL, systemd's watchdog): whatever it was
+    // doing, this start does not drive the plant until a person arms it.
+    std::fprintf(stderr,
+                 "aero2d: warning: the previous run (pid %ld, started %s) ended without a clean stop%s%s; "
+                 "starting disarmed\n",
+                 previous_run_.value("pid", 0L), previous_run_.value("started_at", std::string("?")).c_str(),
+                 previous_run_["fault"].is_object() ? "; its last fault: " : "",
+                 previous_run_["fault"].is_object()
+                     ? previous_run_["fault"].value("message", std::string()).c_str()
+                     : "");
+    arm_at_start = false;
+  }
+  if (physical_ && arm_at_start) {
+    std::fprintf(stderr,
+                 "aero2d: warning: daemon.arm_at_start is true on the physical backend %s: the controller "
+                 "drives the motors from the first tick\n",
+                 std::string(backend_->name()).c_str());
+  }
+  if (physical_) {
+    // Commissioning reports are keyed by the configuration file's hash: an edited file needs a new one.
+    try {
+      const std::string hash = config_file_hash(config_.file);
+      const bool matches = commissioning_report_matches(params_.state_directory, hash);
+      commissioning_report_ = {{"path", commissioning_report_path(params_.state_directory, hash).string()},
+                               {"matches", matches}};
+      if (!matches) {
+        std::fprintf(stderr,
+                     "aero2d: warning: no passed commissioning report matches this configuration (hash %s, "
+                     "looked for %s): run `aero2ctl commission` before the first closed-loop run "
+                     "(docs/bench.md)\n",
+                     hash.c_str(), commissioning_report_["path"].get<std::string>().c_str());
+      }
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "aero2d: warning: cannot check the commissioning report: %s\n", e.what());
+    }
+  }
   guard_ = std::make_unique<BackendGuard>(*backend_);
-  backend_->configure();
+  try {
+    backend_->configure();
+  } catch (const hal::Error& e) {
+    // No SDK, no device, no interface: nothing was powered. One line, and a code systemd does not retry.
+    std::fprintf(stderr, "aero2d: backend unavailable: %s\n", e.what());
+    run_state_->end_run(std::string("backend unavailable: ") + e.what(), kExitUnavailable);
+    return kExitUnavailable;
+  }
   loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controller_ptrs_, selected_);
   if (params_.telemetry.enabled)
     telemetry_ = std::make_unique<TelemetrySender>(params_.telemetry, controller_names_);
@@ -410,11 +497,11 @@ int PlantService::run(int signal_fd) {
   runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
   server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
 
-  // activate
-  backend_->activate();
+  // activate: on a physical backend only when armed (amplifiers stay off until a person arms the loop).
+  if (!physical_ || arm_at_start) backend_->activate();
   if (telemetry_) telemetry_->start();
   recorder_->start();
-  if (params_.start.arm) loop_->request_arm(true);
+  if (arm_at_start) loop_->request_arm(true);
   if (start_profile) reference_->request_profile(*start_profile);
   try {
     const auto& setup = runner_->start();
@@ -452,18 +539,42 @@ int PlantService::run(int signal_fd) {
   auto stop_sent_at = std::chrono::steady_clock::time_point{};
   bool stall_reported = false;
   for (;;) {
-    pollfd fds[3] = {{signal_fd, POLLIN, 0}, {runner_->finished_fd(), POLLIN, 0}, {stop_fd_, POLLIN, 0}};
+    int finished_fd = -1;  // poll() ignores -1: a latched fault has no loop thread to wait for
+    {
+      const std::lock_guard lock(lifecycle_mutex_);
+      if (!latched_) finished_fd = runner_->finished_fd();
+    }
+    pollfd fds[3] = {{signal_fd, POLLIN, 0}, {finished_fd, POLLIN, 0}, {stop_fd_, POLLIN, 0}};
     ::poll(fds, 3, static_cast<int>(poll_ms.count()));
-    const auto now = std::chrono::steady_clock::now();
+    bool signalled = false;
     if ((fds[0].revents & POLLIN) != 0) {
       signalfd_siginfo info{};
       if (::read(signal_fd, &info, sizeof info) == static_cast<ssize_t>(sizeof info) && cause.empty()) {
         cause = signal_name(info.ssi_signo);
         WorkerThread::boost_thread(pthread_self());
-        stop_requested_.store(true);
-        runner_->request_stop();
-        stop_sent_at = now;
+        stop_requested_.store(true);  // also ends a waiting commissioning step within a period
+        signalled = true;
       }
+    }
+    // The control thread may replace runner_ (reset, first arm on a physical backend) or run a long
+    // commissioning step: hold the lock while this iteration looks at runner_. Without a stop to deliver,
+    // do not wait for a busy control thread: keep systemd's watchdog fed while it commissions.
+    std::unique_lock lock(lifecycle_mutex_, std::defer_lock);
+    if (signalled || !lock.try_lock()) {
+      if (!signalled) {
+        const auto t = std::chrono::steady_clock::now();
+        if (commissioning_active_.load() && watchdog.count() > 0 && t - last_ping >= watchdog / 4) {
+          notifier_.watchdog();
+          last_ping = t;
+        }
+        continue;
+      }
+      lock.lock();
+    }
+    const auto now = std::chrono::steady_clock::now();
+    if (signalled) {
+      runner_->request_stop();
+      stop_sent_at = now;
     }
     if ((fds[2].revents & POLLIN) != 0 && cause.empty()) {
       std::uint64_t v = 0;
@@ -472,7 +583,16 @@ int PlantService::run(int signal_fd) {
       runner_->request_stop();
       stop_sent_at = now;
     }
-    if (runner_->finished()) break;
+    if (runner_->finished()) {
+      // A physical backend latches its fault and keeps serving; a stop request ends a latched daemon too.
+      // While commissioning, the loop thread was stopped on purpose.
+      if (!cause.empty()) break;
+      if (!commissioning_ && (!physical_ || runner_->exit_reason() != rt::RunnerExit::faulted)) break;
+      if (!commissioning_ && !latched_) {
+        (void)runner_->join();
+        latch_fault(hal::to_string(loop_->fault().code), loop_->fault().message());
+      }
+    }
     if (!cause.empty() && now - stop_sent_at > std::chrono::seconds(1)) {
       // The loop thread did not take its stop tick: it is stuck. Force the safe state from here and leave
       // without waiting for it (joining would hang); the race with a stuck thread is the lesser risk.
@@ -484,7 +604,15 @@ int PlantService::run(int signal_fd) {
       std::_Exit(kExitFault);
     }
     const std::uint64_t beat = runner_->heartbeat();
-    if (beat != last_beat) {
+    if (latched_ || commissioning_) {
+      // Latched on purpose, or commissioning (its own thread drives the backend): the daemon is healthy and
+      // must not be restarted by the systemd watchdog.
+      if (watchdog.count() > 0 && now - last_ping >= watchdog / 4) {
+        notifier_.watchdog();
+        last_ping = now;
+      }
+      last_beat = beat;
+    } else if (beat != last_beat) {
       stall_reported = false;
       if (watchdog.count() > 0 && now - last_ping >= watchdog / 4) {
         notifier_.watchdog();  // only while the loop's heartbeat advances
@@ -501,9 +629,27 @@ int PlantService::run(int signal_fd) {
       last_status = now;
     }
   }
-  const rt::RunnerExit exit = runner_->join();
+  rt::RunnerExit exit = rt::RunnerExit::running;
+  bool latched = false;
+  {
+    // From here on the control thread refuses everything but status and record_stop, so runner_ stays
+    // this one; shutdown() runs without the lock (it joins the control thread).
+    const std::lock_guard lock(lifecycle_mutex_);
+    stop_requested_.store(true);
+    if (commissioning_) {
+      commissioning_.reset();  // its thread ends at 0 V; shutdown() then deactivates the backend
+      commissioning_active_.store(false);
+    }
+    exit = runner_->join();
+    latched = latched_;
+  }
   if (cause.empty()) cause = exit == rt::RunnerExit::duration ? "duration reached" : rt::to_string(exit);
+  if (latched) {
+    return shutdown(cause + " (fault latched: " + latched_fault_.value("message", std::string()) + ")",
+                    kExitOk);
+  }
   if (exit == rt::RunnerExit::faulted) {
+    run_state_->record_fault(hal::to_string(loop_->fault().code), loop_->fault().message());
     std::fprintf(stderr, "aero2d: fault: %s: %s\n", hal::to_string(loop_->fault().code),
                  loop_->fault().message());
     return shutdown("fault: " + std::string(loop_->fault().message()), kExitFault);
@@ -554,7 +700,196 @@ int PlantService::shutdown(const std::string& cause, int code) {
       cause.c_str(), loop_last_command_, backend_->amplifiers_enabled() ? "ON" : "off",
       static_cast<unsigned long long>(runner_->stats().ticks.load()), wake.p50_us, wake.p99_us, wake.max_us,
       static_cast<unsigned long long>(runner_->stats().overruns.load()));
+  run_state_->end_run(cause, result);
   return result;
+}
+
+void PlantService::latch_fault(const std::string& code, const std::string& message) {
+  // The loop's fault tick already wrote 0 V and deactivated the backend (amplifiers off, LED fault colour);
+  // repeat it from here, now that the loop thread has ended, in case a write in that tick failed.
+  (void)backend_->write(hal::Command{0.0});
+  backend_->deactivate();
+  latched_ = true;
+  latched_fault_ = {{"code", code}, {"message", message}, {"at", utc_now_iso8601()}};
+  run_state_->record_fault(code, message);
+  std::fprintf(
+      stderr,
+      "aero2d: fault: %s: %s\naero2d: fault latched: 0 V, amplifiers off; the daemon stays up. Check "
+      "the bench, then `aero2ctl reset` and `aero2ctl arm`\n",
+      code.c_str(), message.c_str());
+  notifier_.status("FAULT LATCHED: " + code + ": " + message);
+}
+
+std::string PlantService::restart_runner(bool new_loop, bool arm) {
+  if (!runner_->finished()) runner_->request_stop();  // the stop tick commands 0 V
+  (void)runner_->join();
+  const rt::TickRecord last = runner_->latest();
+  runner_.reset();
+  if (new_loop)
+    loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controller_ptrs_, selected_);
+  // The new runner counts ticks from 0: restart any profile from a constant reference at the last value.
+  (void)reference_->request_constant(last.sample.reference_rad);
+  rt::TickSink* sinks[] = {this};
+  runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks);
+  if (arm) loop_->request_arm(true);
+  try {
+    (void)runner_->start();
+  } catch (const std::exception& e) {
+    return std::string("the loop could not start again: ") + e.what();
+  }
+  for (int i = 0; i < 1000 && runner_->heartbeat() == 0 && !runner_->finished(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return "";
+}
+
+nlohmann::json PlantService::arm_physical() {
+  // The loop thread stops (0 V), the amplifiers are enabled from this thread, and a new loop thread arms
+  // at its first tick. On the Aero 2 the hardware watchdog keeps running: the gap is a few ms.
+  if (!runner_->finished()) runner_->request_stop();
+  (void)runner_->join();
+  try {
+    backend_->activate();
+  } catch (const std::exception& e) {
+    latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
+    return error_reply(std::string("arm: the amplifiers could not be enabled: ") + e.what() +
+                       " (fault latched)");
+  }
+  const std::string problem = restart_runner(false, true);
+  if (!problem.empty()) {
+    latch_fault(hal::to_string(hal::FaultCode::device_error), problem);
+    return error_reply("arm: " + problem + " (fault latched)");
+  }
+  return {{"ok", true}, {"state_requested", "armed"}, {"amplifiers", backend_->amplifiers_enabled()}};
+}
+
+nlohmann::json PlantService::reset_fault() {
+  if (!latched_)
+    return error_reply("reset: no latched fault (state " +
+                       std::string(rt::to_string(runner_->latest().sample.state)) + ")");
+  // configure() again: the board is reopened, 0 V, amplifiers off, the encoder zeroed (the beam must rest),
+  // LED "armed", watchdog started. The loop restarts disarmed; `arm` then enables the amplifiers.
+  try {
+    backend_->configure();
+  } catch (const std::exception& e) {
+    latched_fault_["reset_error"] = e.what();
+    return error_reply(std::string("reset: the backend could not be configured: ") + e.what() +
+                       " (still faulted)");
+  }
+  const std::string problem = restart_runner(true, false);
+  if (!problem.empty()) {
+    latched_fault_["reset_error"] = problem;
+    return error_reply("reset: " + problem + " (still faulted)");
+  }
+  const nlohmann::json cleared = latched_fault_;
+  latched_ = false;
+  latched_fault_ = nullptr;
+  run_state_->record_reset();
+  std::fprintf(stderr, "aero2d: fault reset (%s): disarmed, amplifiers off; `arm` runs the controller\n",
+               cleared.value("code", std::string("?")).c_str());
+  return {{"ok", true}, {"state", "disarmed"}, {"cleared", cleared}};
+}
+
+nlohmann::json PlantService::commission(const std::string& step) {
+  if (step == "begin") {
+    if (commissioning_) return error_reply("commission: already in progress (finish or abort it)");
+    auto* access = dynamic_cast<hal::CommissioningAccess*>(&backend_->inner());
+    if (!physical_ || access == nullptr) {
+      return error_reply("commission: needs the aero2 backend (this daemon runs '" +
+                         std::string(backend_->name()) + "')");
+    }
+    if (latched_) return error_reply("commission: a fault is latched: `aero2ctl reset` first");
+    // The loop thread stops (0 V); the backend is configured afresh: amplifiers off, encoder zeroed where
+    // the beam rests, watchdog started. Commissioning's thread then drives it with its own limits.
+    if (!runner_->finished()) runner_->request_stop();
+    (void)runner_->join();
+    backend_->deactivate();
+    try {
+      backend_->configure();
+    } catch (const std::exception& e) {
+      latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
+      return error_reply(std::string("commission: the backend could not be configured: ") + e.what() +
+                         " (fault latched)");
+    }
+    const bool opposed = config_.aero2.motor_mode == hal::MotorMode::opposed;
+    commissioning_ = std::make_unique<CommissioningSession>(
+        *backend_, *access, params_.commissioning, config_.loop.base_period_s, opposed, stop_requested_);
+    commissioning_active_.store(true);
+    std::fprintf(stderr, "aero2d: commissioning: loop stopped, own limits ±%.1f V, pitch ±%.1f deg\n",
+                 params_.commissioning.pulse_voltage, params_.commissioning.pitch_limit_deg);
+    nlohmann::json steps = nlohmann::json::array();
+    for (const auto& s : commissioning_steps()) steps.push_back({{"name", s.name}, {"prompt", s.prompt}});
+    const auto& c = params_.commissioning;
+    return {{"ok", true},
+            {"steps", steps},
+            {"limits",
+             {{"pulse_voltage", c.pulse_voltage},
+              {"pitch_limit_deg", c.pitch_limit_deg},
+              {"hand_timeout_s", c.hand_timeout_s},
+              {"hand_min_deg", c.hand_min_deg}}}};
+  }
+  if (!commissioning_) return error_reply("commission: not in progress (send step \"begin\" first)");
+  if (step == "abort") {
+    const std::string problem = end_commissioning();
+    if (!problem.empty()) return error_reply("commission: abort: " + problem + " (fault latched)");
+    return {{"ok", true}, {"aborted", true}};
+  }
+  if (step == "finish") {
+    const auto checks = commissioning_->results();
+    const double vmax = commissioning_->max_abs_voltage();
+    const double pmax = commissioning_->max_abs_pitch_deg();
+    nlohmann::json reply = {{"ok", true}, {"max_abs_voltage", vmax}, {"max_abs_pitch_deg", pmax}};
+    try {
+      const auto path =
+          write_commissioning_report(params_.state_directory, config_.file, std::string(backend_->name()),
+                                     config_.aero2.identifier, checks, vmax, pmax);
+      const bool passed =
+          commissioning_report_matches(params_.state_directory, config_file_hash(config_.file));
+      reply["report"] = path.string();
+      reply["passed"] = passed;
+      commissioning_report_ = {{"path", path.string()}, {"matches", passed}};
+    } catch (const std::exception& e) {
+      reply = error_reply(std::string("commission: the report could not be written: ") + e.what());
+    }
+    nlohmann::json list = nlohmann::json::array();
+    for (const auto& c : checks) list.push_back(to_json(c));
+    reply["checks"] = list;
+    const std::string problem = end_commissioning();
+    if (!problem.empty()) return error_reply("commission: finish: " + problem + " (fault latched)");
+    return reply;
+  }
+  try {
+    const auto checks = commissioning_->run_step(step);
+    nlohmann::json list = nlohmann::json::array();
+    bool passed = !checks.empty();
+    for (const auto& c : checks) {
+      list.push_back(to_json(c));
+      passed = passed && c.pass;
+    }
+    return {{"ok", true}, {"step", step}, {"passed", passed}, {"checks", list}};
+  } catch (const std::invalid_argument& e) {
+    std::string names;
+    for (const auto& s : commissioning_steps()) names += std::string(names.empty() ? "" : ", ") + s.name;
+    return error_reply(std::string("commission: ") + e.what() + " (steps: " + names + ", finish, abort)");
+  } catch (const std::exception& e) {
+    return error_reply(std::string("commission: ") + e.what());
+  }
+}
+
+std::string PlantService::end_commissioning() {
+  commissioning_.reset();  // its thread ends at 0 V
+  commissioning_active_.store(false);
+  backend_->deactivate();  // amplifiers off
+  try {
+    backend_->configure();  // a fresh start: the watchdog test may have left the watchdog expired
+  } catch (const std::exception& e) {
+    latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
+    return e.what();
+  }
+  const std::string problem = restart_runner(true, false);
+  if (!problem.empty()) latch_fault(hal::to_string(hal::FaultCode::device_error), problem);
+  std::fprintf(stderr, "aero2d: commissioning ended: loop restarted disarmed\n");
+  return problem;
 }
 
 }  // namespace aero2::daemon

@@ -369,4 +369,43 @@ void Aero2Backend::cleanup() noexcept {
   close_board();
 }
 
+// Commissioning access: the same HIL calls as read()/write(), without the trips (commissioning checks the
+// numbers itself and keeps its own limits) and, for read, without the watchdog reload.
+IoStatus Aero2Backend::commission_read(double now_s, Measurement& out) noexcept {
+  out.time_s = now_s;
+  out.truth_pitch_rad = kNotAvailable;
+  if (card_ == nullptr) return IoStatus::fault;
+  const auto& f = lib_->fn();
+  hil::t_int32 counts = 0;
+  double currents[2] = {kNotAvailable, kNotAvailable};
+  double rate_counts_s = 0.0;
+  if (f.read_encoder(card_, kPitchEncoder, 1, &counts) < 0) return IoStatus::fault;
+  if (f.read_analog(card_, kCurrentChannels, 2, currents) < 0) return IoStatus::fault;
+  if (f.read_other(card_, kPitchRate, 1, &rate_counts_s) < 0) return IoStatus::fault;
+  const double counts_to_rad = 2.0 * std::numbers::pi / params_.pitch_counts_per_rev;
+  out.pitch_counts = counts;
+  out.pitch_rad = counts_to_rad * counts;
+  out.pitch_rate_rad_s = counts_to_rad * rate_counts_s;
+  out.motor_current_a = {currents[0], currents[1]};
+  return IoStatus::ok;
+}
+
+IoStatus Aero2Backend::commission_write_motors(double u0, double u1) noexcept {
+  if (state_ != State::active || !std::isfinite(u0) || !std::isfinite(u1)) return IoStatus::fault;
+  return write_voltages(std::clamp(u0, -kMaxMotorVoltage, kMaxMotorVoltage),
+                        std::clamp(u1, -kMaxMotorVoltage, kMaxMotorVoltage)) < 0
+             ? IoStatus::fault
+             : IoStatus::ok;
+}
+
+int Aero2Backend::commission_reload_watchdog() noexcept {
+  if (card_ == nullptr) return -1;
+  return static_cast<int>(lib_->fn().watchdog_reload(card_));
+}
+
+IoStatus Aero2Backend::commission_write_led(const std::array<double, 3>& rgb) noexcept {
+  if (card_ == nullptr) return IoStatus::fault;
+  return write_leds(LedColour{rgb[0], rgb[1], rgb[2]}) < 0 ? IoStatus::fault : IoStatus::ok;
+}
+
 }  // namespace aero2::hal

@@ -30,7 +30,17 @@
 //   AERO2_HIL_EMU_STUCK_ENCODER_AFTER=N      the pitch encoder keeps its count from cycle N on
 //   AERO2_HIL_EMU_OVERCURRENT_AFTER=N        motor 0 draws AERO2_HIL_EMU_OVERCURRENT_A (default 3 A) more
 //   AERO2_HIL_EMU_UNPLUG_AFTER=N             every call fails with "device disconnected" from cycle N on
+//   Wiring faults and the person at the bench, for commissioning (aero2ctl commission, docs/bench.md):
+//   AERO2_HIL_EMU_MOTOR1_REVERSED=1          motor 1 is wired the other way: +u1 pushes like −u1 should
+//   AERO2_HIL_EMU_ENCODER_REVERSED=1         the pitch encoder counts the other way (A/B swapped); the rate
+//                                            channel, derived from it by the board, too
+//   AERO2_HIL_EMU_RATE_SCALE=1.0             the rate channel (other 14002) reads this × the true rate
+//   AERO2_HIL_EMU_WATCHDOG_NEVER_EXPIRES=1   a watchdog that never times out (its reload always says running)
+//   AERO2_HIL_EMU_HAND_LIFT_FILE=path        when this file appears (checked every 10 cycles), a hand lifts
+//                                            the nose by AERO2_HIL_EMU_HAND_LIFT_DEG (20) and lowers it again
+//                                            over AERO2_HIL_EMU_HAND_LIFT_S (2) emulated seconds, once
 #include <time.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdarg>
@@ -100,6 +110,14 @@ struct Options {
   std::uint64_t overcurrent_after = kNever;
   double overcurrent_a = 3.0;
   std::uint64_t unplug_after = kNever;
+  // Commissioning: wiring faults and the hand at the bench.
+  bool motor1_reversed = false;
+  bool encoder_reversed = false;
+  double rate_scale = 1.0;
+  bool watchdog_never_expires = false;
+  std::string hand_lift_file;
+  double hand_lift_rad = 20.0 * std::numbers::pi / 180.0;
+  double hand_lift_s = 2.0;
 };
 
 struct Board {
@@ -132,6 +150,8 @@ struct Board {
   double wd_last_reload = 0.0;
 
   std::uint64_t calls_read = 0, calls_reload = 0, calls_write_analog = 0;
+
+  double hand_start_s = -1.0;  // emulated time the hand lift began; < 0: not (yet)
 };
 
 std::mutex g_mutex;
@@ -223,6 +243,7 @@ void expire_watchdog(Board& b, const char* why) {
 }
 
 void check_watchdog(Board& b) {
+  if (b.opt.watchdog_never_expires) return;
   if (b.wd_running && !b.wd_expired && now_for_watchdog(b) - b.wd_last_reload > b.wd_timeout_s + 1e-12) {
     expire_watchdog(b, "timeout");
   }
@@ -231,7 +252,7 @@ void check_watchdog(Board& b) {
 // One control cycle: the plant moves one base period holding the voltages now on the motors.
 void advance(Board& b) {
   const double u0 = b.dout[0] ? b.ao[0] : 0.0;
-  const double u1 = b.dout[1] ? b.ao[1] : 0.0;
+  const double u1 = (b.dout[1] ? b.ao[1] : 0.0) * (b.opt.motor1_reversed ? -1.0 : 1.0);
   // Fans in opposition: the paper's u is (u0 − u1)/2, so u0 = u, u1 = −u gives u; motor 0 alone gives u/2.
   b.plant->advance(0.5 * (u0 - u1), b.opt.period_s);
   b.time_s += b.opt.period_s;
@@ -247,6 +268,26 @@ void advance(Board& b) {
   if (b.cycles == b.opt.overcurrent_after) log_line(true, "event overcurrent +%.3f A", b.opt.overcurrent_a);
   if (b.cycles == b.opt.read_error_after) log_line(true, "event read_errors_start");
   if (b.cycles == b.opt.unplug_after) log_line(true, "event unplugged");
+  if (!b.opt.hand_lift_file.empty() && b.hand_start_s < 0.0 && b.cycles % 10 == 0 &&
+      ::access(b.opt.hand_lift_file.c_str(), F_OK) == 0) {
+    b.hand_start_s = b.time_s;
+    log_line(true, "event hand_lift %.1f deg over %.2f s", b.opt.hand_lift_rad * 180.0 / std::numbers::pi,
+             b.opt.hand_lift_s);
+  }
+}
+
+// The hand's lift on top of the plant's own motion: a smooth bump A·sin²(π·τ/T) and its rate.
+double hand_offset_rad(const Board& b) {
+  const double tau = b.time_s - b.hand_start_s;
+  if (b.hand_start_s < 0.0 || tau < 0.0 || tau > b.opt.hand_lift_s) return 0.0;
+  const double s = std::sin(std::numbers::pi * tau / b.opt.hand_lift_s);
+  return b.opt.hand_lift_rad * s * s;
+}
+double hand_rate_rad_s(const Board& b) {
+  const double tau = b.time_s - b.hand_start_s;
+  if (b.hand_start_s < 0.0 || tau < 0.0 || tau > b.opt.hand_lift_s) return 0.0;
+  return b.opt.hand_lift_rad * std::numbers::pi / b.opt.hand_lift_s *
+         std::sin(2.0 * std::numbers::pi * tau / b.opt.hand_lift_s);
 }
 
 // Every read call: the first one after a write starts the next control cycle.
@@ -294,6 +335,13 @@ Options read_options() {
   o.overcurrent_after = env_count("AERO2_HIL_EMU_OVERCURRENT_AFTER");
   o.overcurrent_a = env_number("AERO2_HIL_EMU_OVERCURRENT_A", o.overcurrent_a);
   o.unplug_after = env_count("AERO2_HIL_EMU_UNPLUG_AFTER");
+  o.motor1_reversed = env_number("AERO2_HIL_EMU_MOTOR1_REVERSED", 0.0) != 0.0;
+  o.encoder_reversed = env_number("AERO2_HIL_EMU_ENCODER_REVERSED", 0.0) != 0.0;
+  o.rate_scale = env_number("AERO2_HIL_EMU_RATE_SCALE", 1.0);
+  o.watchdog_never_expires = env_number("AERO2_HIL_EMU_WATCHDOG_NEVER_EXPIRES", 0.0) != 0.0;
+  if (const char* f = std::getenv("AERO2_HIL_EMU_HAND_LIFT_FILE")) o.hand_lift_file = f;
+  o.hand_lift_rad = env_number("AERO2_HIL_EMU_HAND_LIFT_DEG", 20.0) * std::numbers::pi / 180.0;
+  o.hand_lift_s = env_number("AERO2_HIL_EMU_HAND_LIFT_S", 2.0);
   return o;
 }
 
@@ -381,7 +429,11 @@ AERO2_HIL_EXPORT t_error hil_read_encoder(t_card card, const t_uint32 channels[]
     Board& b = *g_board;
     for (t_uint32 i = 0; i < n && rc == 0; ++i) {
       if (channels[i] == aero2_channels::kPitchEncoder) {
-        std::int32_t c = b.plant->encoder_counts() - b.pitch_base + b.pitch_value;
+        const double hand_counts =
+            hand_offset_rad(b) / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
+        std::int32_t c = b.plant->encoder_counts() + static_cast<std::int32_t>(std::lround(hand_counts));
+        if (b.opt.encoder_reversed) c = -c;
+        c = c - b.pitch_base + b.pitch_value;
         if (b.stuck) c = b.stuck_count;
         b.last_pitch_count = c;
         buffer[i] = c;
@@ -434,8 +486,9 @@ AERO2_HIL_EXPORT t_error hil_read_other(t_card card, const t_uint32 channels[], 
       const t_uint32 c = channels[i];
       if (c == aero2_channels::kPitchRate) {
         // The true rate at the encoder's scaling (counts/s), unquantised.
-        buffer[i] =
-            b.plant->state().rate_rad_s / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
+        buffer[i] = (b.plant->state().rate_rad_s + hand_rate_rad_s(b)) / (2.0 * std::numbers::pi) *
+                    b.plant_params.encoder_counts_per_rev * b.opt.rate_scale *
+                    (b.opt.encoder_reversed ? -1.0 : 1.0);
       } else if (c == 14000 || c == 14001) {
         buffer[i] = 0.0;  // motor tachometers: not modelled
       } else {
@@ -537,7 +590,7 @@ AERO2_HIL_EXPORT t_error hil_set_encoder_counts(t_card card, const t_uint32 chan
       for (t_uint32 i = 0; i < n; ++i) {
         if (channels[i] == aero2_channels::kPitchEncoder) {
           // Noise-free, so that zeroing does not draw from the noise sequence the sim backend also draws.
-          b.pitch_base = noise_free_counts(b);
+          b.pitch_base = b.opt.encoder_reversed ? -noise_free_counts(b) : noise_free_counts(b);
           b.pitch_value = buffer[i];
         } else {
           b.other_encoders[channels[i]] = buffer[i];

@@ -66,7 +66,9 @@ class ConfigNode {
                               std::size_t expected_size) const;
   std::vector<std::string> strings(std::string_view key, const std::vector<std::string>& fallback) const;
 
-  // A path relative to the configuration file's folder; must_exist checks it is a readable regular file.
+  // A path relative to the configuration file's folder; must_exist checks it is a readable regular file and,
+  // when it is not beside the file, looks under the installed share folders (installed_share_folders(),
+  // leading ../ dropped); the error names every path tried.
   std::filesystem::path file(std::string_view key, std::string_view fallback, bool must_exist) const;
   std::filesystem::path file(std::string_view key, bool must_exist) const;
 
@@ -86,6 +88,13 @@ class ConfigNode {
   std::shared_ptr<DocumentState> doc_;
   std::string path_;
 };
+
+// Where an installed aero2 keeps its data (policies/, docs/): PREFIX/share/aero2 beside the running program,
+// then the folder the build installs to (CMAKE_INSTALL_FULL_DATADIR/aero2).
+std::vector<std::filesystem::path> installed_share_folders();
+// The places a relative path of a file configured in config_file is looked for, in order.
+std::vector<std::filesystem::path> relative_file_candidates(const std::filesystem::path& config_file,
+                                                            const std::filesystem::path& relative);
 
 // A loaded configuration file.
 class ConfigDocument {

@@ -39,9 +39,23 @@ struct RecordParams {
 };
 
 struct StartParams {
-  bool arm = true;             // arm the loop at start (the simulated bench); false: wait for `arm`
+  // Arm the loop at start. Default: true on the simulated bench, false on a physical backend (aero2, can):
+  // nothing moves there until a person sends `arm`.
+  bool arm = true;
   std::string profile;         // play this profile from the first tick ("" : hold the reference)
   double reference_deg = 0.0;  // the reference before any command
+};
+
+// The limits of commissioning (aero2ctl commission; docs/bench.md): its own, not the loop's.
+struct CommissioningParams {
+  double pulse_voltage = 3.0;     // every motor voltage of a pulse (and the watchdog test) is within ±this
+  double pulse_s = 0.4;           // the pulse's first segment (+V); then −V for 2× this, +V for 1×
+  double pitch_limit_deg = 10.0;  // a pulse is cut (braked) at a third of this; beyond it all of it: 0 V
+  double hand_timeout_s = 20.0;   // how long the encoder step waits for the person's hand
+  double hand_min_deg = 10.0;     // the hand move must reach this
+  double min_response_deg = 0.3;  // a pulse's pitch change that counts as a response
+  double min_current_a = 0.02;    // a pulsed motor's current must rise by this
+  double watchdog_voltage = 1.0;  // held on both motors while the watchdog test stops reloading
 };
 
 struct DaemonParams {
@@ -50,6 +64,11 @@ struct DaemonParams {
   ControlSocketParams control_socket;
   RecordParams record;
   StartParams start;
+  // Where aero2d keeps what must survive a restart: the last fault, the run marker that tells a crash from a
+  // clean stop, and the commissioning reports. Default: $STATE_DIRECTORY (systemd's StateDirectory=), else
+  // /var/lib/aero2. Key daemon.state_directory; relative to the configuration file's folder.
+  std::filesystem::path state_directory;
+  CommissioningParams commissioning;
 };
 
 // Names of the reference profiles the daemon preallocates (run_profile and daemon.start_profile accept
@@ -57,8 +76,10 @@ struct DaemonParams {
 const std::vector<std::string>& profile_names();
 
 // Parses the daemon's sections from the top level of the file. pitch_limit_deg is the loop's soft limit
-// (references must stay inside it). Throws config::ConfigError.
-DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg);
+// (references must stay inside it); physical_backend selects the daemon.arm_at_start default. Throws
+// config::ConfigError.
+DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg,
+                                 bool physical_backend);
 
 // "HOST:PORT" or "[IPv6]:PORT" → host and port; throws std::invalid_argument with the reason.
 void parse_host_port(const std::string& text, std::string& host, int& port);

@@ -4,22 +4,33 @@
 //
 // Lifecycle: configure → activate → run → deactivate. On SIGTERM/SIGINT/SIGHUP, the `stop` command and at
 // --duration the loop's last tick commands 0 V; then the backend is deactivated (amplifiers off), telemetry
-// and the recording are flushed and run() returns 0. A fault (loop safe state, set-up failure, exception)
-// ends the same way with the cause printed and a non-zero code. Not real-time safe (the RT work is inside
-// rt::RealtimeRunner).
+// and the recording are flushed and run() returns 0. Set-up failures and, on the simulated bench, a loop
+// fault end the same way with the cause printed and a non-zero code.
+//
+// Physical backends (hal::Backend::physical(): aero2, can) differ (docs/daemon.md "Physical backends"):
+// they start disarmed with the amplifiers off (activate() runs at the first `arm`), and a loop fault is
+// LATCHED: the loop thread ends in the safe state (0 V, amplifiers off, LED fault colour), the daemon stays
+// up, status names the cause, `arm` is refused until `reset` (which configures the backend again and
+// restarts the loop disarmed). A start after a run that did not stop cleanly (crash, kill, systemd
+// watchdog) is disarmed on every backend and shows that run's fault (RunStateStore).
+//
+// Not real-time safe (the RT work is inside rt::RealtimeRunner).
 #pragma once
 
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "aero2/config/system_config.hpp"
+#include "aero2/daemon/commissioning.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
 #include "aero2/daemon/daemon_config.hpp"
 #include "aero2/daemon/observed_backend.hpp"
+#include "aero2/daemon/run_state_store.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "aero2/daemon/service_notifier.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
@@ -32,6 +43,9 @@ inline constexpr int kExitOk = 0;     // requested stop: signal, `stop`, --durat
 inline constexpr int kExitFault = 1;  // loop fault, real-time set-up refused with rt.require, runtime error
 inline constexpr int kExitUsage = 2;  // bad command line or configuration (one line: file:line:col: key: ...)
 inline constexpr int kExitRecordLoss = 3;  // stopped as requested, but the recording lost samples or failed
+// The backend could not be configured: no Quanser SDK (libhil), no device, no CAN interface. Not restarted by
+// systemd (RestartPreventExitStatus=2 4): udev starts the unit again when the bench is plugged in.
+inline constexpr int kExitUnavailable = 4;
 
 struct ServiceOptions {
   std::optional<std::filesystem::path> control_socket;  // overrides control_socket.path
@@ -60,6 +74,20 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::string status_line() const;
   int shutdown(const std::string& cause, int code);
 
+  // Physical backends (all three: the caller holds lifecycle_mutex_; the loop thread has ended or is
+  // stopped here). latch_fault(): the loop ended faulted: remember and report the cause, keep serving.
+  void latch_fault(const std::string& code, const std::string& message);
+  // Stops the loop thread (its stop tick commands 0 V) and starts a new one on the same backend, with a new
+  // ControlLoop when new_loop (a faulted loop stays faulted); arms it at its first tick when arm. Returns ""
+  // or the reason it could not start.
+  std::string restart_runner(bool new_loop, bool arm);
+  nlohmann::json arm_physical();
+  nlohmann::json reset_fault();
+  // aero2ctl commission: {"cmd":"commission","step":"begin"|<step>|"finish"|"abort"} (commissioning.hpp).
+  nlohmann::json commission(const std::string& step);
+  // Ends commissioning: the session stops (0 V), the backend is configured again, the loop restarts disarmed.
+  std::string end_commissioning();
+
   config::SystemConfig config_;
   DaemonParams params_;
   std::uint64_t stop_tick_ = rt::RealtimeRunner::kNoStopTick;
@@ -85,6 +113,18 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::unique_ptr<ControlSocketServer> server_;
 
   std::atomic<bool> stop_requested_{false};
+
+  // Serialises the control thread's requests with the main thread: a `reset` or the first `arm` on a
+  // physical backend replaces runner_ (and loop_); everything that reads them holds this.
+  mutable std::mutex lifecycle_mutex_;
+  bool physical_ = false;
+  bool latched_ = false;  // physical backend: a fault is latched until `reset`
+  nlohmann::json latched_fault_;
+  std::unique_ptr<RunStateStore> run_state_;
+  nlohmann::json previous_run_;  // what the previous run left (null: none)
+  std::unique_ptr<CommissioningSession> commissioning_;
+  std::atomic<bool> commissioning_active_{false};  // read by the main loop without the lock
+  nlohmann::json commissioning_report_;            // {"path", "matches"} for status
   double loop_last_command_ =
       0.0;  // the last voltage the loop itself wrote, read after the loop thread ended
 };

@@ -25,10 +25,11 @@
 #include "aero2/hal/aero2_params.hpp"
 #include "aero2/hal/aero2_usb_monitor.hpp"
 #include "aero2/hal/backend.hpp"
+#include "aero2/hal/commissioning_access.hpp"
 
 namespace aero2::hal {
 
-class Aero2Backend final : public Backend {
+class Aero2Backend final : public Backend, public CommissioningAccess {
  public:
   enum class State : std::uint8_t {
     closed,      // no board open
@@ -89,6 +90,15 @@ class Aero2Backend final : public Backend {
   double last_rate_counts_s_ = 0.0;
   double rate_residual_counts_ = 0.0;
   std::array<double, 2> current_sq_filtered_{};
+
+ public:
+  // Commissioning (hal/commissioning_access.hpp): each motor alone, sensors without a reload, the watchdog's
+  // state, the LED. Only while the loop thread is stopped.
+  IoStatus commission_read(double now_s, Measurement& out) noexcept override;
+  IoStatus commission_write_motors(double u0, double u1) noexcept override;
+  int commission_reload_watchdog() noexcept override;
+  IoStatus commission_write_led(const std::array<double, 3>& rgb) noexcept override;
+  double commission_watchdog_timeout_s() const noexcept override { return params_.watchdog_timeout_s; }
 };
 
 }  // namespace aero2::hal

@@ -1,0 +1,140 @@
+// Commissioning: the checks a lab runs before the first closed-loop run on a physical bench (aero2ctl
+// commission, docs/bench.md "Commission"). A daemon mode with its own limits: the real-time loop thread is
+// stopped, and a commissioning thread drives the backend at the base period (read, watchdog reload, write)
+// with every motor voltage clamped to commissioning.pulse_voltage and every pulse cut when the beam moves
+// commissioning.pitch_limit_deg / 3 (braked by the pulse's own reverse segment; a move beyond the whole
+// limit is 0 V at once). Between steps it holds 0 V and keeps reloading the watchdog.
+//
+// Steps, each returning pass/fail checks with the number seen:
+//   zero      the beam at rest reads 0 (zeroed at configure) and keeps still
+//   encoder   the person lifts the nose by hand (prompt, timeout): the reading must go positive
+//   rate      over that movement, the rate channel (other 14002) integrates to the encoder's change
+//   motors    three short pulses (motor 0 alone, motor 1 alone, both as one_dof_mode maps u): each must
+//             lift the nose; the pulsed motor's current must respond
+//   led       red, green, blue in turn (the HIL writes must succeed; the person confirms by eye)
+//   watchdog  reloads stop with a small voltage applied: the watchdog must expire and the currents drop
+//
+// Not real-time safe: an ordinary thread, sleeping with clock_nanosleep; it is not the control loop.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "aero2/daemon/daemon_config.hpp"
+#include "aero2/hal/backend.hpp"
+#include "aero2/hal/commissioning_access.hpp"
+
+namespace aero2::daemon {
+
+struct CommissioningCheck {
+  std::string name;
+  bool pass = false;
+  double value = 0.0;
+  std::string unit;
+  std::string detail;
+};
+
+nlohmann::json to_json(const CommissioningCheck& c);
+
+// The steps in the order aero2ctl runs them, with the prompt it shows before each.
+struct CommissioningStep {
+  const char* name;
+  const char* prompt;
+};
+const std::vector<CommissioningStep>& commissioning_steps();
+
+class CommissioningSession {
+ public:
+  // backend: configured (not active); access: the same object's commissioning interface. opposed: the
+  // configured one_dof_mode maps u to u0 = u, u1 = −u (else motor 0 only).
+  // stop: checked by the waiting steps (the daemon's stop request ends a step within a period).
+  CommissioningSession(hal::Backend& backend, hal::CommissioningAccess& access,
+                       const CommissioningParams& params, double period_s, bool opposed,
+                       const std::atomic<bool>& stop);
+  ~CommissioningSession();  // stops the thread; the backend is left at 0 V (caller deactivates/configures)
+  CommissioningSession(const CommissioningSession&) = delete;
+  CommissioningSession& operator=(const CommissioningSession&) = delete;
+
+  // Runs one step on the commissioning thread and waits for it. Throws std::invalid_argument for an unknown
+  // step name.
+  std::vector<CommissioningCheck> run_step(const std::string& step);
+  // Every check so far (the latest result of each name).
+  std::vector<CommissioningCheck> results() const;
+  bool all_passed() const;
+  // The largest |voltage| written to either motor and the largest |pitch| read, over the whole session.
+  double max_abs_voltage() const noexcept { return max_abs_voltage_.load(); }
+  double max_abs_pitch_deg() const noexcept { return max_abs_pitch_deg_.load(); }
+  // A problem that ended the session's I/O (HIL error, expired watchdog outside its test): "" when none.
+  std::string failure() const;
+  void abort() noexcept { abort_.store(true); }
+
+ private:
+  struct Sample {
+    double t = 0.0;
+    double pitch_deg = 0.0;
+    double rate_deg_s = 0.0;
+    double current_a[2] = {0.0, 0.0};
+  };
+  void thread_main();
+  // One base period: waits for the next deadline, reads, reloads (when reload), writes (u0, u1) if the
+  // amplifiers are on, else 0 V through the loop's write(). False when the I/O failed (failure_ set).
+  bool tick(double u0, double u1, bool reload, Sample& out);
+  bool hold(double seconds, std::vector<Sample>* keep = nullptr);
+  bool wait_still(double timeout_s, double& pitch_deg);
+  std::vector<CommissioningCheck> step_zero();
+  std::vector<CommissioningCheck> step_encoder();
+  std::vector<CommissioningCheck> step_rate();
+  std::vector<CommissioningCheck> step_motors();
+  std::vector<CommissioningCheck> step_led();
+  std::vector<CommissioningCheck> step_watchdog();
+  bool ensure_active();
+  void remember(const std::vector<CommissioningCheck>& checks);
+
+  hal::Backend& backend_;
+  hal::CommissioningAccess& access_;
+  CommissioningParams params_;
+  double period_s_;
+  bool opposed_;
+  const std::atomic<bool>& stop_;
+  bool active_ = false;   // amplifiers enabled (activate() done)
+  bool expired_ = false;  // the watchdog test expired the watchdog: no more output until reconfigured
+  double now_s_ = 0.0;    // session time
+  std::int64_t next_ns_ = 0;
+  std::vector<Sample> hand_;  // the encoder step's samples, for the rate step
+
+  std::atomic<double> max_abs_voltage_{0.0};
+  std::atomic<double> max_abs_pitch_deg_{0.0};
+  std::atomic<bool> abort_{false};
+
+  mutable std::mutex mutex_;
+  std::condition_variable cv_;
+  std::string request_;  // the step to run ("" none)
+  bool busy_ = false;
+  bool quit_ = false;
+  std::vector<CommissioningCheck> reply_;
+  std::vector<CommissioningCheck> results_;
+  std::string failure_;
+  std::thread thread_;
+};
+
+// A 64-bit FNV-1a hash of the configuration file's bytes, as 16 hex digits: it tells whether a
+// commissioning report was made with this very file (not a cryptographic hash). Throws when unreadable.
+std::string config_file_hash(const std::filesystem::path& file);
+// Where the report of a configuration with this hash lives: <state>/commissioning/commissioning-<hash>.yaml.
+std::filesystem::path commissioning_report_path(const std::filesystem::path& state_directory,
+                                                const std::string& hash);
+// Writes the report (YAML); returns its path. Throws std::runtime_error when it cannot be written.
+std::filesystem::path write_commissioning_report(const std::filesystem::path& state_directory,
+                                                 const std::filesystem::path& config_file,
+                                                 const std::string& backend, const std::string& identifier,
+                                                 const std::vector<CommissioningCheck>& checks,
+                                                 double max_abs_voltage, double max_abs_pitch_deg);
+// True when a report for this hash exists and says `passed: true`.
+bool commissioning_report_matches(const std::filesystem::path& state_directory, const std::string& hash);
+
+}  // namespace aero2::daemon
