@@ -4,7 +4,7 @@ JOBS ?= $(shell nproc)
 CONFIG ?= configs/sim.yaml
 OUT ?= results
 
-.PHONY: deps configure build run test bench clean format
+.PHONY: deps configure build run test bench clean format package
 
 deps:
 	@bash scripts/install-deps.sh
@@ -23,6 +23,15 @@ test: build
 
 bench: build
 	bash scripts/bench.sh
+
+# The Debian package: a tree configured for /usr and /etc (the unit's ExecStart and the configs are where
+# Debian puts them), then CPack. Result: $(DEB_DIR)/aero2_<version>_<arch>.deb (docs/bench.md "Install").
+DEB_DIR ?= build-deb
+package: deps
+	@cmake -S . -B $(DEB_DIR) -DCMAKE_BUILD_TYPE=Release -DAERO2_WERROR=ON -DAERO2_BUILD_TESTS=OFF \
+	  -DCMAKE_INSTALL_PREFIX=/usr -DCMAKE_INSTALL_SYSCONFDIR=/etc $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache) >/dev/null
+	@cmake --build $(DEB_DIR) -j$(JOBS)
+	@cd $(DEB_DIR) && cpack -G DEB >/dev/null && ls -1 $(CURDIR)/$(DEB_DIR)/aero2_*.deb
 
 format:
 	@git ls-files '*.cpp' '*.hpp' | xargs clang-format -i

@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <numbers>
 #include <sstream>
 #include <thread>
@@ -565,4 +566,172 @@ TEST_CASE("aero2d restarted after a crash starts disarmed and shows the previous
   // A clean stop is remembered: the next start is not warned about.
   const auto saved = nlohmann::json::parse(slurp(dir / "last_run.json"));
   CHECK(saved["state"] == "stopped");
+}
+
+namespace {
+
+// aero2ctl commission's requests against aero2d on the emulated bench: begin, every step (the emulated hand
+// lifts the nose when the test "sees" the encoder prompt), finish. Checks by name.
+struct CommissionRun {
+  std::map<std::string, nlohmann::json> checks;
+  nlohmann::json finish;
+  std::string err;
+  std::vector<HilCall> calls;
+  std::filesystem::path report;
+};
+
+CommissionRun commission_emulated(const std::string& name,
+                                  std::vector<std::pair<std::string, std::string>> extra_env,
+                                  const std::string& commissioning_section = "") {
+  TempDir dir(name.c_str());
+  std::string yaml = daemon_yaml(dir, "");
+  if (!commissioning_section.empty()) yaml += "commissioning: {" + commissioning_section + "}\n";
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", yaml);
+  extra_env.emplace_back("AERO2_HIL_EMU_HAND_LIFT_FILE", (dir / "hand").string());
+  ScopedEnv env(emulator_env(dir, extra_env));
+  Daemon d(dir, {"--config", cfg.string()});
+  CommissionRun run;
+  auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+  if (!client) {
+    run.err = d.err();
+    FAIL("aero2d did not serve its socket: " << run.err);
+  }
+  const auto begin = client->request(R"({"cmd":"commission","step":"begin"})", 60.0);
+  INFO(begin.dump());
+  REQUIRE(begin["ok"] == true);
+  for (const auto& step : begin["steps"]) {
+    const std::string s = step["name"];
+    if (s == "encoder") aero2::hil_test::write_file(dir / "hand", "lift\n");  // the person at the bench
+    const auto r = client->request_json({{"cmd", "commission"}, {"step", s}}, 120.0);
+    INFO(s << ": " << r.dump());
+    REQUIRE(r["ok"] == true);
+    for (const auto& c : r["checks"]) run.checks[c["name"]] = c;
+  }
+  // While commissioning the loop's commands are refused.
+  CHECK(client->request(R"({"cmd":"arm"})")["ok"] == false);
+  run.finish = client->request(R"({"cmd":"commission","step":"finish"})", 60.0);
+  INFO(run.finish.dump());
+  REQUIRE(run.finish["ok"] == true);
+  run.report = run.finish["report"].get<std::string>();
+  // Back to the disarmed loop, amplifiers off.
+  nlohmann::json st;
+  CHECK(wait_status(
+      *client, [](const nlohmann::json& j) { return j["state"] == "disarmed"; }, 10.0, st));
+  CHECK(st["amplifiers"] == false);
+  CHECK(st["commissioning"]["active"] == false);
+  d.signal(SIGTERM);
+  REQUIRE(d.wait(20.0) != -1);
+  run.err = d.err();
+  run.calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  if (std::filesystem::exists(run.report)) {
+    const auto keep = std::filesystem::temp_directory_path() / ("aero2-" + name + "-report.yaml");
+    std::filesystem::copy_file(run.report, keep, std::filesystem::copy_options::overwrite_existing);
+    run.report = keep;
+  }
+  for (const auto& [k, v] : run.checks)
+    std::printf("  %s %s: %s\n", v["pass"] == true ? "PASS" : "FAIL", k.c_str(),
+                v["detail"].get<std::string>().c_str());
+  return run;
+}
+
+void print_checks(const char* what, const CommissionRun& r) {
+  std::printf("commissioning, %s: %zu checks, report %s\n", what, r.checks.size(), r.report.c_str());
+}
+
+}  // namespace
+
+TEST_CASE("commissioning on the emulated bench: correct wiring passes every check and writes the report",
+          "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_ok", {});
+  print_checks("correct wiring", r);
+  for (const char* name :
+       {"encoder_zero", "encoder_sign", "rate_channel", "motor0_direction", "motor0_current",
+        "motor1_direction", "motor1_current", "one_dof_mode", "led", "watchdog_expiry"}) {
+    INFO(name);
+    REQUIRE(r.checks.count(name) == 1);
+    CHECK(r.checks.at(name)["pass"] == true);
+  }
+  CHECK(r.checks.at("encoder_sign")["value"].get<double>() == Approx(20.0).margin(1.0));
+  CHECK(r.checks.at("rate_channel")["value"].get<double>() == Approx(1.0).margin(0.05));
+  CHECK(r.finish["passed"] == true);
+  const std::string report = slurp(r.report);
+  CHECK_THAT(report, Catch::Contains("passed: true") && Catch::Contains("config_hash: \"fnv1a64:") &&
+                         Catch::Contains("date: \"20"));
+}
+
+TEST_CASE("commissioning detects motor 1 wired the other way", "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_m1", {{"AERO2_HIL_EMU_MOTOR1_REVERSED", "1"}});
+  print_checks("motor 1 reversed", r);
+  CHECK(r.checks.at("motor0_direction")["pass"] == true);
+  CHECK(r.checks.at("motor1_direction")["pass"] == false);
+  CHECK(r.checks.at("motor1_direction")["value"].get<double>() < -0.3);
+  CHECK_THAT(r.checks.at("motor1_direction")["detail"].get<std::string>(),
+             Catch::Contains("motor 1 is wired the other way"));
+  CHECK(r.checks.at("one_dof_mode")["pass"] == false);
+  CHECK(r.finish["passed"] == false);
+}
+
+TEST_CASE("commissioning detects a reversed encoder sign", "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_enc", {{"AERO2_HIL_EMU_ENCODER_REVERSED", "1"}});
+  print_checks("encoder reversed", r);
+  CHECK(r.checks.at("encoder_sign")["pass"] == false);
+  CHECK(r.checks.at("encoder_sign")["value"].get<double>() == Approx(-20.0).margin(1.0));
+  CHECK_THAT(r.checks.at("encoder_sign")["detail"].get<std::string>(),
+             Catch::Contains("encoder sign is reversed"));
+  CHECK(r.finish["passed"] == false);
+}
+
+TEST_CASE("commissioning detects a rate channel scaled wrong", "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_rate", {{"AERO2_HIL_EMU_RATE_SCALE", "2.0"}});
+  print_checks("rate channel ×2", r);
+  CHECK(r.checks.at("encoder_sign")["pass"] == true);
+  CHECK(r.checks.at("rate_channel")["pass"] == false);
+  CHECK(r.checks.at("rate_channel")["value"].get<double>() == Approx(2.0).margin(0.1));
+  CHECK_THAT(r.checks.at("rate_channel")["detail"].get<std::string>(), Catch::Contains("scale wrong"));
+}
+
+TEST_CASE("commissioning detects a watchdog that never expires", "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_wd", {{"AERO2_HIL_EMU_WATCHDOG_NEVER_EXPIRES", "1"}});
+  print_checks("watchdog never expires", r);
+  CHECK(r.checks.at("watchdog_expiry")["pass"] == false);
+  CHECK_THAT(r.checks.at("watchdog_expiry")["detail"].get<std::string>(), Catch::Contains("did not expire"));
+  CHECK(r.checks.at("motor0_direction")["pass"] == true);
+}
+
+TEST_CASE("commissioning pulses stay within their voltage and pitch limits on the emulated beam",
+          "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  // A tight pitch limit (1°) and 2.5 V: every pulse is cut early and braked. The emulator logs every read.
+  const auto r = commission_emulated("c_lim", {{"AERO2_HIL_EMU_LOG_READS", "1"}},
+                                     "pulse_voltage: 2.5, pitch_limit_deg: 1.0, watchdog_voltage: 1.0");
+  print_checks("limits 2.5 V, 1 deg", r);
+  double vmax = 0.0;
+  double pitch_max_deg = 0.0;
+  double hand_t = -1.0;
+  for (const auto& c : r.calls) {
+    if (c.name == "event" && c.what == "hand_lift") hand_t = c.t;
+    const bool hand_over = hand_t >= 0.0 && c.t > hand_t + 2.1;  // the emulated hand's lift lasts 2 s
+    if (c.name == "hil_write_analog" && c.ok()) {
+      for (double v : aero2::hil_test::numbers_of(c.arg("v"))) vmax = std::max(vmax, std::abs(v));
+    }
+    // The beam's encoder after the hand lift is over (the hand moves it 20°, on purpose): t > hand + 2 s.
+    if (hand_over && c.name == "hil_read_encoder" && c.ok() && c.arg("ch") == "2") {
+      pitch_max_deg =
+          std::max(pitch_max_deg, std::abs(aero2::hil_test::numbers_of(c.arg("v"))[0]) * 360.0 / 2880.0);
+    }
+  }
+  std::printf("largest motor voltage written %.3f V (limit 2.5), largest pitch %.3f deg (limit 1.0)\n", vmax,
+              pitch_max_deg);
+  REQUIRE(hand_t >= 0.0);
+  CHECK(pitch_max_deg <= 1.0);
+  CHECK(vmax <= 2.5 + 1e-9);
+  CHECK(vmax >= 2.4);  // the pulses did run
+  CHECK(r.finish["max_abs_voltage"].get<double>() <= 2.5 + 1e-9);
+  CHECK(r.checks.at("motor0_direction")["pass"] == true);
+  CHECK(std::abs(r.checks.at("one_dof_mode")["value"].get<double>()) <= 1.0);
 }

@@ -462,8 +462,18 @@ int PlantService::run(int signal_fd) {
                  "drives the motors from the first tick\n",
                  std::string(backend_->name()).c_str());
   }
+  guard_ = std::make_unique<BackendGuard>(*backend_);
+  try {
+    backend_->configure();
+  } catch (const hal::Error& e) {
+    // No SDK, no device, no interface: nothing was powered. One line, and a code systemd does not retry.
+    std::fprintf(stderr, "aero2d: backend unavailable: %s\n", e.what());
+    run_state_->end_run(std::string("backend unavailable: ") + e.what(), kExitUnavailable);
+    return kExitUnavailable;
+  }
   if (physical_) {
-    // Commissioning reports are keyed by the configuration file's hash: an edited file needs a new one.
+    // The bench is there: has this configuration been commissioned? Reports are keyed by the file's hash, so
+    // an edited file needs a new one.
     try {
       const std::string hash = config_file_hash(config_.file);
       const bool matches = commissioning_report_matches(params_.state_directory, hash);
@@ -479,15 +489,6 @@ int PlantService::run(int signal_fd) {
     } catch (const std::exception& e) {
       std::fprintf(stderr, "aero2d: warning: cannot check the commissioning report: %s\n", e.what());
     }
-  }
-  guard_ = std::make_unique<BackendGuard>(*backend_);
-  try {
-    backend_->configure();
-  } catch (const hal::Error& e) {
-    // No SDK, no device, no interface: nothing was powered. One line, and a code systemd does not retry.
-    std::fprintf(stderr, "aero2d: backend unavailable: %s\n", e.what());
-    run_state_->end_run(std::string("backend unavailable: ") + e.what(), kExitUnavailable);
-    return kExitUnavailable;
   }
   loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controller_ptrs_, selected_);
   if (params_.telemetry.enabled)
