@@ -412,17 +412,22 @@ std::vector<CommissioningCheck> CommissioningSession::step_motors() {
     int n1 = 0;
     Sample s;
     double i_sum = 0.0;
+    int i_count = 0;
+    const int settle = 10;  // the current's first 20 ms (the motor's electrical rise) are not averaged
     bool ok = true;
     bool hard_limit = false;
     for (; n1 < n_max; ++n1) {
       if (!(ok = tick(p.u0 * v, p.u1 * v, true, s))) break;
-      if (n1 > n_max / 4) i_sum += std::abs(s.current_a[p.motor]);
+      if (n1 >= settle || n1 + 1 == n_max) {
+        i_sum += std::abs(s.current_a[p.motor]);
+        ++i_count;
+      }
       if (std::abs(s.pitch_deg - start) >= cut_deg) {
         ++n1;
         break;
       }
     }
-    const double i_pulse = i_sum / std::max(1, n1 - n_max / 4 - 1);
+    const double i_pulse = i_count > 0 ? i_sum / i_count : 0.0;
     double peak = s.pitch_deg - start;
     for (int k = 0; ok && k < 2 * n1; ++k) {
       const bool beyond = std::abs(s.pitch_deg) > params_.pitch_limit_deg;
@@ -558,13 +563,12 @@ std::filesystem::path commissioning_report_path(const std::filesystem::path& sta
 std::filesystem::path write_commissioning_report(const std::filesystem::path& state_directory,
                                                  const std::filesystem::path& config_file,
                                                  const std::string& backend, const std::string& identifier,
-                                                 const std::vector<CommissioningCheck>& checks,
+                                                 const std::vector<CommissioningCheck>& checks, bool passed,
                                                  double max_abs_voltage, double max_abs_pitch_deg) {
   const std::string hash = config_file_hash(config_file);
   const auto path = commissioning_report_path(state_directory, hash);
   std::error_code ec;
   std::filesystem::create_directories(path.parent_path(), ec);
-  bool passed = !checks.empty();
   for (const auto& c : checks) passed = passed && c.pass;
   // JSON strings are valid YAML double-quoted scalars: every free text goes through dump().
   auto q = [](const std::string& s) { return nlohmann::json(s).dump(); };

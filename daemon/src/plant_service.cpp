@@ -841,9 +841,9 @@ nlohmann::json PlantService::commission(const std::string& step) {
     const double pmax = commissioning_->max_abs_pitch_deg();
     nlohmann::json reply = {{"ok", true}, {"max_abs_voltage", vmax}, {"max_abs_pitch_deg", pmax}};
     try {
-      const auto path =
-          write_commissioning_report(params_.state_directory, config_.file, std::string(backend_->name()),
-                                     config_.aero2.identifier, checks, vmax, pmax);
+      const auto path = write_commissioning_report(params_.state_directory, config_.file,
+                                                   std::string(backend_->name()), config_.aero2.identifier,
+                                                   checks, commissioning_->all_passed(), vmax, pmax);
       const bool passed =
           commissioning_report_matches(params_.state_directory, config_file_hash(config_.file));
       reply["report"] = path.string();

@@ -128,11 +128,12 @@ std::string config_file_hash(const std::filesystem::path& file);
 // Where the report of a configuration with this hash lives: <state>/commissioning/commissioning-<hash>.yaml.
 std::filesystem::path commissioning_report_path(const std::filesystem::path& state_directory,
                                                 const std::string& hash);
-// Writes the report (YAML); returns its path. Throws std::runtime_error when it cannot be written.
+// Writes the report (YAML); `passed: true` only when passed (every required check ran: all_passed()) and
+// every listed check passed. Returns its path. Throws std::runtime_error when it cannot be written.
 std::filesystem::path write_commissioning_report(const std::filesystem::path& state_directory,
                                                  const std::filesystem::path& config_file,
                                                  const std::string& backend, const std::string& identifier,
-                                                 const std::vector<CommissioningCheck>& checks,
+                                                 const std::vector<CommissioningCheck>& checks, bool passed,
                                                  double max_abs_voltage, double max_abs_pitch_deg);
 // True when a report for this hash exists and says `passed: true`.
 bool commissioning_report_matches(const std::filesystem::path& state_directory, const std::string& hash);
