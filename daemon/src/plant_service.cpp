@@ -164,7 +164,16 @@ void PlantService::build_profiles() {
                                                      params_.start.reference_deg * kDeg);
 }
 
-void PlantService::on_tick(const rt::TickRecord& record) noexcept {
+void PlantService::on_tick(const rt::TickRecord& in) noexcept {
+  // A loop thread started again (first arm, reset, after commissioning) counts from 0: the consumers see one
+  // continuous run (seq and tick go on), and the stop tick of a restart is not the end of the run.
+  rt::TickRecord record = in;
+  record.seq += seq_offset_;
+  record.sample.tick += tick_offset_;
+  record.sample.time_s += static_cast<double>(tick_offset_) * config_.loop.base_period_s;
+  if (record.final && runner_restarting_.load(std::memory_order_acquire) &&
+      record.sample.state != rt::LoopState::faulted)
+    record.final = false;
   if (telemetry_) telemetry_->offer(record, backend_->amplifiers_enabled());
   if (recorder_) recorder_->offer(record);
 }
@@ -722,9 +731,14 @@ void PlantService::latch_fault(const std::string& code, const std::string& messa
 }
 
 std::string PlantService::restart_runner(bool new_loop, bool arm) {
+  runner_restarting_.store(true, std::memory_order_release);
   if (!runner_->finished()) runner_->request_stop();  // the stop tick commands 0 V
   (void)runner_->join();
+  runner_restarting_.store(false, std::memory_order_release);
   const rt::TickRecord last = runner_->latest();
+  // No loop thread runs now: the next one's records continue these (on_tick).
+  seq_offset_ += runner_->stats().ticks.load();
+  tick_offset_ += last.sample.tick + 1;
   runner_.reset();
   if (new_loop)
     loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controller_ptrs_, selected_);
@@ -747,8 +761,10 @@ std::string PlantService::restart_runner(bool new_loop, bool arm) {
 nlohmann::json PlantService::arm_physical() {
   // The loop thread stops (0 V), the amplifiers are enabled from this thread, and a new loop thread arms
   // at its first tick. On the Aero 2 the hardware watchdog keeps running: the gap is a few ms.
+  runner_restarting_.store(true, std::memory_order_release);
   if (!runner_->finished()) runner_->request_stop();
   (void)runner_->join();
+  runner_restarting_.store(false, std::memory_order_release);
   try {
     backend_->activate();
   } catch (const std::exception& e) {
@@ -802,8 +818,10 @@ nlohmann::json PlantService::commission(const std::string& step) {
     if (latched_) return error_reply("commission: a fault is latched: `aero2ctl reset` first");
     // The loop thread stops (0 V); the backend is configured afresh: amplifiers off, encoder zeroed where
     // the beam rests, watchdog started. Commissioning's thread then drives it with its own limits.
+    runner_restarting_.store(true, std::memory_order_release);
     if (!runner_->finished()) runner_->request_stop();
     (void)runner_->join();
+    runner_restarting_.store(false, std::memory_order_release);
     backend_->deactivate();
     try {
       backend_->configure();

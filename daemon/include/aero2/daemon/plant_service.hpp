@@ -122,6 +122,11 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   nlohmann::json latched_fault_;
   std::unique_ptr<RunStateStore> run_state_;
   nlohmann::json previous_run_;  // what the previous run left (null: none)
+  // Records of a restarted loop thread continue the previous ones (on_tick). Written only while no loop
+  // thread runs (the next thread's start orders them before its first tick).
+  std::uint64_t seq_offset_ = 0;
+  std::uint64_t tick_offset_ = 0;
+  std::atomic<bool> runner_restarting_{false};  // the stop tick being taken is a restart's, not the end
   std::unique_ptr<CommissioningSession> commissioning_;
   std::atomic<bool> commissioning_active_{false};  // read by the main loop without the lock
   nlohmann::json commissioning_report_;            // {"path", "matches"} for status
