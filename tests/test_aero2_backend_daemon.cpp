@@ -588,7 +588,9 @@ CommissionRun commission_emulated(const std::string& name,
   if (!commissioning_section.empty()) yaml += "commissioning: {" + commissioning_section + "}\n";
   const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", yaml);
   extra_env.emplace_back("AERO2_HIL_EMU_HAND_LIFT_FILE", (dir / "hand").string());
-  ScopedEnv env(emulator_env(dir, extra_env));
+  auto all_env = emulator_env(dir, {});
+  all_env.insert(all_env.end(), extra_env.begin(), extra_env.end());  // later entries win
+  ScopedEnv env(all_env);
   Daemon d(dir, {"--config", cfg.string()});
   CommissionRun run;
   auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
@@ -713,6 +715,7 @@ TEST_CASE("commissioning pulses stay within their voltage and pitch limits on th
   double vmax = 0.0;
   double pitch_max_deg = 0.0;
   double hand_t = -1.0;
+  int encoder_reads = 0;
   for (const auto& c : r.calls) {
     if (c.name == "event" && c.what == "hand_lift") hand_t = c.t;
     const bool hand_over = hand_t >= 0.0 && c.t > hand_t + 2.1;  // the emulated hand's lift lasts 2 s
@@ -721,6 +724,7 @@ TEST_CASE("commissioning pulses stay within their voltage and pitch limits on th
     }
     // The beam's encoder after the hand lift is over (the hand moves it 20°, on purpose): t > hand + 2 s.
     if (hand_over && c.name == "hil_read_encoder" && c.ok() && c.arg("ch") == "2") {
+      ++encoder_reads;
       pitch_max_deg =
           std::max(pitch_max_deg, std::abs(aero2::hil_test::numbers_of(c.arg("v"))[0]) * 360.0 / 2880.0);
     }
@@ -728,6 +732,7 @@ TEST_CASE("commissioning pulses stay within their voltage and pitch limits on th
   std::printf("largest motor voltage written %.3f V (limit 2.5), largest pitch %.3f deg (limit 1.0)\n", vmax,
               pitch_max_deg);
   REQUIRE(hand_t >= 0.0);
+  REQUIRE(encoder_reads > 1000);  // the pulses' reads are in the log
   CHECK(pitch_max_deg <= 1.0);
   CHECK(vmax <= 2.5 + 1e-9);
   CHECK(vmax >= 2.4);  // the pulses did run

@@ -32,19 +32,16 @@ inline std::filesystem::path incomplete_hil_path() {
 class ScopedEnv {
  public:
   explicit ScopedEnv(std::vector<std::pair<std::string, std::string>> vars) {
-    static const char* const kAll[] = {"AERO2_HIL_EMU_CONFIG",
-                                       "AERO2_HIL_EMU_PERIOD_MS",
-                                       "AERO2_HIL_EMU_LOG",
-                                       "AERO2_HIL_EMU_LOG_READS",
-                                       "AERO2_HIL_EMU_RESISTANCE_OHM",
-                                       "AERO2_HIL_EMU_WATCHDOG_CLOCK",
-                                       "AERO2_HIL_EMU_FAIL_OPEN",
-                                       "AERO2_HIL_EMU_READ_ERROR_AFTER",
-                                       "AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER",
-                                       "AERO2_HIL_EMU_STUCK_ENCODER_AFTER",
-                                       "AERO2_HIL_EMU_OVERCURRENT_AFTER",
-                                       "AERO2_HIL_EMU_OVERCURRENT_A",
-                                       "AERO2_HIL_EMU_UNPLUG_AFTER"};
+    static const char* const kAll[] = {
+        "AERO2_HIL_EMU_CONFIG", "AERO2_HIL_EMU_PERIOD_MS", "AERO2_HIL_EMU_LOG", "AERO2_HIL_EMU_LOG_READS",
+        "AERO2_HIL_EMU_RESISTANCE_OHM", "AERO2_HIL_EMU_WATCHDOG_CLOCK", "AERO2_HIL_EMU_FAIL_OPEN",
+        "AERO2_HIL_EMU_READ_ERROR_AFTER", "AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER",
+        "AERO2_HIL_EMU_STUCK_ENCODER_AFTER", "AERO2_HIL_EMU_OVERCURRENT_AFTER", "AERO2_HIL_EMU_OVERCURRENT_A",
+        "AERO2_HIL_EMU_UNPLUG_AFTER",
+        // commissioning's wiring faults and hand
+        "AERO2_HIL_EMU_MOTOR1_REVERSED", "AERO2_HIL_EMU_ENCODER_REVERSED", "AERO2_HIL_EMU_RATE_SCALE",
+        "AERO2_HIL_EMU_WATCHDOG_NEVER_EXPIRES", "AERO2_HIL_EMU_HAND_LIFT_FILE", "AERO2_HIL_EMU_HAND_LIFT_DEG",
+        "AERO2_HIL_EMU_HAND_LIFT_S"};
     for (const char* name : kAll) {
       bool given = false;
       for (const auto& v : vars) given = given || v.first == name;
