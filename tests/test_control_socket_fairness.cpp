@@ -134,7 +134,7 @@ TEST_CASE(
 }
 
 TEST_CASE(
-    "a full table evicts the longest-idle connection; with every slot busy the daemon's reply reaches "
+    "a full table evicts the longest-idle connection, and with every slot busy the daemon's reply reaches "
     "aero2ctl",
     "[control_socket][daemon][fairness]") {
   TempDir dir;
