@@ -1,6 +1,7 @@
-# The physical bench: a Quanser Aero 2 in its 1-DOF pitch configuration on USB, through Quanser's HIL SDK.
+# The physical bench: a Quanser Aero 2 in its 1-DOF pitch configuration on USB, through Quanser's HIL API.
 # Conservative limits for first runs. Wiring, first power-up and the paper's protocol on the bench:
-# docs/bench.md. Needs Quanser's HIL SDK for Linux (libhil); without it aero2d stops at once and says so.
+# docs/bench.md. Needs libhil from Quanser's current SDK for Linux, the `quanser-sdk` package from Quanser's apt
+# repository (the older hil_sdk_linux does not support the Aero 2); without it aero2d stops at once and says so.
 #
 # The same file with `backend: sim` runs the simulated bench with the same loop limits and 2880 counts/rev,
 # which is what the bench's numbers are compared with (docs/bench.md).
@@ -24,10 +25,13 @@ plant:
   seed: 1
 
 aero2:
-  library: libhil.so           # searched by the dynamic loader; or a path to Quanser's libhil.so
+  library: libhil.so           # quanser-sdk's libhil, searched by the dynamic loader; or a path to it
   identifier: "0"              # the first Aero 2 on this machine
   pitch_counts_per_rev: 2880   # 720 lines × 4 (Aero 2 user manual)
-  watchdog_timeout_ms: 50      # 25 base ticks: a stalled process or a lost USB link drops the outputs
+  watchdog_timeout_ms: 50      # 25 base ticks: a stalled process or a lost USB link drops the outputs;
+                               # started at the loop's first tick, reloaded every 12.5 ms
+  clock_buffer_samples: 2      # reader-task buffer for `rt: {clock: hardware}` (the board's clock paces the
+                               # loop, docs/bench.md §4c); the default rt.clock is real (CLOCK_MONOTONIC)
   pitch_limit_deg: 45          # the backend's own trip, inside the loop's soft limit
   current:
     continuous_a: 0.5          # RMS over time_constant_s (manual: 0.5 A continuous)

@@ -158,8 +158,8 @@ TEST_CASE("aero2: without libhil, configure names libhil and how to install Quan
   } catch (const hal::Error& e) {
     const std::string m = e.what();
     INFO(m);
-    CHECK_THAT(m,
-               Catch::Contains("libhil") && Catch::Contains("HIL SDK") && Catch::Contains("aero2.library"));
+    CHECK_THAT(
+        m, Catch::Contains("libhil") && Catch::Contains("quanser-sdk") && Catch::Contains("aero2.library"));
     CHECK_THAT(m, Catch::Contains("/nonexistent/quanser/libhil.so"));
   }
   CHECK(b.state() == hal::Aero2Backend::State::closed);
@@ -222,11 +222,13 @@ TEST_CASE("aero2: configure, activate and deactivate follow the safe sequence", 
   CHECK(b.state() == hal::Aero2Backend::State::configured);
   CHECK_FALSE(b.amplifiers_enabled());
   b.activate();
-  CHECK(b.amplifiers_enabled());
+  CHECK_FALSE(
+      b.amplifiers_enabled());  // enabled by the first tick's write, after its read started the watchdog
   hal::Measurement m;
   for (int k = 0; k < 50; ++k) {
     REQUIRE(b.read(k * kPeriod, m) == hal::IoStatus::ok);
     REQUIRE(b.write(hal::Command{2.0}) == hal::IoStatus::ok);
+    CHECK(b.amplifiers_enabled());
   }
   b.deactivate();
   b.deactivate();  // idempotent: no second sequence
@@ -321,6 +323,9 @@ TEST_CASE("aero2: the reads the backend makes are the documented channels", "[ae
     }
     return std::string("none");
   };
+  for (const auto& c : calls) {
+    if (c.name.rfind("hil_read_", 0) == 0) CHECK(c.arg("via") == "hil_read");  // one transaction
+  }
   CHECK(channels_of("hil_read_encoder") == "2");
   CHECK(channels_of("hil_read_analog") == "0,1");
   CHECK(channels_of("hil_read_other") == "14002");
@@ -419,7 +424,7 @@ TEST_CASE("aero2: each injected fault trips to 0 V and amplifiers off within one
        {{"AERO2_HIL_EMU_READ_ERROR_AFTER", "3000"}},
        "read_errors_start",
        hal::FaultCode::device_error,
-       "hil_read_encoder failed: emulated libhil: a USB read transfer failed (injected read error) (HIL "
+       "hil_read failed: emulated libhil: a USB read transfer failed (injected read error) (HIL "
        "error -10002)"},
       {"watchdog expiry",
        {{"AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER", "3000"}},
@@ -559,8 +564,9 @@ TEST_CASE("aero2: an open failure is reported with Quanser's text and the call",
   for (const auto& c : calls) CHECK((c.name == "hil_open"));
 }
 
-TEST_CASE("aero2: a watchdog that expires before activation refuses to enable the amplifiers",
-          "[aero2][trip]") {
+TEST_CASE("aero2: the watchdog does not run before the loop's first tick", "[aero2][watchdog]") {
+  // It used to start at configure(): 200 ms of set-up tripped a 20-ms watchdog before the first tick. Now
+  // configure() and activate() leave it stopped and the first read() starts it.
   TempDir dir("wdwall");
   ScopedEnv env(
       {{"AERO2_HIL_EMU_LOG", (dir / "calls.log").string()}, {"AERO2_HIL_EMU_WATCHDOG_CLOCK", "wall"}});
@@ -571,11 +577,16 @@ TEST_CASE("aero2: a watchdog that expires before activation refuses to enable th
   hal::Aero2Backend b(p);
   b.configure();
   std::this_thread::sleep_for(std::chrono::milliseconds(200));  // ten timeouts, even on a loaded machine
-  REQUIRE_THROWS_WITH(b.activate(), Catch::Contains("watchdog expired between configure() and activate()"));
+  b.activate();
+  CHECK_FALSE(b.watchdog_running());
+  hal::Measurement m;
+  REQUIRE(b.read(0.0, m) == hal::IoStatus::ok);
+  CHECK(b.watchdog_running());
+  REQUIRE(b.write(hal::Command{0.0}) == hal::IoStatus::ok);
+  b.cleanup();
   const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
-  for (const auto& c : calls) {
-    if (c.name == "hil_write_digital") CHECK(all_zero(c.arg("v")));
-  }
+  CHECK(find_event(calls, "watchdog_expired") == nullptr);
+  CHECK(check_safe_start(calls) == "");
   CHECK(check_safe_end(calls) == "");
 }
 

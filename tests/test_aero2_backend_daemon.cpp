@@ -262,7 +262,8 @@ TEST_CASE("aero2d: without Quanser's SDK the bench config stops within 2 s namin
   while (std::getline(ss, line)) {
     if (line.find("libhil") != std::string::npos) {
       ++lines_about_libhil;
-      CHECK_THAT(line, Catch::Contains("cannot load libhil") && Catch::Contains("HIL SDK for Linux") &&
+      CHECK_THAT(line, Catch::Contains("cannot load libhil") &&
+                           Catch::Contains("Quanser's current SDK for Linux (the `quanser-sdk` package") &&
                            Catch::Contains("aero2.library"));
     }
   }
@@ -303,7 +304,7 @@ TEST_CASE("aero2d: each injected fault ends in the safe state with a non-zero ex
       {"read error",
        {{"AERO2_HIL_EMU_READ_ERROR_AFTER", "400"}},
        "read_errors_start",
-       "fault: device_error: aero2: hil_read_encoder failed: emulated libhil: a USB read transfer failed",
+       "fault: device_error: aero2: hil_read failed: emulated libhil: a USB read transfer failed",
        ""},
       {"watchdog expiry",
        {{"AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER", "400"}},

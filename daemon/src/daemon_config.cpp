@@ -13,8 +13,15 @@ const std::vector<std::string>& profile_names() {
 
 namespace {
 
-rt::RealtimeParams parse_rt(const config::ConfigNode& node) {
+rt::RealtimeParams parse_rt(const config::ConfigNode& node, const std::string& backend) {
   rt::RealtimeParams p;
+  // hardware: the board's reader task paces the loop (docs/bench.md, "Hardware clock").
+  const std::string clock = node.choice("clock", "real", {"real", "hardware"});
+  p.clock = clock == "hardware" ? rt::LoopClock::hardware : rt::LoopClock::real;
+  if (p.clock == rt::LoopClock::hardware && backend != "aero2") {
+    node.fail("clock", "hardware needs backend: aero2 (its board's sample clock); backend " + backend +
+                           " runs on rt.clock: real");
+  }
   p.priority = static_cast<int>(node.integer_in("priority", p.priority, 0, 99));
   p.cpu = static_cast<int>(node.integer_in("cpu", p.cpu, -1, 1023));
   p.require = node.boolean("require", p.require);
@@ -93,7 +100,7 @@ StartParams parse_start(const config::ConfigNode& node, double limit_deg) {
 
 DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_limit_deg) {
   DaemonParams p;
-  p.rt = parse_rt(root.child_or_empty("rt"));
+  p.rt = parse_rt(root.child_or_empty("rt"), root.string("backend", "sim"));
   p.telemetry = parse_telemetry(root.child_or_empty("telemetry"));
   p.control_socket = parse_control_socket(root.child_or_empty("control_socket"), pitch_limit_deg);
   p.record = parse_record(root.child_or_empty("record"));

@@ -408,6 +408,7 @@ int PlantService::run(int signal_fd) {
   recorder_ = std::make_unique<SampleRecorder>(params_.record, controller_names_, config_.loop.base_period_s);
   rt::TickSink* sinks[] = {this};
   runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
+  if (auto* clock = dynamic_cast<hal::SampleClock*>(&backend_->inner())) runner_->use_sample_clock(*clock);
   server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
 
   // activate

@@ -26,6 +26,13 @@ constexpr hil::t_uint32 kAllEncoders[4] = {ch::kMotorEncoder0, ch::kMotorEncoder
 constexpr hil::t_uint32 kPitchEncoder[1] = {ch::kPitchEncoder};
 constexpr hil::t_uint32 kPitchRate[1] = {ch::kPitchRate};
 constexpr hil::t_uint32 kLedChannels[3] = {ch::kLedRed, ch::kLedGreen, ch::kLedBlue};
+constexpr hil::t_boolean kAmplifiersOn[2] = {1, 1};
+constexpr hil::t_boolean kAmplifier0Only[2] = {1, 0};
+
+// The watchdog is reloaded every timeout/4 of loop time rather than every tick: a reload is a transaction of
+// its own, and a tick is meant to cost one read and one write. A stall of more than 3/4 of the timeout still
+// expires it.
+constexpr double kReloadFraction = 0.25;
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
@@ -100,8 +107,11 @@ void Aero2Backend::safe_stop() noexcept {
   bool failed = write_voltages(0.0, 0.0) < 0;
   failed = (write_amplifiers(false, false) < 0) || failed;
   failed = (write_leds(params_.led_fault) < 0) || failed;
+  stop_task();
   (void)f.watchdog_stop(card_);
   (void)f.watchdog_clear(card_);
+  watchdog_running_ = false;
+  amplifiers_on_ = false;
   if (failed || watchdog_expired_) {
     // An expired watchdog protects the outputs until cleared, so the writes above may have been refused;
     // now that it is cleared, write the safe outputs again so they are ours and not only the expiration
@@ -113,9 +123,23 @@ void Aero2Backend::safe_stop() noexcept {
   state_ = State::safe;
 }
 
+void Aero2Backend::stop_task() noexcept {
+  if (task_ != nullptr && task_started_) (void)lib_->fn().task_stop(task_);
+  task_started_ = false;
+  sample_ready_ = false;
+}
+
+void Aero2Backend::delete_task() noexcept {
+  if (task_ == nullptr) return;
+  stop_task();
+  (void)lib_->fn().task_delete(task_);
+  task_ = nullptr;
+}
+
 void Aero2Backend::close_board() noexcept {
   if (card_ != nullptr) {
     safe_stop();
+    delete_task();
     (void)lib_->fn().close(card_);
     card_ = nullptr;
   }
@@ -144,6 +168,20 @@ IoStatus Aero2Backend::trip_hil(const char* call, hil::t_error rc) noexcept {
               static_cast<int>(rc));
 }
 
+IoStatus Aero2Backend::trip_write(const char* call, hil::t_error rc) noexcept {
+  // An expired watchdog protects the outputs, so a refused write is usually the first sign of it between two
+  // reloads: ask the watchdog, so that the cause is named as such.
+  if (watchdog_running_ && !watchdog_expired_ && lib_->fn().watchdog_reload(card_) == 0) {
+    watchdog_expired_ = true;
+    return trip(
+        FaultCode::watchdog_expired,
+        "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
+        "stopped; the outputs went to 0 V, amplifiers off (%s refused)",
+        params_.watchdog_timeout_s * 1e3, call);
+  }
+  return trip_hil(call, rc);
+}
+
 void Aero2Backend::fail_setup(const char* call, hil::t_error rc, const char* hint) {
   char message[160];
   lib_->error_text(rc, message, sizeof message);
@@ -159,6 +197,13 @@ void Aero2Backend::configure() {
   fault_.clear();
   device_lost_.store(false, std::memory_order_release);
   watchdog_expired_ = false;
+  watchdog_running_ = false;
+  amplifiers_on_ = false;
+  last_reload_s_ = 0.0;
+  sample_ready_ = false;
+  sample_failed_call_ = nullptr;
+  sample_failed_rc_ = 0;
+  overflows_ = 0;
   have_last_ = false;
   last_time_s_ = 0.0;
   last_counts_ = 0;
@@ -189,6 +234,10 @@ void Aero2Backend::configure() {
   install_safety_net();
   register_board(this);
 
+  // A run that was killed (SIGKILL, power cut of the PC) leaves the watchdog expired and the outputs
+  // protected: clear it before the first write, as QUARC does. Its "nothing to clear" error is expected.
+  (void)f.watchdog_clear(card_);
+
   hil::t_error e = write_voltages(0.0, 0.0);
   if (e < 0) fail_setup("hil_write_analog (0 V)", e, "");
   e = write_amplifiers(false, false);
@@ -207,8 +256,8 @@ void Aero2Backend::configure() {
   if (e < 0) fail_setup("hil_watchdog_set_digital_expiration_state", e, "");
   e = f.watchdog_set_other_expiration_state(card_, kLedChannels, 3, params_.led_fault.data());
   if (e < 0) fail_setup("hil_watchdog_set_other_expiration_state", e, "");
-  e = f.watchdog_start(card_, params_.watchdog_timeout_s);
-  if (e < 0) fail_setup("hil_watchdog_start", e, "");
+  // The watchdog itself starts at the first read(), the loop's first tick: what lies between here and there
+  // (activate, mlockall, starting the loop thread, a disarmed start) cannot trip it.
 }
 
 void Aero2Backend::activate() {
@@ -217,28 +266,96 @@ void Aero2Backend::activate() {
                     ? "aero2: activate() twice"
                     : "aero2: activate() needs a configured board: call configure() first");
   }
-  const auto& f = lib_->fn();
-  const hil::t_error rc = f.watchdog_reload(card_);
-  if (rc < 0) fail_setup("hil_watchdog_reload", rc, "");
-  if (rc == 0) {
-    watchdog_expired_ = true;
-    close_board();
-    char text[200];
-    std::snprintf(
-        text, sizeof text,
-        "aero2: the hardware watchdog expired between configure() and activate() (timeout %.0f ms): "
-        "start the loop sooner or raise aero2.watchdog_timeout_ms",
-        params_.watchdog_timeout_s * 1e3);
-    throw Error(text);
+  if (watchdog_expired_) {
+    throw Error("aero2: activate() after the hardware watchdog expired: configure() again");
   }
-  // Amplifiers are enabled only after 0 V has been written.
-  hil::t_error e = write_voltages(0.0, 0.0);
+  // 0 V now; the amplifiers are enabled by the first write(), after the first read() has started the
+  // watchdog, so they are never on without a running watchdog.
+  const hil::t_error e = write_voltages(0.0, 0.0);
   if (e < 0) fail_setup("hil_write_analog (0 V)", e, "");
-  e = write_amplifiers(true, params_.motor_mode == MotorMode::opposed);
-  if (e < 0) fail_setup("hil_write_digital (amplifiers on)", e, "");
   state_ = State::active;
-  e = write_leds(params_.led_running);
-  if (e < 0) fail_setup("hil_write_other (LED)", e, "");
+}
+
+void Aero2Backend::prepare_sample_clock(double period_s) {
+  if (card_ == nullptr || !(state_ == State::configured || state_ == State::active)) {
+    throw Error("aero2: the hardware clock needs a configured board: call configure() first");
+  }
+  if (!(period_s > 0.0)) throw Error("aero2: the hardware clock needs a base period > 0");
+  delete_task();
+  const auto& f = lib_->fn();
+  hil::t_task task = nullptr;
+  // The per-tick inputs, in the reader's order: analog (currents), encoder (pitch), other (rate).
+  hil::t_error e =
+      f.task_create_reader(card_, static_cast<hil::t_uint32>(params_.clock_buffer_samples), kCurrentChannels,
+                           2, kPitchEncoder, 1, nullptr, 0, kPitchRate, 1, &task);
+  if (e < 0 || task == nullptr) fail_setup("hil_task_create_reader", e, "");
+  task_ = task;
+  e = f.task_set_buffer_overflow_mode(task_, hil::BUFFER_MODE_OVERWRITE_ON_OVERFLOW);
+  if (e < 0) fail_setup("hil_task_set_buffer_overflow_mode (overwrite)", e, "");
+  task_frequency_hz_ = 1.0 / period_s;
+  task_started_ = false;
+  sample_ready_ = false;
+  sample_failed_call_ = nullptr;
+  overflows_ = 0;
+}
+
+std::uint64_t Aero2Backend::wait_sample() noexcept {
+  sample_ready_ = false;
+  if (sample_failed_call_ != nullptr) return 0;  // already failed: the next read() trips
+  if (task_ == nullptr) {
+    sample_failed_call_ = "wait_sample (no reader task: prepare_sample_clock was not called)";
+    sample_failed_rc_ = 0;
+    return 0;
+  }
+  const auto& f = lib_->fn();
+  if (!task_started_) {
+    const hil::t_error e =
+        f.task_start(task_, hil::HARDWARE_CLOCK_0, task_frequency_hz_, hil::kInfiniteSamples);
+    if (e < 0) {
+      sample_failed_call_ = "hil_task_start";
+      sample_failed_rc_ = e;
+      return 0;
+    }
+    task_started_ = true;
+  }
+  // Blocks until the board's next sample is in the buffer.
+  const hil::t_int n = f.task_read(task_, 1, sample_analog_, &sample_counts_, nullptr, &sample_rate_);
+  if (n < 0) {
+    sample_failed_call_ = "hil_task_read";
+    sample_failed_rc_ = n;
+    return 0;
+  }
+  if (n != 1) {
+    sample_failed_call_ = "hil_task_read (no sample)";
+    sample_failed_rc_ = n;
+    return 0;
+  }
+  sample_ready_ = true;
+  const hil::t_int overflows = f.task_get_buffer_overflows(task_);
+  if (overflows < 0) {
+    sample_failed_call_ = "hil_task_get_buffer_overflows";
+    sample_failed_rc_ = overflows;
+    return 0;
+  }
+  const hil::t_int skipped = overflows > overflows_ ? overflows - overflows_ : 0;
+  overflows_ = overflows;
+  return static_cast<std::uint64_t>(skipped);
+}
+
+hil::t_error Aero2Backend::read_inputs(hil::t_int32& counts, double (&currents)[2],
+                                       double& rate_counts_s) noexcept {
+  if (sample_ready_) {
+    // The board's reader task sampled these on its clock; wait_sample() fetched them.
+    sample_ready_ = false;
+    counts = sample_counts_;
+    currents[0] = sample_analog_[0];
+    currents[1] = sample_analog_[1];
+    rate_counts_s = sample_rate_;
+    return 0;
+  }
+  // Immediate mode: every input of the tick in one transaction.
+  return lib_->fn().read(card_, kCurrentChannels, 2, kPitchEncoder, 1, nullptr, 0, kPitchRate, 1, currents,
+                         &counts, nullptr, &rate_counts_s);
 }
 
 IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
@@ -253,15 +370,23 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
     return trip(FaultCode::device_lost, "aero2: the Aero 2 (USB %s) was unplugged", usb_text_);
   }
   const auto& f = lib_->fn();
+  if (live && sample_failed_call_ != nullptr) {
+    if (sample_failed_rc_ < 0) return trip_hil(sample_failed_call_, sample_failed_rc_);
+    return trip(FaultCode::device_error, "aero2: %s failed (returned %d)", sample_failed_call_,
+                static_cast<int>(sample_failed_rc_));
+  }
+  if (live && !watchdog_running_ && !watchdog_expired_) {
+    // The loop's first tick: the watchdog starts now, not at configure().
+    const hil::t_error rc = f.watchdog_start(card_, params_.watchdog_timeout_s);
+    if (rc < 0) return trip_hil("hil_watchdog_start", rc);
+    watchdog_running_ = true;
+    last_reload_s_ = now_s;
+  }
   hil::t_int32 counts = 0;
   double currents[2] = {kNotAvailable, kNotAvailable};
   double rate_counts_s = 0.0;
-  hil::t_error rc = f.read_encoder(card_, kPitchEncoder, 1, &counts);
-  if (rc < 0) return live ? trip_hil("hil_read_encoder", rc) : IoStatus::fault;
-  rc = f.read_analog(card_, kCurrentChannels, 2, currents);
-  if (rc < 0) return live ? trip_hil("hil_read_analog", rc) : IoStatus::fault;
-  rc = f.read_other(card_, kPitchRate, 1, &rate_counts_s);
-  if (rc < 0) return live ? trip_hil("hil_read_other", rc) : IoStatus::fault;
+  hil::t_error rc = read_inputs(counts, currents, rate_counts_s);
+  if (rc < 0) return live ? trip_hil("hil_read", rc) : IoStatus::fault;
 
   const double counts_to_rad = 2.0 * std::numbers::pi / params_.pitch_counts_per_rev;
   out.pitch_counts = counts;
@@ -270,15 +395,18 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
   out.motor_current_a = {currents[0], currents[1]};
   if (!live) return IoStatus::ok;  // safe state: sensors for telemetry only
 
-  rc = f.watchdog_reload(card_);
-  if (rc < 0) return trip_hil("hil_watchdog_reload", rc);
-  if (rc == 0) {
-    watchdog_expired_ = true;
-    return trip(
-        FaultCode::watchdog_expired,
-        "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
-        "stopped; the outputs went to 0 V, amplifiers off",
-        params_.watchdog_timeout_s * 1e3);
+  if (now_s - last_reload_s_ >= kReloadFraction * params_.watchdog_timeout_s - 1e-9) {
+    rc = f.watchdog_reload(card_);
+    if (rc < 0) return trip_hil("hil_watchdog_reload", rc);
+    if (rc == 0) {
+      watchdog_expired_ = true;
+      return trip(
+          FaultCode::watchdog_expired,
+          "aero2: the hardware watchdog had expired (timeout %.0f ms): a tick came too late or the board "
+          "stopped; the outputs went to 0 V, amplifiers off",
+          params_.watchdog_timeout_s * 1e3);
+    }
+    last_reload_s_ = now_s;
   }
 
   if (std::abs(out.pitch_rad) > params_.pitch_limit_rad) {
@@ -330,22 +458,46 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
 }
 
 IoStatus Aero2Backend::write(const Command& command) noexcept {
+  const auto& f = lib_->fn();
   switch (state_) {
     case State::active: {
       if (!std::isfinite(command.voltage)) {
         return trip(FaultCode::invalid_command, "aero2: non-finite voltage command");
       }
       const double u = std::clamp(command.voltage, -kMaxMotorVoltage, kMaxMotorVoltage);
-      const hil::t_error rc = write_voltages(u, params_.motor_mode == MotorMode::opposed ? -u : 0.0);
-      if (rc < 0) return trip_hil("hil_write_analog", rc);
+      const double v[2] = {u, params_.motor_mode == MotorMode::opposed ? -u : 0.0};
+      if (amplifiers_on_) {
+        const hil::t_error rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr, 0,
+                                        v, nullptr, nullptr, nullptr);
+        if (rc < 0) return trip_write("hil_write", rc);
+        return IoStatus::ok;
+      }
+      if (!watchdog_running_) {
+        // No read() has started the watchdog yet: the amplifiers stay off and the motors at 0 V.
+        if (u != 0.0)
+          return trip(FaultCode::invalid_command, "aero2: %.2f V commanded before the first read()", u);
+        const hil::t_error rc = write_voltages(0.0, 0.0);
+        if (rc < 0) return trip_hil("hil_write_analog", rc);
+        return IoStatus::ok;
+      }
+      // The first write after activate(): voltages, amplifiers on and the LED in the one transaction (0 V was
+      // written at configure and activate, so the amplifiers never switch on into an old voltage).
+      const hil::t_error rc =
+          f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, kAmpEnableLines, 2, kLedChannels, 3, v,
+                  nullptr, params_.motor_mode == MotorMode::opposed ? kAmplifiersOn : kAmplifier0Only,
+                  params_.led_running.data());
+      if (rc < 0) return trip_write("hil_write (amplifiers on)", rc);
+      amplifiers_on_ = true;
       return IoStatus::ok;
     }
     case State::configured: {
       if (command.voltage != 0.0) {
         return trip(FaultCode::invalid_command, "aero2: %.2f V commanded before activate()", command.voltage);
       }
-      const hil::t_error rc = write_voltages(0.0, 0.0);
-      if (rc < 0) return trip_hil("hil_write_analog", rc);
+      const double zero[2] = {0.0, 0.0};
+      const hil::t_error rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr, 0,
+                                      zero, nullptr, nullptr, nullptr);
+      if (rc < 0) return trip_hil("hil_write", rc);
       return IoStatus::ok;
     }
     case State::safe:

@@ -62,6 +62,8 @@ Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double ba
     node.fail("watchdog_timeout_ms",
               "must be at least two base periods (loop.base_period_ms), or every tick trips");
   }
+  p.clock_buffer_samples =
+      static_cast<int>(node.integer_in("clock_buffer_samples", p.clock_buffer_samples, 1, 1000));
   p.pitch_limit_rad = node.number_in("pitch_limit_deg", p.pitch_limit_rad / kDeg, 1.0, 90.0) * kDeg;
 
   const config::ConfigNode current = node.child_or_empty("current");

@@ -8,6 +8,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -157,6 +158,11 @@ RealtimeRunner::~RealtimeRunner() {
 
 const RealtimeSetup& RealtimeRunner::start() {
   if (thread_started_) throw std::logic_error("RealtimeRunner::start() called twice");
+  if (params_.clock == LoopClock::hardware) {
+    if (sample_clock_ == nullptr)
+      throw RealtimeSetupError("rt.clock: hardware needs a backend whose board has a sample clock (aero2)");
+    sample_clock_->prepare_sample_clock(period_s_);  // the reader task exists; it starts at the first tick
+  }
 
   if (params_.lock_memory) {
     if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) {
@@ -265,13 +271,57 @@ void RealtimeRunner::thread_main() noexcept {
     decision = start_decision_;
   }
   if (decision > 0) {
-    run_loop();
+    if (params_.clock == LoopClock::hardware) {
+      run_loop_hardware();
+    } else {
+      run_loop();
+    }
   } else {
     exit_.store(RunnerExit::aborted, std::memory_order_release);
   }
   finished_.store(true, std::memory_order_release);
   const std::uint64_t one = 1;
   (void)!::write(finished_fd_, &one, sizeof one);
+}
+
+bool RealtimeRunner::run_tick(std::uint64_t k, std::uint64_t seq, std::int64_t woke, std::int64_t latency,
+                              std::uint64_t overruns) noexcept {
+  const bool stop = stop_requested_.load(std::memory_order_acquire) || k >= stop_tick_;
+  if (stop) loop_.request_arm(false);  // applied within this tick: it commands 0 V
+  const double reference = reference_.reference_at(k);
+  const LoopState state = loop_.tick(k, reference);
+
+  TickRecord rec;
+  rec.sample = loop_.last();
+  rec.seq = seq;
+  rec.wakeup_latency_us = static_cast<float>(static_cast<double>(latency) * 1e-3);
+  rec.overruns = overruns;
+  rec.final = stop || state == LoopState::faulted;
+
+  stats_.wakeup.record(latency);
+  stats_.read.record(std::llround(static_cast<double>(rec.sample.read_us) * 1e3));
+  if (rec.sample.controller_ran)
+    stats_.control.record(std::llround(static_cast<double>(rec.sample.control_us) * 1e3));
+  stats_.write.record(std::llround(static_cast<double>(rec.sample.write_us) * 1e3));
+  const std::int64_t worked = monotonic_ns();
+  rec.tick_us = static_cast<float>(static_cast<double>(worked - woke) * 1e-3);
+  stats_.tick.record(worked - woke);
+
+  latest_.publish(rec);
+  for (TickSink* sink : sinks_) sink->on_tick(rec);
+  stats_.ticks.store(seq + 1, std::memory_order_release);
+
+  if (state == LoopState::faulted) {
+    exit_.store(RunnerExit::faulted, std::memory_order_release);
+    return true;
+  }
+  if (stop) {
+    exit_.store(k >= stop_tick_ && !stop_requested_.load(std::memory_order_acquire) ? RunnerExit::duration
+                                                                                    : RunnerExit::stopped,
+                std::memory_order_release);
+    return true;
+  }
+  return false;
 }
 
 void RealtimeRunner::run_loop() noexcept {
@@ -284,43 +334,7 @@ void RealtimeRunner::run_loop() noexcept {
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
     }
     const std::int64_t woke = monotonic_ns();
-    const std::int64_t latency = woke - deadline;
-
-    const bool stop = stop_requested_.load(std::memory_order_acquire) || k >= stop_tick_;
-    if (stop) loop_.request_arm(false);  // applied within this tick: it commands 0 V
-    const double reference = reference_.reference_at(k);
-    const LoopState state = loop_.tick(k, reference);
-
-    TickRecord rec;
-    rec.sample = loop_.last();
-    rec.seq = seq;
-    rec.wakeup_latency_us = static_cast<float>(static_cast<double>(latency) * 1e-3);
-    rec.overruns = overruns;
-    rec.final = stop || state == LoopState::faulted;
-
-    stats_.wakeup.record(latency);
-    stats_.read.record(std::llround(static_cast<double>(rec.sample.read_us) * 1e3));
-    if (rec.sample.controller_ran)
-      stats_.control.record(std::llround(static_cast<double>(rec.sample.control_us) * 1e3));
-    stats_.write.record(std::llround(static_cast<double>(rec.sample.write_us) * 1e3));
-    const std::int64_t worked = monotonic_ns();
-    rec.tick_us = static_cast<float>(static_cast<double>(worked - woke) * 1e-3);
-    stats_.tick.record(worked - woke);
-
-    latest_.publish(rec);
-    for (TickSink* sink : sinks_) sink->on_tick(rec);
-    stats_.ticks.store(seq + 1, std::memory_order_release);
-
-    if (state == LoopState::faulted) {
-      exit_.store(RunnerExit::faulted, std::memory_order_release);
-      return;
-    }
-    if (stop) {
-      exit_.store(k >= stop_tick_ && !stop_requested_.load(std::memory_order_acquire) ? RunnerExit::duration
-                                                                                      : RunnerExit::stopped,
-                  std::memory_order_release);
-      return;
-    }
+    if (run_tick(k, seq, woke, woke - deadline, overruns)) return;
 
     ++seq;
     ++k;
@@ -335,6 +349,44 @@ void RealtimeRunner::run_loop() noexcept {
       stats_.overruns.store(overruns, std::memory_order_relaxed);
       stats_.skipped_periods.store(stats_.skipped_periods.load(std::memory_order_relaxed) + missed,
                                    std::memory_order_relaxed);
+    }
+  }
+}
+
+void RealtimeRunner::run_loop_hardware() noexcept {
+  // The board's clock and CLOCK_MONOTONIC drift apart (crystal tolerances, tens of ppm): the phase estimate
+  // may rise by this much per tick, so that a slower board clock does not show up as growing latency.
+  const auto drift_allowance = static_cast<std::int64_t>(static_cast<double>(period_ns_) * 100e-6) + 1;
+  std::uint64_t k = 0;
+  std::uint64_t seq = 0;
+  std::uint64_t overruns = 0;
+  std::int64_t phase = 0;     // CLOCK_MONOTONIC time at which sample 0 arrived (earliest-arrival estimate)
+  bool late_counted = false;  // the previous tick already counted the overrun these skipped samples belong to
+  for (;;) {
+    // Blocks until the board's next sample is in (real-time safe: the HIL calls only).
+    const std::uint64_t skipped = sample_clock_->wait_sample();
+    const std::int64_t woke = monotonic_ns();
+    if (skipped > 0) {
+      k += skipped;
+      stats_.skipped_periods.store(stats_.skipped_periods.load(std::memory_order_relaxed) + skipped,
+                                   std::memory_order_relaxed);
+      if (!late_counted) {
+        ++overruns;  // late without the previous tick seeing it (the stall was before the read)
+        stats_.overruns.store(overruns, std::memory_order_relaxed);
+      }
+    }
+    const std::int64_t arrival_k = woke - static_cast<std::int64_t>(k) * period_ns_;
+    phase = seq == 0 ? arrival_k : std::min(phase + drift_allowance, arrival_k);
+    if (run_tick(k, seq, woke, arrival_k - phase, overruns)) return;
+
+    ++seq;
+    ++k;
+    // Overrun: the tick ended after the next sample arrived (the next read will not block).
+    const std::int64_t done = monotonic_ns();
+    late_counted = done >= phase + static_cast<std::int64_t>(k) * period_ns_;
+    if (late_counted) {
+      ++overruns;
+      stats_.overruns.store(overruns, std::memory_order_relaxed);
     }
   }
 }

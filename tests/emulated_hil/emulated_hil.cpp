@@ -23,6 +23,24 @@
 //   manual's
 //                                    18 V continuous draws its 0.5 A continuous)
 //   AERO2_HIL_EMU_WATCHDOG_CLOCK=emulated|wall   the watchdog times out in emulated or in wall-clock time
+//   AERO2_HIL_EMU_TRANSACTION_US=0   every call that talks to the board takes this long (a USB round trip;
+//                                    the reader task's samples arrive this long after the board's clock edge)
+//   AERO2_HIL_EMU_BOARD_CLOCK_SCALE=1   the board's clock rate relative to CLOCK_MONOTONIC (1.05: 5 % fast),
+//                                    for the reader task (hil_task_*)
+//   AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN=1  the board opens with its watchdog expired, as a killed run
+//                                    leaves it: outputs protected until hil_watchdog_clear
+//
+// Transactions. Every call is counted per control cycle in three classes: read (hil_read, hil_read_*,
+// hil_task_read), write (hil_write, hil_write_*) and other (watchdog, encoder reset, ...). hil_close logs
+// the largest count of each class in any completed cycle. hil_read/hil_write log one line per channel kind
+// they carry, named like the single-kind call, with via=hil_read / via=hil_write.
+//
+// Reader task (hil_task_create_reader/start/read): the board's clock is CLOCK_MONOTONIC scaled by
+// AERO2_HIL_EMU_BOARD_CLOCK_SCALE; sample i is taken at start + (i+1)/f and readable a transaction later;
+// hil_task_read blocks for it. The buffer holds samples_in_buffer samples; with
+// BUFFER_MODE_OVERWRITE_ON_OVERFLOW older ones are overwritten and counted (hil_task_get_buffer_overflows),
+// with the default BUFFER_MODE_ERROR_ON_OVERFLOW a full buffer is an error. The plant moves one board period
+// per sample, skipped ones included.
 //   Fault injection (N counts control cycles since hil_open):
 //   AERO2_HIL_EMU_FAIL_OPEN=1                hil_open fails
 //   AERO2_HIL_EMU_READ_ERROR_AFTER=N         every read fails from cycle N on
@@ -32,6 +50,8 @@
 //   AERO2_HIL_EMU_UNPLUG_AFTER=N             every call fails with "device disconnected" from cycle N on
 #include <time.h>
 
+#include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdarg>
 #include <cstdint>
@@ -47,25 +67,14 @@
 #include "aero2/hal/hil_api.hpp"
 #include "aero2/sim/plant_config.hpp"
 #include "aero2/sim/plant_model.hpp"
+#include "emulated_hil_errors.hpp"
 
 using namespace aero2::hil;
+using namespace aero2::hil_emu;
 
 #define AERO2_HIL_EXPORT extern "C" __attribute__((visibility("default")))
 
 namespace {
-
-enum : t_error {
-  kErrOpenInjected = -10001,
-  kErrReadInjected = -10002,
-  kErrProtected = -10003,
-  kErrDisconnected = -10004,
-  kErrChannel = -10005,
-  kErrCard = -10006,
-  kErrBusy = -10007,
-  kErrBoardType = -10008,
-  kErrConfig = -10009,
-  kErrWatchdogNotStarted = -10010,
-};
 
 constexpr std::uint64_t kNever = ~std::uint64_t{0};
 
@@ -87,6 +96,22 @@ double wall_now() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
+// Waits until CLOCK_MONOTONIC reaches t: sleeps to 100 µs before it, then spins, so that the emulated
+// latency is what was asked for and not the scheduler's wake-up latency on top.
+void wait_until(double t) {
+  constexpr double kSpin = 100e-6;
+  const double sleep_to = t - kSpin;
+  if (sleep_to > wall_now()) {
+    timespec ts{};
+    ts.tv_sec = static_cast<time_t>(sleep_to);
+    ts.tv_nsec = static_cast<long>((sleep_to - static_cast<double>(ts.tv_sec)) * 1e9);
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    }
+  }
+  while (wall_now() < t) {
+  }
+}
+
 struct Options {
   std::string config_file;
   double period_s = 0.002;
@@ -100,6 +125,26 @@ struct Options {
   std::uint64_t overcurrent_after = kNever;
   double overcurrent_a = 3.0;
   std::uint64_t unplug_after = kNever;
+  double transaction_s = 0.0;
+  double board_clock_scale = 1.0;
+  bool watchdog_expired_at_open = false;
+};
+
+// Transactions per control cycle, by class.
+enum CallClass : int { kReadClass = 0, kWriteClass = 1, kOtherClass = 2 };
+
+// The reader task (one per board).
+struct ReaderTask {
+  t_uint32 buffer = 1;
+  t_buffer_overflow_mode mode = BUFFER_MODE_ERROR_ON_OVERFLOW;
+  t_uint32 analog[2] = {0, 0}, encoder[4] = {0, 0, 0, 0}, other[4] = {0, 0, 0, 0};
+  t_uint32 n_analog = 0, n_encoder = 0, n_other = 0;
+  bool running = false;
+  double t0 = 0.0;           // CLOCK_MONOTONIC at hil_task_start
+  double period_wall = 0.0;  // one board period in CLOCK_MONOTONIC seconds
+  std::uint64_t cycle0 = 0;  // the plant's cycle count at hil_task_start
+  std::uint64_t next_unread = 0;
+  std::uint64_t overflows = 0;
 };
 
 struct Board {
@@ -132,6 +177,13 @@ struct Board {
   double wd_last_reload = 0.0;
 
   std::uint64_t calls_read = 0, calls_reload = 0, calls_write_analog = 0;
+  std::uint64_t transactions = 0;
+  std::uint64_t cycle_calls[3] = {0, 0, 0};      // in the current cycle
+  std::uint64_t max_cycle_calls[3] = {0, 0, 0};  // over the completed cycles
+  std::uint64_t tallied_cycles = 0;
+
+  std::optional<ReaderTask> task;
+  std::uint64_t task_overflows = 0;  // over every task since hil_open
 };
 
 std::mutex g_mutex;
@@ -230,6 +282,11 @@ void check_watchdog(Board& b) {
 
 // One control cycle: the plant moves one base period holding the voltages now on the motors.
 void advance(Board& b) {
+  for (int c = 0; c < 3; ++c) {
+    b.max_cycle_calls[c] = std::max(b.max_cycle_calls[c], b.cycle_calls[c]);
+    b.cycle_calls[c] = 0;
+  }
+  ++b.tallied_cycles;
   const double u0 = b.dout[0] ? b.ao[0] : 0.0;
   const double u1 = b.dout[1] ? b.ao[1] : 0.0;
   // Fans in opposition: the paper's u is (u0 − u1)/2, so u0 = u, u1 = −u gives u; motor 0 alone gives u/2.
@@ -251,9 +308,29 @@ void advance(Board& b) {
 
 // Every read call: the first one after a write starts the next control cycle.
 void begin_read(Board& b) {
+  if (!b.any_read) {
+    for (auto& c : b.cycle_calls) c = 0;  // set-up calls belong to no cycle
+  }
   if (b.pending_advance) advance(b);
   b.pending_advance = false;
   b.any_read = true;
+}
+
+// One call to the board: counted in its class (in the current cycle) and, when configured, as long as a USB
+// round trip. Called without g_mutex held (the wait) — see count_call for the count.
+void transaction_wait() {
+  double latency = 0.0;
+  {
+    const std::lock_guard<std::mutex> lock(g_mutex);
+    if (g_board) latency = g_board->opt.transaction_s;
+  }
+  if (latency > 0.0) wait_until(wall_now() + latency);
+}
+
+// Caller holds g_mutex.
+void count_call(Board& b, CallClass c) {
+  ++b.transactions;
+  ++b.cycle_calls[c];
 }
 
 bool unplugged(const Board& b) {
@@ -267,6 +344,7 @@ t_error start_read(t_card card) {
   Board& b = *g_board;
   ++b.calls_read;
   begin_read(b);
+  count_call(b, kReadClass);
   if (unplugged(b)) return kErrDisconnected;
   if (b.cycles >= b.opt.read_error_after) return kErrReadInjected;
   return 0;
@@ -294,6 +372,11 @@ Options read_options() {
   o.overcurrent_after = env_count("AERO2_HIL_EMU_OVERCURRENT_AFTER");
   o.overcurrent_a = env_number("AERO2_HIL_EMU_OVERCURRENT_A", o.overcurrent_a);
   o.unplug_after = env_count("AERO2_HIL_EMU_UNPLUG_AFTER");
+  o.transaction_s = env_number("AERO2_HIL_EMU_TRANSACTION_US", 0.0) * 1e-6;
+  o.board_clock_scale = env_number("AERO2_HIL_EMU_BOARD_CLOCK_SCALE", 1.0);
+  if (!(o.board_clock_scale > 0.0)) o.board_clock_scale = 1.0;
+  const char* expired = std::getenv("AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN");
+  o.watchdog_expired_at_open = expired != nullptr && *expired != '\0' && std::strcmp(expired, "0") != 0;
   return o;
 }
 
@@ -341,6 +424,10 @@ AERO2_HIL_EXPORT t_error hil_open(const char* card_type, const char* card_identi
     if (!load_plant(*g_board)) {
       g_board.reset();
       rc = kErrConfig;
+    } else if (opt.watchdog_expired_at_open) {
+      // As a run killed with its watchdog running leaves the board: expired, outputs in their expiration
+      // states and protected until hil_watchdog_clear.
+      g_board->wd_expired = true;
     }
   }
   if (rc == 0) {
@@ -363,136 +450,195 @@ AERO2_HIL_EXPORT t_error hil_close(t_card card) {
   Board& b = *g_board;
   log_line(true,
            "hil_close ao=%s do=%s led=%s wd_running=%d wd_expired=%d cycles=%llu reads=%llu reloads=%llu "
-           "analog_writes=%llu rc=0",
+           "analog_writes=%llu transactions=%llu tallied_cycles=%llu max_reads_per_cycle=%llu "
+           "max_writes_per_cycle=%llu max_other_per_cycle=%llu task_overflows=%llu rc=0",
            list(b.ao, 2).c_str(), list_int(b.dout, 2).c_str(), list(b.led, 3).c_str(), b.wd_running ? 1 : 0,
            b.wd_expired ? 1 : 0, static_cast<unsigned long long>(b.cycles),
            static_cast<unsigned long long>(b.calls_read), static_cast<unsigned long long>(b.calls_reload),
-           static_cast<unsigned long long>(b.calls_write_analog));
+           static_cast<unsigned long long>(b.calls_write_analog),
+           static_cast<unsigned long long>(b.transactions), static_cast<unsigned long long>(b.tallied_cycles),
+           static_cast<unsigned long long>(b.max_cycle_calls[kReadClass]),
+           static_cast<unsigned long long>(b.max_cycle_calls[kWriteClass]),
+           static_cast<unsigned long long>(b.max_cycle_calls[kOtherClass]),
+           static_cast<unsigned long long>(b.task_overflows));
   g_open = false;
   g_board.reset();
   return 0;
 }
 
-AERO2_HIL_EXPORT t_error hil_read_encoder(t_card card, const t_uint32 channels[], t_uint32 n,
-                                          t_int32 buffer[]) {
-  const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = start_read(card);
-  if (rc == 0) {
-    Board& b = *g_board;
-    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-      if (channels[i] == aero2_channels::kPitchEncoder) {
-        std::int32_t c = b.plant->encoder_counts() - b.pitch_base + b.pitch_value;
-        if (b.stuck) c = b.stuck_count;
-        b.last_pitch_count = c;
-        buffer[i] = c;
-      } else if (channels[i] < 4) {
-        buffer[i] = b.other_encoders[channels[i]];  // motor and yaw encoders are not modelled
-      } else {
-        rc = kErrChannel;
-      }
+namespace {
+
+// The input and output channels of the Aero 2, one kind at a time. Caller holds g_mutex and has checked the
+// card; the read ones have passed start_read.
+t_error fill_encoders(Board& b, const t_uint32 channels[], t_uint32 n, t_int32 buffer[]) {
+  for (t_uint32 i = 0; i < n; ++i) {
+    if (channels[i] == aero2_channels::kPitchEncoder) {
+      std::int32_t c = b.plant->encoder_counts() - b.pitch_base + b.pitch_value;
+      if (b.stuck) c = b.stuck_count;
+      b.last_pitch_count = c;
+      buffer[i] = c;
+    } else if (channels[i] < 4) {
+      buffer[i] = b.other_encoders[channels[i]];  // motor and yaw encoders are not modelled
+    } else {
+      return kErrChannel;
     }
   }
-  if (g_board && g_board->opt.log_reads) {
-    log_line(false, "hil_read_encoder ch=%s v=%s rc=%d", list_int(channels, n).c_str(),
-             rc == 0 ? list_int(buffer, n).c_str() : "-", static_cast<int>(rc));
+  return 0;
+}
+
+t_error fill_analog(Board& b, const t_uint32 channels[], t_uint32 n, t_double buffer[]) {
+  for (t_uint32 i = 0; i < n; ++i) {
+    const t_uint32 c = channels[i];
+    if (c > 1) return kErrChannel;
+    // A stand-in for the motor's current, not a motor model: i = u/R while the amplifier is enabled.
+    double current = b.dout[c] ? b.ao[c] / b.opt.resistance_ohm : 0.0;
+    if (c == 0 && b.cycles >= b.opt.overcurrent_after) current += b.opt.overcurrent_a;
+    buffer[i] = current;
   }
+  return 0;
+}
+
+t_error fill_other(Board& b, const t_uint32 channels[], t_uint32 n, t_double buffer[]) {
+  for (t_uint32 i = 0; i < n; ++i) {
+    const t_uint32 c = channels[i];
+    if (c == aero2_channels::kPitchRate) {
+      // The true rate at the encoder's scaling (counts/s), unquantised.
+      buffer[i] =
+          b.plant->state().rate_rad_s / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
+    } else if (c == 14000 || c == 14001) {
+      buffer[i] = 0.0;  // motor tachometers: not modelled
+    } else {
+      return kErrChannel;
+    }
+  }
+  return 0;
+}
+
+void log_read_encoders(const t_uint32 channels[], t_uint32 n, const t_int32 buffer[], t_error rc,
+                       const char* via) {
+  if (g_board && g_board->opt.log_reads) {
+    log_line(false, "hil_read_encoder ch=%s v=%s%s rc=%d", list_int(channels, n).c_str(),
+             rc == 0 ? list_int(buffer, n).c_str() : "-", via, static_cast<int>(rc));
+  }
+}
+
+void log_read_doubles(const char* name, const t_uint32 channels[], t_uint32 n, const t_double buffer[],
+                      t_error rc, const char* via) {
+  if (g_board && g_board->opt.log_reads) {
+    log_line(false, "%s ch=%s v=%s%s rc=%d", name, list_int(channels, n).c_str(),
+             rc == 0 ? list(buffer, n).c_str() : "-", via, static_cast<int>(rc));
+  }
+}
+
+// Output channel checks, then the state that refuses writes; 0 when the write may go ahead.
+t_error check_outputs(const Board& b, const t_uint32 analog[], t_uint32 na, const t_uint32 digital[],
+                      t_uint32 nd, const t_uint32 other[], t_uint32 no) {
+  for (t_uint32 i = 0; i < na; ++i) {
+    if (analog[i] > 1) return kErrChannel;
+  }
+  for (t_uint32 i = 0; i < nd; ++i) {
+    if (digital[i] > 1) return kErrChannel;
+  }
+  for (t_uint32 i = 0; i < no; ++i) {
+    if (other[i] < aero2_channels::kLedRed || other[i] > aero2_channels::kLedBlue) return kErrChannel;
+  }
+  if (unplugged(b)) return kErrDisconnected;
+  if (b.wd_expired) return kErrProtected;
+  return 0;
+}
+
+void apply_outputs(Board& b, const t_uint32 analog[], t_uint32 na, const t_double av[],
+                   const t_uint32 digital[], t_uint32 nd, const t_boolean dv[], const t_uint32 other[],
+                   t_uint32 no, const t_double ov[]) {
+  for (t_uint32 i = 0; i < na; ++i) b.ao[analog[i]] = av[i];
+  for (t_uint32 i = 0; i < nd; ++i) b.dout[digital[i]] = dv[i] != 0;
+  for (t_uint32 i = 0; i < no; ++i) b.led[other[i] - aero2_channels::kLedRed] = ov[i];
+}
+
+}  // namespace
+
+AERO2_HIL_EXPORT t_error hil_read_encoder(t_card card, const t_uint32 channels[], t_uint32 n,
+                                          t_int32 buffer[]) {
+  transaction_wait();
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = start_read(card);
+  if (rc == 0) rc = fill_encoders(*g_board, channels, n, buffer);
+  log_read_encoders(channels, n, buffer, rc, "");
   return rc;
 }
 
 AERO2_HIL_EXPORT t_error hil_read_analog(t_card card, const t_uint32 channels[], t_uint32 n,
                                          t_double buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
   t_error rc = start_read(card);
-  if (rc == 0) {
-    Board& b = *g_board;
-    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-      const t_uint32 c = channels[i];
-      if (c > 1) {
-        rc = kErrChannel;
-        break;
-      }
-      // A stand-in for the motor's current, not a motor model: i = u/R while the amplifier is enabled.
-      double current = b.dout[c] ? b.ao[c] / b.opt.resistance_ohm : 0.0;
-      if (c == 0 && b.cycles >= b.opt.overcurrent_after) current += b.opt.overcurrent_a;
-      buffer[i] = current;
-    }
-  }
-  if (g_board && g_board->opt.log_reads) {
-    log_line(false, "hil_read_analog ch=%s v=%s rc=%d", list_int(channels, n).c_str(),
-             rc == 0 ? list(buffer, n).c_str() : "-", static_cast<int>(rc));
-  }
+  if (rc == 0) rc = fill_analog(*g_board, channels, n, buffer);
+  log_read_doubles("hil_read_analog", channels, n, buffer, rc, "");
   return rc;
 }
 
 AERO2_HIL_EXPORT t_error hil_read_other(t_card card, const t_uint32 channels[], t_uint32 n,
                                         t_double buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
   t_error rc = start_read(card);
-  if (rc == 0) {
-    Board& b = *g_board;
-    for (t_uint32 i = 0; i < n && rc == 0; ++i) {
-      const t_uint32 c = channels[i];
-      if (c == aero2_channels::kPitchRate) {
-        // The true rate at the encoder's scaling (counts/s), unquantised.
-        buffer[i] =
-            b.plant->state().rate_rad_s / (2.0 * std::numbers::pi) * b.plant_params.encoder_counts_per_rev;
-      } else if (c == 14000 || c == 14001) {
-        buffer[i] = 0.0;  // motor tachometers: not modelled
-      } else {
-        rc = kErrChannel;
-      }
-    }
-  }
-  if (g_board && g_board->opt.log_reads) {
-    log_line(false, "hil_read_other ch=%s v=%s rc=%d", list_int(channels, n).c_str(),
-             rc == 0 ? list(buffer, n).c_str() : "-", static_cast<int>(rc));
-  }
+  if (rc == 0) rc = fill_other(*g_board, channels, n, buffer);
+  log_read_doubles("hil_read_other", channels, n, buffer, rc, "");
+  return rc;
+}
+
+// All input kinds in one transaction (the Aero 2 has no digital inputs that the backend reads).
+AERO2_HIL_EXPORT t_error hil_read(t_card card, const t_uint32 analog_channels[], t_uint32 num_analog,
+                                  const t_uint32 encoder_channels[], t_uint32 num_encoder,
+                                  const t_uint32 /*digital_lines*/[], t_uint32 num_digital,
+                                  const t_uint32 other_channels[], t_uint32 num_other,
+                                  t_double analog_buffer[], t_int32 encoder_buffer[],
+                                  t_boolean /*digital_buffer*/[], t_double other_buffer[]) {
+  transaction_wait();
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = start_read(card);
+  if (rc == 0 && num_digital != 0) rc = kErrChannel;
+  if (rc == 0) rc = fill_analog(*g_board, analog_channels, num_analog, analog_buffer);
+  if (rc == 0) rc = fill_encoders(*g_board, encoder_channels, num_encoder, encoder_buffer);
+  if (rc == 0) rc = fill_other(*g_board, other_channels, num_other, other_buffer);
+  if (num_encoder > 0) log_read_encoders(encoder_channels, num_encoder, encoder_buffer, rc, " via=hil_read");
+  if (num_analog > 0)
+    log_read_doubles("hil_read_analog", analog_channels, num_analog, analog_buffer, rc, " via=hil_read");
+  if (num_other > 0)
+    log_read_doubles("hil_read_other", other_channels, num_other, other_buffer, rc, " via=hil_read");
   return rc;
 }
 
 AERO2_HIL_EXPORT t_error hil_write_analog(t_card card, const t_uint32 channels[], t_uint32 n,
                                           const t_double buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
   if (!valid(card)) {
-    rc = kErrCard;
-  } else {
-    Board& b = *g_board;
-    ++b.calls_write_analog;
-    for (t_uint32 i = 0; i < n; ++i) {
-      if (channels[i] > 1) rc = kErrChannel;
-    }
-    if (rc == 0 && unplugged(b)) rc = kErrDisconnected;
-    if (rc == 0 && b.wd_expired) rc = kErrProtected;
-    if (rc == 0) {
-      for (t_uint32 i = 0; i < n; ++i) b.ao[channels[i]] = buffer[i];
-    }
-    log_line(false, "hil_write_analog ch=%s v=%s rc=%d", list_int(channels, n).c_str(),
-             list(buffer, n).c_str(), static_cast<int>(rc));
-    // The end of a control cycle, even when the write was refused: time goes on for the plant.
-    if (b.any_read) b.pending_advance = true;
-    return rc;
+    log_line(true, "hil_write_analog rc=%d", static_cast<int>(kErrCard));
+    return kErrCard;
   }
-  log_line(true, "hil_write_analog rc=%d", static_cast<int>(rc));
+  Board& b = *g_board;
+  ++b.calls_write_analog;
+  count_call(b, kWriteClass);
+  const t_error rc = check_outputs(b, channels, n, nullptr, 0, nullptr, 0);
+  if (rc == 0) apply_outputs(b, channels, n, buffer, nullptr, 0, nullptr, nullptr, 0, nullptr);
+  log_line(false, "hil_write_analog ch=%s v=%s rc=%d", list_int(channels, n).c_str(), list(buffer, n).c_str(),
+           static_cast<int>(rc));
+  // The end of a control cycle, even when the write was refused: time goes on for the plant.
+  if (b.any_read) b.pending_advance = true;
   return rc;
 }
 
 AERO2_HIL_EXPORT t_error hil_write_digital(t_card card, const t_uint32 lines[], t_uint32 n,
                                            const t_boolean buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
-  if (!valid(card)) {
-    rc = kErrCard;
-  } else {
+  t_error rc = kErrCard;
+  if (valid(card)) {
     Board& b = *g_board;
-    for (t_uint32 i = 0; i < n; ++i) {
-      if (lines[i] > 1) rc = kErrChannel;
-    }
-    if (rc == 0 && unplugged(b)) rc = kErrDisconnected;
-    if (rc == 0 && b.wd_expired) rc = kErrProtected;
-    if (rc == 0) {
-      for (t_uint32 i = 0; i < n; ++i) b.dout[lines[i]] = buffer[i] != 0;
-    }
+    count_call(b, kWriteClass);
+    rc = check_outputs(b, nullptr, 0, lines, n, nullptr, 0);
+    if (rc == 0) apply_outputs(b, nullptr, 0, nullptr, lines, n, buffer, nullptr, 0, nullptr);
   }
   log_line(true, "hil_write_digital ch=%s v=%s rc=%d", list_int(lines, n).c_str(),
            list_int(buffer, n).c_str(), static_cast<int>(rc));
@@ -501,29 +647,70 @@ AERO2_HIL_EXPORT t_error hil_write_digital(t_card card, const t_uint32 lines[], 
 
 AERO2_HIL_EXPORT t_error hil_write_other(t_card card, const t_uint32 channels[], t_uint32 n,
                                          const t_double buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = 0;
-  if (!valid(card)) {
-    rc = kErrCard;
-  } else {
+  t_error rc = kErrCard;
+  if (valid(card)) {
     Board& b = *g_board;
-    for (t_uint32 i = 0; i < n; ++i) {
-      if (channels[i] < aero2_channels::kLedRed || channels[i] > aero2_channels::kLedBlue) rc = kErrChannel;
-    }
-    if (rc == 0 && unplugged(b)) rc = kErrDisconnected;
-    if (rc == 0 && b.wd_expired) rc = kErrProtected;
-    if (rc == 0) {
-      for (t_uint32 i = 0; i < n; ++i) b.led[channels[i] - aero2_channels::kLedRed] = buffer[i];
-    }
+    count_call(b, kWriteClass);
+    rc = check_outputs(b, nullptr, 0, nullptr, 0, channels, n);
+    if (rc == 0) apply_outputs(b, nullptr, 0, nullptr, nullptr, 0, nullptr, channels, n, buffer);
   }
   log_line(true, "hil_write_other ch=%s v=%s rc=%d", list_int(channels, n).c_str(), list(buffer, n).c_str(),
            static_cast<int>(rc));
   return rc;
 }
 
+// All output kinds in one transaction: every channel is checked before any is written (the Aero 2 has no
+// PWM outputs).
+AERO2_HIL_EXPORT t_error hil_write(t_card card, const t_uint32 analog_channels[], t_uint32 num_analog,
+                                   const t_uint32 /*pwm_channels*/[], t_uint32 num_pwm,
+                                   const t_uint32 digital_lines[], t_uint32 num_digital,
+                                   const t_uint32 other_channels[], t_uint32 num_other,
+                                   const t_double analog_buffer[], const t_double /*pwm_buffer*/[],
+                                   const t_boolean digital_buffer[], const t_double other_buffer[]) {
+  transaction_wait();
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  if (!valid(card)) {
+    log_line(true, "hil_write rc=%d", static_cast<int>(kErrCard));
+    return kErrCard;
+  }
+  Board& b = *g_board;
+  count_call(b, kWriteClass);
+  if (num_analog > 0) ++b.calls_write_analog;
+  t_error rc = num_pwm != 0 ? kErrChannel : 0;
+  if (rc == 0)
+    rc = check_outputs(b, analog_channels, num_analog, digital_lines, num_digital, other_channels, num_other);
+  if (rc == 0) {
+    apply_outputs(b, analog_channels, num_analog, analog_buffer, digital_lines, num_digital, digital_buffer,
+                  other_channels, num_other, other_buffer);
+  }
+  // One transaction: logged as the amplifier and LED lines first, then the voltages (the order the safe-start
+  // check reads as "enabled, then driven").
+  if (num_other > 0) {
+    log_line(true, "hil_write_other ch=%s v=%s via=hil_write rc=%d",
+             list_int(other_channels, num_other).c_str(), list(other_buffer, num_other).c_str(),
+             static_cast<int>(rc));
+  }
+  if (num_digital > 0) {
+    log_line(true, "hil_write_digital ch=%s v=%s via=hil_write rc=%d",
+             list_int(digital_lines, num_digital).c_str(), list_int(digital_buffer, num_digital).c_str(),
+             static_cast<int>(rc));
+  }
+  if (num_analog > 0) {
+    log_line(false, "hil_write_analog ch=%s v=%s via=hil_write rc=%d",
+             list_int(analog_channels, num_analog).c_str(), list(analog_buffer, num_analog).c_str(),
+             static_cast<int>(rc));
+  }
+  if (num_analog > 0 && b.any_read) b.pending_advance = true;  // the end of a control cycle
+  return rc;
+}
+
 AERO2_HIL_EXPORT t_error hil_set_encoder_counts(t_card card, const t_uint32 channels[], t_uint32 n,
                                                 const t_int32 buffer[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = 0;
   if (!valid(card)) {
     rc = kErrCard;
@@ -552,7 +739,9 @@ AERO2_HIL_EXPORT t_error hil_set_encoder_counts(t_card card, const t_uint32 chan
 
 AERO2_HIL_EXPORT t_error hil_watchdog_set_analog_expiration_state(t_card card, const t_uint32 channels[],
                                                                   t_uint32 n, const t_double voltages[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   for (t_uint32 i = 0; rc == 0 && i < n; ++i) {
     if (channels[i] > 1) rc = kErrChannel;
@@ -569,7 +758,9 @@ AERO2_HIL_EXPORT t_error hil_watchdog_set_analog_expiration_state(t_card card, c
 AERO2_HIL_EXPORT t_error hil_watchdog_set_digital_expiration_state(t_card card, const t_uint32 lines[],
                                                                    t_uint32 n,
                                                                    const t_digital_state states[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   for (t_uint32 i = 0; rc == 0 && i < n; ++i) {
     if (lines[i] > 1 || states[i] > DIGITAL_STATE_TRISTATE) rc = kErrChannel;
@@ -585,7 +776,9 @@ AERO2_HIL_EXPORT t_error hil_watchdog_set_digital_expiration_state(t_card card, 
 
 AERO2_HIL_EXPORT t_error hil_watchdog_set_other_expiration_state(t_card card, const t_uint32 channels[],
                                                                  t_uint32 n, const t_double values[]) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   for (t_uint32 i = 0; rc == 0 && i < n; ++i) {
     if (channels[i] < aero2_channels::kLedRed || channels[i] > aero2_channels::kLedBlue) rc = kErrChannel;
@@ -599,7 +792,9 @@ AERO2_HIL_EXPORT t_error hil_watchdog_set_other_expiration_state(t_card card, co
 }
 
 AERO2_HIL_EXPORT t_error hil_watchdog_start(t_card card, t_double timeout_s) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   if (rc == 0 && unplugged(*g_board)) rc = kErrDisconnected;
   if (rc == 0) {
@@ -615,7 +810,9 @@ AERO2_HIL_EXPORT t_error hil_watchdog_start(t_card card, t_double timeout_s) {
 
 #ifndef AERO2_HIL_EMU_OMIT_RELOAD
 AERO2_HIL_EXPORT t_error hil_watchdog_reload(t_card card) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   if (rc == 0) {
     Board& b = *g_board;
@@ -639,7 +836,9 @@ AERO2_HIL_EXPORT t_error hil_watchdog_reload(t_card card) {
 #endif
 
 AERO2_HIL_EXPORT t_error hil_watchdog_stop(t_card card) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
   if (rc == 0) g_board->wd_running = false;
   log_line(true, "hil_watchdog_stop rc=%d", static_cast<int>(rc));
@@ -647,58 +846,208 @@ AERO2_HIL_EXPORT t_error hil_watchdog_stop(t_card card) {
 }
 
 AERO2_HIL_EXPORT t_error hil_watchdog_clear(t_card card) {
+  transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
+  if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
+  // Like the board: clearing a watchdog that has not expired is an error ("nothing to clear"), which callers
+  // that clear unconditionally ignore.
+  if (rc == 0 && !g_board->wd_expired) rc = kErrNothingToClear;
   if (rc == 0) g_board->wd_expired = false;  // outputs stay in their expiration states until written
   log_line(true, "hil_watchdog_clear rc=%d", static_cast<int>(rc));
   return rc;
 }
 
+// ---- The reader task ---------------------------------------------------------------------------------
+
+namespace {
+
+Task* task_handle() {
+  return reinterpret_cast<Task*>(&g_board);  // any non-null address: the one task of the one board
+}
+
+bool valid_task(t_task task) {
+  return g_open && g_board && g_board->task && task == task_handle();
+}
+
+}  // namespace
+
+AERO2_HIL_EXPORT t_error hil_task_create_reader(t_card card, t_uint32 samples_in_buffer,
+                                                const t_uint32 analog_channels[], t_uint32 num_analog,
+                                                const t_uint32 encoder_channels[], t_uint32 num_encoder,
+                                                const t_uint32 /*digital_lines*/[], t_uint32 num_digital,
+                                                const t_uint32 other_channels[], t_uint32 num_other,
+                                                t_task* task) {
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = valid(card) && task != nullptr ? 0 : kErrCard;
+  if (rc == 0 && (g_board->task || samples_in_buffer == 0 || num_digital != 0 || num_analog > 2 ||
+                  num_encoder > 4 || num_other > 4))
+    rc = kErrTask;
+  for (t_uint32 i = 0; rc == 0 && i < num_analog; ++i) {
+    if (analog_channels[i] > 1) rc = kErrChannel;
+  }
+  for (t_uint32 i = 0; rc == 0 && i < num_encoder; ++i) {
+    if (encoder_channels[i] > 3) rc = kErrChannel;
+  }
+  for (t_uint32 i = 0; rc == 0 && i < num_other; ++i) {
+    const t_uint32 c = other_channels[i];
+    if (c != aero2_channels::kPitchRate && c != 14000 && c != 14001) rc = kErrChannel;
+  }
+  if (rc == 0) {
+    ReaderTask t;
+    t.buffer = samples_in_buffer;
+    t.n_analog = num_analog;
+    t.n_encoder = num_encoder;
+    t.n_other = num_other;
+    std::copy(analog_channels, analog_channels + num_analog, t.analog);
+    std::copy(encoder_channels, encoder_channels + num_encoder, t.encoder);
+    std::copy(other_channels, other_channels + num_other, t.other);
+    g_board->task = t;
+    *task = task_handle();
+  } else if (task != nullptr) {
+    *task = nullptr;
+  }
+  log_line(true, "hil_task_create_reader buffer=%u analog=%s encoder=%s other=%s rc=%d", samples_in_buffer,
+           list_int(analog_channels, num_analog).c_str(), list_int(encoder_channels, num_encoder).c_str(),
+           list_int(other_channels, num_other).c_str(), static_cast<int>(rc));
+  return rc;
+}
+
+AERO2_HIL_EXPORT t_error hil_task_set_buffer_overflow_mode(t_task task, t_buffer_overflow_mode mode) {
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = valid_task(task) ? 0 : kErrTask;
+  if (rc == 0 && mode != BUFFER_MODE_ERROR_ON_OVERFLOW && mode != BUFFER_MODE_OVERWRITE_ON_OVERFLOW)
+    rc = kErrTask;
+  if (rc == 0) g_board->task->mode = mode;
+  log_line(true, "hil_task_set_buffer_overflow_mode mode=%u rc=%d", static_cast<unsigned>(mode),
+           static_cast<int>(rc));
+  return rc;
+}
+
+AERO2_HIL_EXPORT t_int hil_task_get_buffer_overflows(t_task task) {
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  if (!valid_task(task)) return kErrTask;
+  return static_cast<t_int>(g_board->task->overflows);  // host-side count: no transaction
+}
+
+AERO2_HIL_EXPORT t_error hil_task_start(t_task task, t_clock clock, t_double frequency,
+                                        t_uint32 num_samples) {
+  transaction_wait();
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = valid_task(task) ? 0 : kErrTask;
+  if (rc == 0 && (clock != HARDWARE_CLOCK_0 || !(frequency > 0.0) || num_samples != kInfiniteSamples ||
+                  g_board->task->running))
+    rc = kErrTask;  // only what the backend uses is emulated: HARDWARE_CLOCK_0, run until stopped
+  if (rc == 0 && unplugged(*g_board)) rc = kErrDisconnected;
+  if (rc == 0) {
+    Board& b = *g_board;
+    count_call(b, kOtherClass);
+    ReaderTask& t = *b.task;
+    t.running = true;
+    t.t0 = wall_now();
+    t.period_wall = 1.0 / (frequency * b.opt.board_clock_scale);
+    t.next_unread = 0;
+    t.overflows = 0;
+    // The board samples at `frequency`: the plant moves one sample period per sample from here on.
+    b.opt.period_s = 1.0 / frequency;
+    if (b.pending_advance || !b.any_read) {
+      b.pending_advance = false;
+    }
+    t.cycle0 = b.cycles;
+  }
+  log_line(true, "hil_task_start clock=%d frequency=%.3f rc=%d", static_cast<int>(clock), frequency,
+           static_cast<int>(rc));
+  return rc;
+}
+
+// Blocks until the next sample is readable: sample i is taken at t0 + (i+1)·period (board clock) and
+// readable a transaction later. One sample per call.
+AERO2_HIL_EXPORT t_int hil_task_read(t_task task, t_uint32 num_samples, t_double analog_buffer[],
+                                     t_int32 encoder_buffer[], t_boolean /*digital_buffer*/[],
+                                     t_double other_buffer[]) {
+  std::unique_lock<std::mutex> lock(g_mutex);
+  if (!valid_task(task) || !g_board->task->running || num_samples != 1) return kErrTask;
+  auto produced = [](const ReaderTask& t, double latency, double now) -> std::uint64_t {
+    const double n = std::floor((now - t.t0 - latency) / t.period_wall);
+    return n > 0.0 ? static_cast<std::uint64_t>(n) : 0;
+  };
+  {
+    const ReaderTask& t = *g_board->task;
+    const double latency = g_board->opt.transaction_s;
+    if (produced(t, latency, wall_now()) <= t.next_unread) {
+      const double at = t.t0 + static_cast<double>(t.next_unread + 1) * t.period_wall + latency;
+      lock.unlock();
+      wait_until(at);
+      lock.lock();
+      if (!valid_task(task) || !g_board->task->running) return kErrTask;
+    }
+  }
+  Board& b = *g_board;
+  ReaderTask& t = *b.task;
+  const std::uint64_t available = produced(t, b.opt.transaction_s, wall_now()) - t.next_unread;
+  if (available > t.buffer) {
+    if (t.mode != BUFFER_MODE_OVERWRITE_ON_OVERFLOW) {
+      log_line(true, "hil_task_read rc=%d (buffer overflow)", static_cast<int>(kErrOverflow));
+      return kErrOverflow;
+    }
+    t.overflows += available - t.buffer;
+    b.task_overflows += available - t.buffer;
+    log_line(true, "event task_overflow overwritten=%llu total=%llu",
+             static_cast<unsigned long long>(available - t.buffer),
+             static_cast<unsigned long long>(t.overflows));
+    t.next_unread += available - t.buffer;
+  }
+  const std::uint64_t index = t.next_unread++;
+  // The plant at the sample's instant: one board period per sample since the start, skipped ones included.
+  if (!b.any_read) {
+    for (auto& c : b.cycle_calls) c = 0;
+  }
+  b.any_read = true;
+  b.pending_advance = false;
+  while (b.cycles < t.cycle0 + index + 1) advance(b);
+  count_call(b, kReadClass);
+  ++b.calls_read;
+  t_error rc = 0;
+  if (unplugged(b)) rc = kErrDisconnected;
+  if (rc == 0 && b.cycles >= b.opt.read_error_after) rc = kErrReadInjected;
+  if (rc == 0) rc = fill_analog(b, t.analog, t.n_analog, analog_buffer);
+  if (rc == 0) rc = fill_encoders(b, t.encoder, t.n_encoder, encoder_buffer);
+  if (rc == 0) rc = fill_other(b, t.other, t.n_other, other_buffer);
+  if (b.opt.log_reads || rc != 0) {
+    log_line(rc != 0, "hil_task_read sample=%llu rc=%d", static_cast<unsigned long long>(index),
+             static_cast<int>(rc < 0 ? rc : 1));
+  }
+  return rc < 0 ? rc : 1;
+}
+
+AERO2_HIL_EXPORT t_error hil_task_stop(t_task task) {
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = valid_task(task) ? 0 : kErrTask;
+  if (rc == 0) g_board->task->running = false;
+  log_line(true, "hil_task_stop rc=%d", static_cast<int>(rc));
+  return rc;
+}
+
+AERO2_HIL_EXPORT t_error hil_task_delete(t_task task) {
+  const std::lock_guard<std::mutex> lock(g_mutex);
+  t_error rc = valid_task(task) ? 0 : kErrTask;
+  if (rc == 0) g_board->task.reset();
+  log_line(true, "hil_task_delete rc=%d", static_cast<int>(rc));
+  return rc;
+}
+
+#ifndef AERO2_HIL_EMU_OMIT_MSG
+// Quanser's SDK exports this from libquanser_common; the emulated libhil exports it itself unless built
+// without it (the variants that test the look-up in the common runtime library and the numeric fallback).
 AERO2_HIL_EXPORT t_int msg_get_error_messageA(const char* /*locale*/, t_error code, char* buffer,
                                               std::size_t length) {
   if (buffer == nullptr || length == 0) return -1;
-  const char* text = nullptr;
-  switch (code) {
-    case kErrOpenInjected:
-      text = "emulated libhil: the board could not be opened (injected open failure)";
-      break;
-    case kErrReadInjected:
-      text = "emulated libhil: a USB read transfer failed (injected read error)";
-      break;
-    case kErrProtected:
-      text = "emulated libhil: the watchdog has expired; outputs are protected until hil_watchdog_clear";
-      break;
-    case kErrDisconnected:
-      text = "emulated libhil: the device was disconnected (injected unplug)";
-      break;
-    case kErrChannel:
-      text = "emulated libhil: invalid channel for quanser_aero2_usb";
-      break;
-    case kErrCard:
-      text = "emulated libhil: invalid card handle (the board is not open)";
-      break;
-    case kErrBusy:
-      text = "emulated libhil: the board is already open";
-      break;
-    case kErrBoardType:
-      text = "emulated libhil: unknown board type (only quanser_aero2_usb is emulated)";
-      break;
-    case kErrWatchdogNotStarted:
-      text = "emulated libhil: the watchdog was not started";
-      break;
-    case kErrConfig: {
-      const std::lock_guard<std::mutex> lock(g_mutex);
-      std::snprintf(buffer, length, "emulated libhil: AERO2_HIL_EMU_CONFIG could not be read: %s",
-                    g_config_error.c_str());
-      return 0;
-    }
-    default:
-      break;
+  if (code == kErrConfig) {
+    const std::lock_guard<std::mutex> lock(g_mutex);
+    std::snprintf(buffer, length, "emulated libhil: AERO2_HIL_EMU_CONFIG could not be read: %s",
+                  g_config_error.c_str());
+    return 0;
   }
-  if (text == nullptr) {
-    std::snprintf(buffer, length, "emulated libhil: unknown error %d", static_cast<int>(code));
-    return -1;
-  }
-  std::snprintf(buffer, length, "%s", text);
-  return 0;
+  return aero2::hil_emu::error_text(code, "emulated libhil", buffer, length);
 }
+#endif

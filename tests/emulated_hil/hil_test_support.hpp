@@ -44,7 +44,10 @@ class ScopedEnv {
                                        "AERO2_HIL_EMU_STUCK_ENCODER_AFTER",
                                        "AERO2_HIL_EMU_OVERCURRENT_AFTER",
                                        "AERO2_HIL_EMU_OVERCURRENT_A",
-                                       "AERO2_HIL_EMU_UNPLUG_AFTER"};
+                                       "AERO2_HIL_EMU_UNPLUG_AFTER",
+                                       "AERO2_HIL_EMU_TRANSACTION_US",
+                                       "AERO2_HIL_EMU_BOARD_CLOCK_SCALE",
+                                       "AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN"};
     for (const char* name : kAll) {
       bool given = false;
       for (const auto& v : vars) given = given || v.first == name;
@@ -233,7 +236,8 @@ inline std::string check_safe_end(const std::vector<HilCall>& calls, bool device
   if (!all_zero(calls[last_digital].arg("v"))) return "the last amplifier write was not 'off'";
   if (last_digital < last_analog) return "the amplifiers were switched off before the last 0 V write";
   const std::size_t stop = index_of_last(calls, "hil_watchdog_stop");
-  const std::size_t clear = index_of_last(calls, "hil_watchdog_clear");
+  // Not ok_only: clearing a watchdog that has not expired returns "nothing to clear", which is expected.
+  const std::size_t clear = index_of_last(calls, "hil_watchdog_clear", false);
   if (stop == calls.size() || clear == calls.size() || stop > close || clear > close)
     return "no watchdog stop/clear";
   return "";

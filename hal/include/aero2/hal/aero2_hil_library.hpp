@@ -27,14 +27,28 @@ struct HilFunctions {
   hil::hil_watchdog_reload_fn watchdog_reload = nullptr;
   hil::hil_watchdog_stop_fn watchdog_stop = nullptr;
   hil::hil_watchdog_clear_fn watchdog_clear = nullptr;
+  hil::hil_read_fn read = nullptr;
+  hil::hil_write_fn write = nullptr;
+  hil::hil_task_create_reader_fn task_create_reader = nullptr;
+  hil::hil_task_set_buffer_overflow_mode_fn task_set_buffer_overflow_mode = nullptr;
+  hil::hil_task_get_buffer_overflows_fn task_get_buffer_overflows = nullptr;
+  hil::hil_task_start_fn task_start = nullptr;
+  hil::hil_task_read_fn task_read = nullptr;
+  hil::hil_task_stop_fn task_stop = nullptr;
+  hil::hil_task_delete_fn task_delete = nullptr;
+  // Optional: null when neither libhil nor Quanser's common runtime library exports it (errors then carry
+  // their numeric code only).
   hil::msg_get_error_messageA_fn get_error_message = nullptr;
 };
 
 class HilLibrary {
  public:
   // dlopen()s the library (a bare name is searched by the dynamic loader, a path is used as is) and resolves
-  // every function. Throws hal::Error naming libhil and how to install Quanser's SDK when the library cannot
-  // be loaded, or naming the first missing function. Not real-time safe.
+  // every function. Throws hal::Error naming libhil and how to install Quanser's SDK (`quanser-sdk`) when the
+  // library cannot be loaded, or naming the first missing function. msg_get_error_messageA is looked up in
+  // libhil (and its dependencies), then in Quanser's common runtime library (kCommonLibrary: already loaded,
+  // then next to libhil, then by the loader's search); without it the library still loads. Not real-time
+  // safe.
   explicit HilLibrary(const std::string& path);
   ~HilLibrary();
   HilLibrary(const HilLibrary&) = delete;
@@ -47,13 +61,25 @@ class HilLibrary {
   // library has none. Real-time safe as far as libhil's message lookup is (no allocation here).
   void error_text(hil::t_error code, char* buffer, std::size_t length) const noexcept;
 
-  // The names this backend resolves, in resolution order (for tests and the docs).
+  // The names this backend requires, in resolution order (for tests and the docs; msg_get_error_messageA is
+  // not among them: it is optional).
   static const char* const* function_names(std::size_t& count) noexcept;
 
+  // Where msg_get_error_messageA came from: "libhil" (libhil or its dependency tree), the file name of
+  // Quanser's common runtime library, or "" when there is none.
+  const std::string& error_text_source() const noexcept { return error_text_source_; }
+
+  // Quanser's common runtime library, which exports msg_get_error_messageA in Quanser's SDK for Linux.
+  static constexpr const char* kCommonLibrary = "libquanser_common.so";
+
  private:
+  void resolve_error_text();
+
   std::string path_;
   void* handle_ = nullptr;
+  void* common_handle_ = nullptr;  // only when opened here (not when libhil already pulled it in)
   HilFunctions fn_;
+  std::string error_text_source_;
 };
 
 }  // namespace aero2::hal

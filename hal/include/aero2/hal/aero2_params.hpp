@@ -25,8 +25,9 @@ struct Aero2Params {
   std::string board_type = "quanser_aero2_usb";  // fixed: the first-generation Aero scales differently
   std::string identifier = "0";                  // first device; "0@tcpip://host:port" reaches a remote one
   int pitch_counts_per_rev = 2880;               // 720 lines × 4 (Aero 2 user manual)
-  double watchdog_timeout_s = 0.1;    // hardware watchdog: outputs to the safe state if not reloaded
-  double pitch_limit_rad = 0.8727;    // 50°: the backend's own trip, besides the loop's soft limit
+  double watchdog_timeout_s = 0.1;  // hardware watchdog: outputs to the safe state if not reloaded
+  int clock_buffer_samples = 2;     // the reader task's buffer (rt.clock: hardware), overwritten on overflow
+  double pitch_limit_rad = 0.8727;  // 50°: the backend's own trip, besides the loop's soft limit
   double current_continuous_a = 0.5;  // RMS over current_time_constant_s (first-order filter of i²)
   double current_peak_a = 2.0;        // instantaneous |i|
   double current_time_constant_s = 2.0;

@@ -3,7 +3,8 @@
 // needed: the backend loads libhil at run time with dlopen and calls it through these pointer types, and
 // tests/emulated_hil exports functions with exactly these signatures.
 //
-// Conventions of the API: every call returns t_error, negative = error (text via msg_get_error_messageA);
+// Conventions of the API: every call returns t_error, negative = error (text via msg_get_error_messageA,
+// which Quanser's common runtime library libquanser_common exports, not necessarily libhil itself);
 // hil_watchdog_reload returns 1 when reloaded in time and 0 when the watchdog had expired.
 #pragma once
 
@@ -14,6 +15,8 @@ namespace aero2::hil {
 
 struct Card;  // opaque: libhil's own board state
 using t_card = Card*;
+struct Task;  // opaque: a hardware-timed task (reader) on a card
+using t_task = Task*;
 using t_int = std::int32_t;
 using t_error = t_int;
 using t_int32 = std::int32_t;
@@ -30,8 +33,26 @@ enum t_digital_state : std::uint32_t {
   DIGITAL_STATE_HIGH = 1,
   DIGITAL_STATE_TRISTATE = 2,
 };
+
+// The clock a task runs on (Quanser's hil.h: SYSTEM_CLOCK_n are negative, HARDWARE_CLOCK_n = n).
+enum t_clock : std::int32_t {
+  SYSTEM_CLOCK_1 = -1,
+  HARDWARE_CLOCK_0 = 0,
+};
+
+// What a task does when its buffer is full (Quanser's hil.h, in this order; ERROR is the default).
+enum t_buffer_overflow_mode : std::uint32_t {
+  BUFFER_MODE_ERROR_ON_OVERFLOW = 0,
+  BUFFER_MODE_OVERWRITE_ON_OVERFLOW = 1,  // the oldest samples are overwritten and counted as overflows
+  BUFFER_MODE_DISCARD_ON_OVERFLOW = 2,
+};
 // NOLINTEND(readability-identifier-naming)
 
+// hil_task_start's num_samples for "run until stopped" (Quanser's examples pass -1).
+inline constexpr t_uint32 kInfiniteSamples = 0xFFFFFFFFU;
+
+static_assert(sizeof(t_clock) == 4 && sizeof(t_buffer_overflow_mode) == 4,
+              "libhil passes C enums as 32 bits");
 static_assert(sizeof(t_digital_state) == 4, "libhil passes t_digital_state as a 32-bit C enum");
 static_assert(sizeof(t_boolean) == 1, "libhil's t_boolean is 8-bit");
 
@@ -52,6 +73,39 @@ using hil_write_other_fn = t_error (*)(t_card card, const t_uint32 channels[], t
                                        const t_double buffer[]);
 using hil_set_encoder_counts_fn = t_error (*)(t_card card, const t_uint32 channels[], t_uint32 num_channels,
                                               const t_int32 buffer[]);
+// One transaction for every input kind (the per-sample read Quanser's own drivers make); a null array with a
+// count of 0 skips that kind.
+using hil_read_fn = t_error (*)(t_card card, const t_uint32 analog_channels[], t_uint32 num_analog,
+                                const t_uint32 encoder_channels[], t_uint32 num_encoder,
+                                const t_uint32 digital_lines[], t_uint32 num_digital,
+                                const t_uint32 other_channels[], t_uint32 num_other, t_double analog_buffer[],
+                                t_int32 encoder_buffer[], t_boolean digital_buffer[],
+                                t_double other_buffer[]);
+// One transaction for every output kind (analog, PWM, digital, other).
+using hil_write_fn = t_error (*)(t_card card, const t_uint32 analog_channels[], t_uint32 num_analog,
+                                 const t_uint32 pwm_channels[], t_uint32 num_pwm,
+                                 const t_uint32 digital_lines[], t_uint32 num_digital,
+                                 const t_uint32 other_channels[], t_uint32 num_other,
+                                 const t_double analog_buffer[], const t_double pwm_buffer[],
+                                 const t_boolean digital_buffer[], const t_double other_buffer[]);
+// A reader task: the board samples the channels on its own clock into a buffer of samples_in_buffer samples.
+using hil_task_create_reader_fn = t_error (*)(t_card card, t_uint32 samples_in_buffer,
+                                              const t_uint32 analog_channels[], t_uint32 num_analog,
+                                              const t_uint32 encoder_channels[], t_uint32 num_encoder,
+                                              const t_uint32 digital_lines[], t_uint32 num_digital,
+                                              const t_uint32 other_channels[], t_uint32 num_other,
+                                              t_task* task);
+using hil_task_set_buffer_overflow_mode_fn = t_error (*)(t_task task, t_buffer_overflow_mode mode);
+// Overflows (overwritten samples) since the task started.
+using hil_task_get_buffer_overflows_fn = t_int (*)(t_task task);
+using hil_task_start_fn = t_error (*)(t_task task, t_clock clock, t_double frequency, t_uint32 num_samples);
+// Blocks until num_samples samples are in the buffer, copies them out (oldest first); returns the number
+// read.
+using hil_task_read_fn = t_int (*)(t_task task, t_uint32 num_samples, t_double analog_buffer[],
+                                   t_int32 encoder_buffer[], t_boolean digital_buffer[],
+                                   t_double other_buffer[]);
+using hil_task_stop_fn = t_error (*)(t_task task);
+using hil_task_delete_fn = t_error (*)(t_task task);
 using hil_watchdog_set_analog_expiration_state_fn = t_error (*)(t_card card, const t_uint32 channels[],
                                                                 t_uint32 num_channels,
                                                                 const t_double voltages[]);

@@ -7,6 +7,14 @@
 // simulated plant stays in real time) and counts one overrun. Wake-up latency, per-stage compute time and
 // overruns are measured in the product (RealtimeStats).
 //
+// Clocks (`rt.clock`): `real` sleeps on CLOCK_MONOTONIC as above. `hardware` lets the board time the loop
+// (hal::SampleClock, Quanser's reader task on the board's clock): each tick starts when the board's next
+// sample is in. Its deadline is that sample's arrival, estimated from the earliest arrivals seen (the board's
+// phase against CLOCK_MONOTONIC, tracked with a 100 ppm drift allowance), so wake-up latency, overruns
+// (a tick that ends after the next sample arrived) and skipped periods mean what they mean for the real
+// clock; the skipped periods are the samples the board overwrote (OVERWRITE_ON_OVERFLOW), and the tick index
+// advances with them.
+//
 // Set-up problems (no privilege for SCHED_FIFO, RLIMIT_MEMLOCK too low, an unavailable CPU, ...) are
 // reported with their cause in RealtimeSetup::problems; with `require` they are fatal (start() throws before
 // the first tick), otherwise the runner runs degraded and says so.
@@ -27,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/hal/sample_clock.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/realtime_reference.hpp"
 #include "aero2/rt/realtime_snapshot.hpp"
@@ -34,7 +43,14 @@
 
 namespace aero2::rt {
 
+// What paces the loop.
+enum class LoopClock : std::uint8_t {
+  real,      // CLOCK_MONOTONIC, clock_nanosleep to absolute deadlines
+  hardware,  // the board's sample clock (hal::SampleClock)
+};
+
 struct RealtimeParams {
+  LoopClock clock = LoopClock::real;
   int priority = 80;             // SCHED_FIFO priority 1..99; 0 runs the loop under SCHED_OTHER (degraded)
   int cpu = -1;                  // pin the loop thread to this CPU; -1: no affinity
   bool require = false;          // a set-up problem is fatal instead of a degraded run
@@ -102,7 +118,12 @@ class RealtimeRunner {
   RealtimeRunner(const RealtimeRunner&) = delete;
   RealtimeRunner& operator=(const RealtimeRunner&) = delete;
 
-  // Locks memory, opens /dev/cpu_dma_latency, starts the loop thread and waits for its set-up. Throws
+  // The board that paces the loop when params.clock is hardware (must outlive the runner). Before start().
+  void use_sample_clock(hal::SampleClock& clock) noexcept { sample_clock_ = &clock; }
+
+  // Locks memory, opens /dev/cpu_dma_latency, starts the loop thread and waits for its set-up. With the
+  // hardware clock it first prepares the board's reader task (hal::Error on failure; RealtimeSetupError when
+  // no sample clock was given). Throws
   // RealtimeSetupError when params.require and a problem occurred (no tick has run, the thread is joined),
   // std::system_error when the thread cannot be created. Call once.
   const RealtimeSetup& start();
@@ -129,12 +150,17 @@ class RealtimeRunner {
   void thread_main() noexcept;
   void thread_setup() noexcept;  // affinity and scheduling, on the loop thread itself
   void run_loop() noexcept;
+  void run_loop_hardware() noexcept;
+  // One tick of loop index k (both clocks): the loop's work, stats, sinks. True when the runner must exit.
+  bool run_tick(std::uint64_t k, std::uint64_t seq, std::int64_t woke, std::int64_t latency,
+                std::uint64_t overruns) noexcept;
 
   ControlLoop& loop_;
   ReferencePlayer& reference_;
   RealtimeParams params_;
   std::vector<TickSink*> sinks_;
   std::uint64_t stop_tick_;
+  hal::SampleClock* sample_clock_ = nullptr;
   double period_s_;
   std::int64_t period_ns_;
 
