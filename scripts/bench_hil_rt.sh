@@ -2,13 +2,15 @@
 # Real-time benchmark of aero2d on the aero2 backend through the emulated libhil (docs/bench.md §9a).
 #
 #   scripts/bench_hil_rt.sh [--build DIR] [--duration S] [--transaction-us US] [--clock real|hardware]
-#                           [--priority P] [--out DIR] [--load]
+#                           [--wait spin|sleep] [--priority P] [--cpu N] [--out DIR] [--load]
 #
 # aero2d (backend aero2 → build/lib/libhil_emulated.so with AERO2_HIL_EMU_TRANSACTION_US per HIL call, LQI,
 # the paper's 80-s profile from the first tick) and `cyclictest -m -p P -i 2000` run side by side for S seconds
 # (default 60) at the same period and priority. Prints aero2d's per-stage compute times (tick = wake-up to the
 # end of the loop's work: read + controller + write), its overruns and skipped periods, and cyclictest's
 # wake-ups ≥ 2000 µs late (a period or more: what aero2d counts as an overrun). --load adds `stress-ng --cpu 2`.
+# --wait: how the emulator spends a transaction (AERO2_HIL_EMU_TRANSACTION_WAIT): spin (default, exactly the
+# latency) or sleep (the latency plus one scheduler wake-up per transaction, as a transfer that blocks would).
 # The acceptance of issue 12: with 300 µs per transaction, tick p99 ≤ 1000 µs and aero2d's overruns ≤
 # cyclictest's late wake-ups; the script prints PASS/FAIL for both and exits 0 either way (a benchmark).
 set -euo pipefail
@@ -17,7 +19,9 @@ BUILD=build
 DURATION=60
 TRANSACTION_US=300
 CLOCK=real
+WAIT=spin
 PRIO=80
+CPU=-1
 OUT=
 LOAD=0
 while [ $# -gt 0 ]; do
@@ -26,10 +30,12 @@ while [ $# -gt 0 ]; do
     --duration) DURATION=$2; shift 2 ;;
     --transaction-us) TRANSACTION_US=$2; shift 2 ;;
     --clock) CLOCK=$2; shift 2 ;;
+    --wait) WAIT=$2; shift 2 ;;
     --priority) PRIO=$2; shift 2 ;;
+    --cpu) CPU=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
     --load) LOAD=1; shift ;;
-    *) echo "usage: $0 [--build DIR] [--duration S] [--transaction-us US] [--clock real|hardware] [--priority P] [--out DIR] [--load]" >&2; exit 2 ;;
+    *) echo "usage: $0 [--build DIR] [--duration S] [--transaction-us US] [--clock real|hardware] [--wait spin|sleep] [--priority P] [--cpu N] [--out DIR] [--load]" >&2; exit 2 ;;
   esac
 done
 BIN=$(cd "$BUILD/bin" && pwd)
@@ -58,7 +64,7 @@ aero2:
   watchdog_timeout_ms: 50
   usb: {check: false}
 controller: lqi
-rt: {priority: $PRIO, require: false, clock: $CLOCK}
+rt: {priority: $PRIO, cpu: $CPU, require: false, clock: $CLOCK}
 telemetry: {enabled: false}
 control_socket: {path: $SOCK}
 daemon: {arm_at_start: true, start_profile: paper_80s}
@@ -66,14 +72,14 @@ YAML
 
 LOADTEXT=$([ "$LOAD" = 1 ] && echo 'stress-ng --cpu 2' || echo 'no added load')
 echo "bench_hil_rt: $(nproc) CPUs, kernel $(uname -r), load average $(cut -d' ' -f1-3 /proc/loadavg), $LOADTEXT," \
-  "${DURATION} s at 2 ms, SCHED_FIFO $PRIO, rt.clock $CLOCK, ${TRANSACTION_US} µs per HIL transaction, output in $OUT"
+  "${DURATION} s at 2 ms, SCHED_FIFO $PRIO, CPU $CPU, rt.clock $CLOCK, ${TRANSACTION_US} µs per HIL transaction ($WAIT), output in $OUT"
 if [ "$LOAD" = 1 ]; then
   stress-ng --cpu 2 --timeout $((DURATION + 60))s >/dev/null 2>&1 &
   pids+=($!)
   sleep 1
 fi
 
-AERO2_HIL_EMU_CONFIG="$OUT/bench.yaml" AERO2_HIL_EMU_TRANSACTION_US="$TRANSACTION_US" \
+AERO2_HIL_EMU_CONFIG="$OUT/bench.yaml" AERO2_HIL_EMU_TRANSACTION_US="$TRANSACTION_US" AERO2_HIL_EMU_TRANSACTION_WAIT="$WAIT" \
   "$BIN/aero2d" --config "$OUT/bench.yaml" --duration "$DURATION" > "$OUT/aero2d_final.json" 2> "$OUT/aero2d.log" &
 AERO2D=$!
 pids+=($AERO2D)
@@ -83,7 +89,7 @@ for _ in $(seq 1 600); do
   sleep 0.1
 done
 cyclictest -m -p "$PRIO" -i 2000 -l "$LOOPS" -q -h 20000 --histfile="$OUT/cyclictest_hist.txt" \
-  > "$OUT/cyclictest.txt" 2>&1 &
+  $([ "$CPU" -ge 0 ] && echo "-a $CPU") > "$OUT/cyclictest.txt" 2>&1 &
 CYCLIC=$!
 pids+=($CYCLIC)
 set +e
@@ -100,7 +106,7 @@ F="$OUT/aero2d_final.json"
 A_OVR=$(jq '.loop.overruns' "$F"); A_SKIP=$(jq '.loop.skipped_periods' "$F"); A_N=$(jq '.loop.ticks' "$F")
 T_P99=$(jq '.loop.compute_us.tick.p99' "$F")
 {
-  echo "## aero2d on the emulated libhil — ${DURATION} s, 2 ms, SCHED_FIFO $PRIO, rt.clock $CLOCK, ${TRANSACTION_US} µs/transaction, $LOADTEXT, $(nproc) CPUs"
+  echo "## aero2d on the emulated libhil — ${DURATION} s, 2 ms, SCHED_FIFO $PRIO, CPU $CPU, rt.clock $CLOCK, ${TRANSACTION_US} µs/transaction ($WAIT), $LOADTEXT, $(nproc) CPUs"
   echo
   echo "| compute time [µs] | p50 | p99 | max |"
   echo "|---|---|---|---|"
@@ -115,6 +121,7 @@ T_P99=$(jq '.loop.compute_us.tick.p99' "$F")
   echo
   echo "aero2d: $A_N ticks, overruns $A_OVR, skipped periods $A_SKIP, real-time degraded $(jq '.rt.degraded' "$F"), exit code $AERO2D_RC;" \
     "cyclictest: $CT_N wake-ups, $CT_LATE ≥ 2000 µs late, exit code $CYCLIC_RC"
+  echo "cyclictest wake-ups ≥ 1000 µs late: $(awk '!/^#/ && NF==2 && $1+0 >= 1000 { n+=$2 } END { print n+0 }' "$OUT/cyclictest_hist.txt") (plus $CT_OVF beyond the histogram)"
   awk -v p="$T_P99" 'BEGIN { printf "tick p99 %s µs ≤ 1000 µs: %s\n", p, (p <= 1000 ? "PASS" : "FAIL") }'
   awk -v a="$A_OVR" -v c="$CT_LATE" 'BEGIN { printf "overruns %d ≤ cyclictest late wake-ups %d: %s\n", a, c, (a <= c ? "PASS" : "FAIL") }'
 } | tee "$OUT/bench_hil_rt.md"

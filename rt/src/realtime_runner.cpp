@@ -366,6 +366,9 @@ void RealtimeRunner::run_loop_hardware() noexcept {
     // Blocks until the board's next sample is in (real-time safe: the HIL calls only).
     const std::uint64_t skipped = sample_clock_->wait_sample();
     const std::int64_t woke = monotonic_ns();
+    // Lateness against the sample this tick was waiting for (index k), as the real clock measures a late
+    // wake-up against its deadline: a stall shows here, then as skipped periods.
+    const std::int64_t expected_arrival = phase + static_cast<std::int64_t>(k) * period_ns_;
     if (skipped > 0) {
       k += skipped;
       stats_.skipped_periods.store(stats_.skipped_periods.load(std::memory_order_relaxed) + skipped,
@@ -376,8 +379,9 @@ void RealtimeRunner::run_loop_hardware() noexcept {
       }
     }
     const std::int64_t arrival_k = woke - static_cast<std::int64_t>(k) * period_ns_;
+    const std::int64_t latency = seq == 0 ? 0 : std::max<std::int64_t>(0, woke - expected_arrival);
     phase = seq == 0 ? arrival_k : std::min(phase + drift_allowance, arrival_k);
-    if (run_tick(k, seq, woke, arrival_k - phase, overruns)) return;
+    if (run_tick(k, seq, woke, latency, overruns)) return;
 
     ++seq;
     ++k;

@@ -25,6 +25,9 @@
 //   AERO2_HIL_EMU_WATCHDOG_CLOCK=emulated|wall   the watchdog times out in emulated or in wall-clock time
 //   AERO2_HIL_EMU_TRANSACTION_US=0   every call that talks to the board takes this long (a USB round trip;
 //                                    the reader task's samples arrive this long after the board's clock edge)
+//   AERO2_HIL_EMU_TRANSACTION_WAIT=spin|sleep   spin (default): the call busy-waits exactly that long;
+//                                    sleep: it sleeps, and the scheduler's wake-up latency comes on top (as a
+//                                    transfer that blocks in the kernel would)
 //   AERO2_HIL_EMU_BOARD_CLOCK_SCALE=1   the board's clock rate relative to CLOCK_MONOTONIC (1.05: 5 % fast),
 //                                    for the reader task (hil_task_*)
 //   AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN=1  the board opens with its watchdog expired, as a killed run
@@ -96,10 +99,10 @@ double wall_now() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// Waits until CLOCK_MONOTONIC reaches t: sleeps to 100 µs before it, then spins, so that the emulated
-// latency is what was asked for and not the scheduler's wake-up latency on top.
-void wait_until(double t) {
-  constexpr double kSpin = 100e-6;
+// Waits until CLOCK_MONOTONIC reaches t: sleeps to spin_s before it, then spins, so that the emulated
+// latency is what was asked for and not the scheduler's wake-up latency on top (spin_s large: all spin).
+void wait_until(double t, double spin_s = 100e-6) {
+  const double kSpin = spin_s;
   const double sleep_to = t - kSpin;
   if (sleep_to > wall_now()) {
     timespec ts{};
@@ -126,6 +129,7 @@ struct Options {
   double overcurrent_a = 3.0;
   std::uint64_t unplug_after = kNever;
   double transaction_s = 0.0;
+  bool transaction_sleeps = false;
   double board_clock_scale = 1.0;
   bool watchdog_expired_at_open = false;
 };
@@ -320,11 +324,27 @@ void begin_read(Board& b) {
 // round trip. Called without g_mutex held (the wait) — see count_call for the count.
 void transaction_wait() {
   double latency = 0.0;
+  bool sleeps = false;
   {
     const std::lock_guard<std::mutex> lock(g_mutex);
-    if (g_board) latency = g_board->opt.transaction_s;
+    if (g_board) {
+      latency = g_board->opt.transaction_s;
+      sleeps = g_board->opt.transaction_sleeps;
+    }
   }
-  if (latency > 0.0) wait_until(wall_now() + latency);
+  if (latency > 0.0) {
+    const double now = wall_now();
+    if (sleeps) {
+      const double t = now + latency;
+      timespec ts{};
+      ts.tv_sec = static_cast<time_t>(t);
+      ts.tv_nsec = static_cast<long>((t - static_cast<double>(ts.tv_sec)) * 1e9);
+      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+      }
+    } else {
+      wait_until(now + latency, latency + 1.0);  // all spin
+    }
+  }
 }
 
 // Caller holds g_mutex.
@@ -373,6 +393,8 @@ Options read_options() {
   o.overcurrent_a = env_number("AERO2_HIL_EMU_OVERCURRENT_A", o.overcurrent_a);
   o.unplug_after = env_count("AERO2_HIL_EMU_UNPLUG_AFTER");
   o.transaction_s = env_number("AERO2_HIL_EMU_TRANSACTION_US", 0.0) * 1e-6;
+  const char* wait = std::getenv("AERO2_HIL_EMU_TRANSACTION_WAIT");
+  o.transaction_sleeps = wait != nullptr && std::strcmp(wait, "sleep") == 0;
   o.board_clock_scale = env_number("AERO2_HIL_EMU_BOARD_CLOCK_SCALE", 1.0);
   if (!(o.board_clock_scale > 0.0)) o.board_clock_scale = 1.0;
   const char* expired = std::getenv("AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN");

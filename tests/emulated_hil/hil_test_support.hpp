@@ -46,6 +46,7 @@ class ScopedEnv {
                                        "AERO2_HIL_EMU_OVERCURRENT_A",
                                        "AERO2_HIL_EMU_UNPLUG_AFTER",
                                        "AERO2_HIL_EMU_TRANSACTION_US",
+                                       "AERO2_HIL_EMU_TRANSACTION_WAIT",
                                        "AERO2_HIL_EMU_BOARD_CLOCK_SCALE",
                                        "AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN"};
     for (const char* name : kAll) {
