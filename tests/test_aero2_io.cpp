@@ -274,6 +274,7 @@ TEST_CASE("aero2 hardware clock: the reader task reports the samples it overwrot
   ScopedEnv env({{"AERO2_HIL_EMU_LOG", (dir / "calls.log").string()}, {"AERO2_HIL_EMU_LOG_READS", "0"}});
   hal::Aero2Params p = emulated_params();
   p.clock_buffer_samples = 2;
+  p.watchdog_timeout_s = 2.0;  // about the reader task: a loaded machine's hiccups must not trip the watchdog
   hal::Aero2Backend b(p);
   b.configure();
   b.activate();

@@ -376,6 +376,7 @@ void RealtimeRunner::run_loop_hardware() noexcept {
       if (!late_counted) {
         ++overruns;  // late without the previous tick seeing it (the stall was before the read)
         stats_.overruns.store(overruns, std::memory_order_relaxed);
+        late_counted = true;
       }
     }
     const std::int64_t arrival_k = woke - static_cast<std::int64_t>(k) * period_ns_;
@@ -385,13 +386,16 @@ void RealtimeRunner::run_loop_hardware() noexcept {
 
     ++seq;
     ++k;
-    // Overrun: the tick ended after the next sample arrived (the next read will not block).
+    // Overrun: the tick ended after the next sample arrived (the next read will not block). Counted once per
+    // late episode, as the real clock counts one overrun and then skips: catching up on the samples still in
+    // the buffer is the same episode.
     const std::int64_t done = monotonic_ns();
-    late_counted = done >= phase + static_cast<std::int64_t>(k) * period_ns_;
-    if (late_counted) {
+    const bool late = done >= phase + static_cast<std::int64_t>(k) * period_ns_;
+    if (late && !late_counted) {
       ++overruns;
       stats_.overruns.store(overruns, std::memory_order_relaxed);
     }
+    late_counted = late;
   }
 }
 
