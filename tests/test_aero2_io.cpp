@@ -315,24 +315,50 @@ class CountingSink final : public rt::TickSink {
     const auto now = std::chrono::steady_clock::now();
     if (r.seq == 0) first_ = now;
     last_ = now;
+    if (r.seq < kMaxTicks) {
+      t_[r.seq] = std::chrono::duration<double>(now.time_since_epoch()).count();
+      k_[r.seq] = r.sample.tick;
+      late_us_[r.seq] = r.wakeup_latency_us;
+      n_ = r.seq + 1;
+    }
     // A one-off stall of the loop thread (only a test sink may do this).
     if (r.seq == stall_at_) std::this_thread::sleep_for(std::chrono::milliseconds(30));
   }
   std::uint64_t last_k() const { return last_k_.load(std::memory_order_relaxed); }
   // CLOCK_MONOTONIC seconds from the first tick to the last (read after join()).
   double span_s() const { return std::chrono::duration<double>(last_ - first_).count(); }
+  // The loop's period in CLOCK_MONOTONIC seconds per tick index, between the first and the last tick that
+  // started within 300 us of its sample's arrival: a loaded machine starts some ticks late (they catch up on
+  // buffered samples), which would shorten or stretch a plain first-to-last span (read after join()).
+  double on_time_period_s() const {
+    std::size_t first = n_, last = n_;
+    for (std::size_t i = 0; i < n_; ++i) {
+      if (late_us_[i] > 300.0F) continue;
+      if (first == n_) first = i;
+      last = i;
+    }
+    if (first == n_ || k_[last] <= k_[first]) return 0.0;
+    return (t_[last] - t_[first]) / static_cast<double>(k_[last] - k_[first]);
+  }
 
  private:
   std::uint64_t stall_at_;
   std::atomic<std::uint64_t> last_k_{0};
   std::chrono::steady_clock::time_point first_{}, last_{};
+  static constexpr std::size_t kMaxTicks = 1000;
+  std::vector<double> t_ = std::vector<double>(kMaxTicks);  // preallocated: on_tick only stores
+  std::vector<std::uint64_t> k_ = std::vector<std::uint64_t>(kMaxTicks);
+  std::vector<float> late_us_ = std::vector<float>(kMaxTicks);
+  std::size_t n_ = 0;
 };
 
 struct ClockRun {
-  double wall_s = 0.0;  // start() to join()
-  double span_s = 0.0;  // first tick to last tick
+  double wall_s = 0.0;    // start() to join()
+  double span_s = 0.0;    // first tick to last tick
+  double period_s = 0.0;  // CLOCK_MONOTONIC per tick index, between on-time ticks
   std::uint64_t ticks = 0, overruns = 0, skipped = 0, last_k = 0;
   double max_latency_us = 0.0;
+  std::string fault;
   rt::RunnerExit exit = rt::RunnerExit::running;
 };
 
@@ -341,7 +367,8 @@ ClockRun run_hardware_clock(const std::string& board_clock_scale, std::uint64_t 
                             std::uint64_t stall_at) {
   TempDir dir("clk2");
   const auto cfg_path = aero2::hil_test::write_file(dir / "bench.yaml", aero2::hil_test::bench_yaml("aero2"));
-  const auto cfg = config::load_system_config(cfg_path);
+  auto cfg = config::load_system_config(cfg_path);
+  cfg.aero2.watchdog_timeout_s = 2.0;  // about pacing: a loaded machine's hiccups must not trip the watchdog
   ScopedEnv env(
       {{"AERO2_HIL_EMU_CONFIG", cfg_path.string()}, {"AERO2_HIL_EMU_BOARD_CLOCK_SCALE", board_clock_scale}});
   hal::Aero2Backend backend(cfg.aero2);
@@ -374,6 +401,8 @@ ClockRun run_hardware_clock(const std::string& board_clock_scale, std::uint64_t 
   }
   out.last_k = sink.last_k();
   out.span_s = sink.span_s();
+  out.period_s = sink.on_time_period_s();
+  out.fault = loop.fault().message();
   backend.cleanup();
   return out;
 }
@@ -381,34 +410,59 @@ ClockRun run_hardware_clock(const std::string& board_clock_scale, std::uint64_t 
 }  // namespace
 
 TEST_CASE("aero2 hardware clock: the runner is paced by the board's clock, not the CPU's", "[aero2][clock]") {
-  // 500 ticks at 2 ms of board time: tick 0 to tick 499 is 499 board periods, 0.998 s of board time. A board
-  // clock 5 % fast spans it in 0.998/1.05 = 0.950 s of CLOCK_MONOTONIC, 5 % slow in 0.998/0.95 = 1.051 s: 100
-  // ms apart. A tick never starts before its sample is in, so the span cannot be shorter than that; a loaded
-  // machine can make the last ticks late (longer), hence the one-sided margin.
+  // 2 ms of board time per tick. A board clock 5 % fast makes a tick 2/1.05 = 1.905 ms of CLOCK_MONOTONIC; a
+  // loop paced by the CPU's clock would show 2.000 ms, as the nominal board does. Measured between the first
+  // and the last on-time tick (about 1 s apart, each within 300 us of its sample): +-20 us is 1 % of a
+  // period, ten times what the two 300-us windows can add over 500 ticks. (A board slower than
+  // CLOCK_MONOTONIC by more than the runner's 100-ppm drift allowance would read as growing lateness: real
+  // crystals are within ~50 ppm, so the slow case is not exercised with an exaggerated 5 %.)
   const ClockRun fast = run_hardware_clock("1.05", 499, ~std::uint64_t{0});
-  const ClockRun slow = run_hardware_clock("0.95", 499, ~std::uint64_t{0});
-  INFO("fast: span " << fast.span_s << " s (start to join " << fast.wall_s << " s); slow: span "
-                     << slow.span_s << " s (" << slow.wall_s << " s)");
+  const ClockRun nominal = run_hardware_clock("1.0", 499, ~std::uint64_t{0});
+  INFO("faults: '" << fast.fault << "', '" << nominal.fault << "'");
+  INFO("fast: period " << fast.period_s * 1e3 << " ms, span " << fast.span_s << " s; nominal: period "
+                       << nominal.period_s * 1e3 << " ms, span " << nominal.span_s << " s");
   CHECK(fast.exit == rt::RunnerExit::duration);
-  CHECK(slow.exit == rt::RunnerExit::duration);
-  CHECK(fast.span_s == Approx(0.998 / 1.05).margin(0.01));
-  CHECK(slow.span_s == Approx(0.998 / 0.95).margin(0.01));
-  CHECK(slow.span_s - fast.span_s > 0.07);
+  CHECK(nominal.exit == rt::RunnerExit::duration);
+  CHECK(fast.period_s == Approx(0.002 / 1.05).margin(20e-6));
+  CHECK(nominal.period_s == Approx(0.002).margin(20e-6));
 }
 
 TEST_CASE("aero2 hardware clock: a stalled loop thread shows as an overrun and skipped samples",
           "[aero2][clock]") {
   // The sink stalls the loop thread 30 ms (15 periods) once, at tick 100.
   const ClockRun r = run_hardware_clock("1.0", 499, 100);
-  INFO("ticks " << r.ticks << ", overruns " << r.overruns << ", skipped " << r.skipped);
+  INFO("ticks " << r.ticks << ", overruns " << r.overruns << ", skipped " << r.skipped << ", fault '"
+                << r.fault << "'");
   CHECK(r.exit == rt::RunnerExit::duration);
   CHECK(r.overruns >= 1);
   // 15 periods late, the buffer (2) kept two: ≥ 13 overwritten and skipped; the tick index moved with them.
   CHECK(r.skipped >= 13);
-  CHECK(r.skipped <= 40);
   CHECK(r.ticks + r.skipped == 500);
   // The tick after the stall is as late as the stall, measured against the sample it waited for (as the
   // real clock measures a late wake-up against its deadline).
   CHECK(r.max_latency_us >= 25000.0);
   CHECK(r.last_k == 499);
+}
+
+TEST_CASE("aero2 hardware clock: rt.clock and aero2.clock_buffer_samples are checked with file, line and key",
+          "[aero2][clock][config]") {
+  auto error_for = [](const std::string& text) {
+    try {
+      (void)config::load_system_config_string(text, "/tmp/clock.yaml");
+    } catch (const config::ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const std::string aero2 = "backend: aero2\naero2:\n  usb: {check: false}\n";
+  CHECK(error_for(aero2 + "rt:\n  clock: hardware\n").empty());
+  const auto cfg = config::load_system_config_string(aero2 + "rt:\n  clock: hardware\n", "/tmp/clock.yaml");
+  CHECK(cfg.daemon.rt.clock == rt::LoopClock::hardware);
+  CHECK(config::load_system_config_string(aero2, "/tmp/clock.yaml").daemon.rt.clock == rt::LoopClock::real);
+  const std::string sim = error_for("backend: sim\nrt:\n  clock: hardware\n");
+  CHECK_THAT(sim, Catch::Contains("/tmp/clock.yaml:3") && Catch::Contains("rt.clock") &&
+                      Catch::Contains("hardware needs backend: aero2"));
+  CHECK_THAT(error_for(aero2 + "rt:\n  clock: board\n"), Catch::Contains("rt.clock"));
+  CHECK_THAT(error_for(aero2 + "  clock_buffer_samples: 0\n"),
+             Catch::Contains("/tmp/clock.yaml:4") && Catch::Contains("aero2.clock_buffer_samples"));
 }

@@ -1006,7 +1006,9 @@ AERO2_HIL_EXPORT t_int hil_task_read(t_task task, t_uint32 num_samples, t_double
   }
   Board& b = *g_board;
   ReaderTask& t = *b.task;
-  const std::uint64_t available = produced(t, b.opt.transaction_s, wall_now()) - t.next_unread;
+  // At least the sample waited for: floor() of the arrival time itself may round one sample down.
+  const std::uint64_t available =
+      std::max(produced(t, b.opt.transaction_s, wall_now()), t.next_unread + 1) - t.next_unread;
   if (available > t.buffer) {
     if (t.mode != BUFFER_MODE_OVERWRITE_ON_OVERFLOW) {
       log_line(true, "hil_task_read rc=%d (buffer overflow)", static_cast<int>(kErrOverflow));
