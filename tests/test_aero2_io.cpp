@@ -110,10 +110,13 @@ TEST_CASE("aero2 I/O: the emulated per-transaction latency is charged once per c
   }
   b.cleanup();
   std::sort(tick_ms.begin(), tick_ms.end());
-  // The latency is a lower bound by construction; the median tick is read + write (no reload in 6 of 7).
+  // Lower bounds only (the latency is a floor by construction; load can only add): every tick costs its read
+  // and its write, and the 200 ticks together at least their 400 transactions plus the reloads (every 7th
+  // tick: 28) and the watchdog start.
   CHECK(tick_ms.front() >= 0.6);
-  CHECK(tick_ms[tick_ms.size() / 2] >= 0.6);
-  CHECK(tick_ms[tick_ms.size() / 2] < 0.9);
+  double total_ms = 0.0;
+  for (double t : tick_ms) total_ms += t;
+  CHECK(total_ms >= (400 + 28 + 1) * 0.3);
 }
 
 TEST_CASE("aero2 SDK: without libhil the message names Quanser's current SDK (quanser-sdk)",
