@@ -217,11 +217,14 @@ TEST_CASE("aero2 watchdog: a 50-ms watchdog does not trip when the loop starts 2
   CHECK_FALSE(b.watchdog_running());
   CHECK_FALSE(b.amplifiers_enabled());
   hal::Measurement m;
-  // 100 ticks at the loop's pace (2 ms each, wall clock: the watchdog runs on it here).
+  // 100 ticks at the loop's pace (2 ms each). The watchdog runs on the wall clock here, so the loop time
+  // given to read() is wall time too: a tick a loaded machine delays reloads as soon as it runs, as the real
+  // runner's skipped periods do.
   const auto start = std::chrono::steady_clock::now();
   for (int k = 0; k < 100; ++k) {
     std::this_thread::sleep_until(start + std::chrono::milliseconds(2 * k));
-    REQUIRE(b.read(k * kPeriod, m) == hal::IoStatus::ok);
+    const double now_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    REQUIRE(b.read(now_s, m) == hal::IoStatus::ok);
     REQUIRE(b.write(hal::Command{1.0}) == hal::IoStatus::ok);
     CHECK(b.watchdog_running());
   }
