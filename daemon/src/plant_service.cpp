@@ -533,6 +533,7 @@ int PlantService::run(int signal_fd) {
   recorder_ = std::make_unique<SampleRecorder>(params_.record, controller_names_, config_.loop.base_period_s);
   rt::TickSink* sinks[] = {this};
   runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
+  if (auto* clock = dynamic_cast<hal::SampleClock*>(&backend_->inner())) runner_->use_sample_clock(*clock);
 
   // activate: on a physical backend only when armed (amplifiers stay off until a person arms the loop).
   if (!physical_ || arm_at_start) backend_->activate();
@@ -773,6 +774,7 @@ std::string PlantService::restart_runner(bool new_loop, bool arm) {
   (void)reference_->request_constant(last.sample.reference_rad);
   rt::TickSink* sinks[] = {this};
   runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks);
+  if (auto* clock = dynamic_cast<hal::SampleClock*>(&backend_->inner())) runner_->use_sample_clock(*clock);
   if (arm) loop_->request_arm(true);
   try {
     (void)runner_->start();
