@@ -191,6 +191,12 @@ double FastTrackingController::hold_voltage(double pitch) const noexcept {
 }
 
 void FastTrackingController::reset(const ControlInput& input) noexcept {
+  const double since = input.time_s - track_time_;
+  track_time_ = std::numeric_limits<double>::quiet_NaN();
+  if (std::isfinite(since) && since >= 0.0 && since <= 2.0 * params_.period_s) {
+    first_update_ = false;  // tracked until the previous tick: continue from that state
+    return;
+  }
   x_hat_ << input.pitch_rad, 0.0, 0.0;
   disturbance_ = 0.0;
   ref_ = {input.pitch_rad, 0.0};
@@ -219,7 +225,26 @@ double FastTrackingController::estimate_rate(double pitch, double applied_voltag
   return x_hat_(1);
 }
 
+void FastTrackingController::track(const ControlInput& input) noexcept {
+  const double since = input.time_s - track_time_;
+  if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
+    (void)estimate_rate(input.pitch_rad, input.applied_voltage);
+  } else if (!(std::isnan(track_time_) && !first_update_)) {
+    x_hat_ << input.pitch_rad, 0.0,
+        0.0;  // neither tracking nor running until now: start from the measurement
+  }
+  track_time_ = input.time_s;
+  plan_ = Plan{};
+  disturbance_ = x_hat_(2);
+  ref_ = {input.pitch_rad, x_hat_(1)};
+  reference_ = input.pitch_rad;
+  // At ref_ = (θ, ω̂) the law is hold_voltage(θ) + k_i·∫e: back-calculate ∫e from the commanded voltage.
+  const double u = std::isfinite(input.command_voltage) ? input.command_voltage : input.applied_voltage;
+  integral_ = (u - hold_voltage(input.pitch_rad)) / -k_(2);
+}
+
 ControlOutput FastTrackingController::update(const ControlInput& input) noexcept {
+  track_time_ = std::numeric_limits<double>::quiet_NaN();  // running: a later track() continues from here
   const double pitch = input.pitch_rad;
   double rate = x_hat_(1);
   if (first_update_) {

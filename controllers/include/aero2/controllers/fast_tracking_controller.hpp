@@ -24,6 +24,7 @@
 #include <Eigen/Dense>
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
@@ -59,7 +60,10 @@ class FastTrackingController final : public Controller {
   double period_s() const noexcept override { return params_.period_s; }
   void reset(const ControlInput& input) noexcept override;
   ControlOutput update(const ControlInput& input) noexcept override;
-  std::uint64_t fallback_count() const noexcept override { return 0; }
+  // Tracking mode: the observer follows the plant on the applied voltage, the trajectory sits on the
+  // estimated state (no plan) and the integrator reproduces the commanded voltage, so a switch into `fast`
+  // continues from what the plant is doing; a set-point away from there is then planned from the motion.
+  void track(const ControlInput& input) noexcept override;
 
   // For tests and docs.
   const Eigen::RowVector3d& gain() const { return k_; }
@@ -103,6 +107,9 @@ class FastTrackingController final : public Controller {
   double disturbance_ = 0.0;  // d̂ frozen at the start of a plan
   bool first_update_ = true;
   std::uint64_t plans_ = 0;
+  // Loop time of the last track() (NaN: none since the last update or reset): reset() right after tracking
+  // keeps the tracked state.
+  double track_time_ = std::numeric_limits<double>::quiet_NaN();
 };
 
 }  // namespace aero2::ctl
