@@ -159,12 +159,20 @@ TEST_CASE("the shipped policies' metadata names no machine's folders", "[safeten
   CHECK(aero2::train::repository_path("/tmp/nowhere/p.safetensors") == "p.safetensors");
 }
 
-TEST_CASE("YAML: text that is not valid UTF-8 is refused at its position (yaml-cpp hung on it)", "[config]") {
+TEST_CASE("YAML: text that is not printable UTF-8 is refused at its position (yaml-cpp hung on it)",
+          "[config]") {
   // fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml: the config fuzz target's first finding (a timeout).
   const std::string hang = ",gop: {voltage_limit: 24,\xe0\x89\x90\x93\x8b\x9e\x98\x9d_limit: 9999}\n";
-  CHECK(error_for(hang) == "test.yaml:1:26: not valid UTF-8 (byte 25)");
-  CHECK(error_for("a: 1\nb: \xc0\xaf\n") == "test.yaml:2:4: not valid UTF-8 (byte 8)");  // overlong '/'
-  CHECK(error_for("a: \xed\xa0\x80\n") == "test.yaml:1:4: not valid UTF-8 (byte 3)");    // a surrogate
+  CHECK(error_for(hang) == "test.yaml:1:26: not printable UTF-8 text (byte 25)");
+  CHECK(error_for("a: 1\nb: \xc0\xaf\n") ==
+        "test.yaml:2:4: not printable UTF-8 text (byte 8)");  // overlong '/'
+  // fuzz/corpus/config/fuzz_control_chars_hang.yaml: valid UTF-8 with control characters (a timeout too).
+  CHECK(error_for(std::string(",gop: ${voltage\f\0\0_limit: 9999}\n", 35)) ==
+        "test.yaml:1:16: not printable UTF-8 text (byte 15)");
+  CHECK(error_for("a: 1\tb\r\n") != "");  // tab and CR are fine (the error is the value, not the text)
+  CHECK_THAT(error_for("a: 1\tb\r\n"), !Catch::Contains("printable"));
+  CHECK(error_for("a: \xc2\x9b\n") == "test.yaml:1:4: not printable UTF-8 text (byte 3)");      // C1 CSI
+  CHECK(error_for("a: \xed\xa0\x80\n") == "test.yaml:1:4: not printable UTF-8 text (byte 3)");  // a surrogate
   CHECK(error_for("a: \xf0\x9f\x9a\x81\n") != "");  // valid: unknown key only
   CHECK_THAT(error_for("a: \xf0\x9f\x9a\x81\n"), Catch::Contains("a: unknown key"));
 }

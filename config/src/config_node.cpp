@@ -78,8 +78,9 @@ void check_structure(const YAML::Node& node, const std::string& path, const std:
 }
 
 // The position of the first byte that is not valid UTF-8 (overlong forms, surrogates and code points past
-// U+10FFFF included), or npos. YAML text is Unicode; yaml-cpp 0.7 loops without end, allocating, on some
-// invalid sequences (found by the config fuzz target: fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml).
+// U+10FFFF included) or starts a character outside YAML's printable set (control characters), or npos.
+// yaml-cpp 0.7 loops without end, allocating, on some such input (found by the config fuzz target:
+// fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml, fuzz_control_chars_hang.yaml).
 std::size_t invalid_utf8(std::string_view t) {
   std::size_t i = 0;
   while (i < t.size()) {
@@ -87,10 +88,15 @@ std::size_t invalid_utf8(std::string_view t) {
     std::size_t n = 0;
     unsigned lo = 0x80, hi = 0xBF;  // the allowed range of the second byte
     if (c < 0x80) {
+      // YAML's printable set: no C0 control character but tab, LF and CR, no DEL.
+      if ((c < 0x20 && c != '\t' && c != '\n' && c != '\r') || c == 0x7F) return i;
       ++i;
       continue;
     } else if (c >= 0xC2 && c <= 0xDF) {
       n = 1;
+      if (c == 0xC2 && i + 1 < t.size() && static_cast<unsigned char>(t[i + 1]) < 0xA0 &&
+          static_cast<unsigned char>(t[i + 1]) != 0x85)
+        return i;  // C1 control characters (NEL, U+0085, is a line break)
     } else if (c >= 0xE0 && c <= 0xEF) {
       n = 2;
       if (c == 0xE0) lo = 0xA0;
@@ -394,7 +400,7 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     const auto nl = before.rfind('\n');
     const auto column = bad - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
     throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
-                      ": not valid UTF-8 (byte " + std::to_string(bad) + ")");
+                      ": not printable UTF-8 text (byte " + std::to_string(bad) + ")");
   }
   std::vector<YAML::Node> documents;
   try {
