@@ -98,7 +98,12 @@ TEST_CASE("YAML: nesting past the guards names the file and the line", "[config]
     for (int i = 0; i < 10; ++i) alias += std::string(i ? ", *" : "*") + static_cast<char>(c - 1);
     alias += "]\n";
   }
-  CHECK_THAT(error_for(alias), Catch::Contains("more than 100000 YAML nodes"));
+  CHECK(error_for(alias) == "test.yaml:2:8: YAML aliases (*name) are not allowed in a configuration file");
+  // fuzz/corpus/config/fuzz_recursive_alias_hang.yaml: an alias inside its own anchor hung yaml-cpp.
+  CHECK(error_for("a: &a [x]\nd: &d [*a, *d]\n") ==
+        "test.yaml:2:8: YAML aliases (*name) are not allowed in a configuration file");
+  // A `*` inside quotes, a comment or a plain word is no alias.
+  CHECK_THAT(error_for("a: \"*x\" # *y\nb: 'it''s *z'\nc: x*y\n"), Catch::Contains("a: unknown key"));
 }
 
 TEST_CASE("a controller period that is no whole multiple of the base tick names file, line and key",

@@ -118,6 +118,50 @@ std::size_t invalid_utf8(std::string_view t) {
   return std::string_view::npos;
 }
 
+// The position of the first alias (`*name`) outside quotes and comments, or npos. yaml-cpp 0.7 hangs on an
+// alias inside its own anchor's value (`d: &d [*d]`, the config fuzz target's third finding:
+// fuzz/corpus/config/fuzz_recursive_alias_hang.yaml), and aliases can expand a small file into a huge tree;
+// no configuration needs them. A `*` at the start of a token is always an alias in YAML (block scalars
+// aside, which configurations do not use: a `*` there is refused too).
+std::size_t alias_position(std::string_view t) {
+  bool single = false, dbl = false;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    const char c = t[i];
+    if (dbl) {
+      if (c == '\\') {
+        ++i;
+      } else if (c == '"') {
+        dbl = false;
+      }
+      continue;
+    }
+    if (single) {
+      if (c == '\'') {
+        if (i + 1 < t.size() && t[i + 1] == '\'') {
+          ++i;
+        } else {
+          single = false;
+        }
+      }
+      continue;
+    }
+    const bool token_start =
+        i == 0 || std::string_view(" \t\r\n[{,").find(t[i - 1]) != std::string_view::npos;
+    if (c == '#' && (i == 0 || t[i - 1] == ' ' || t[i - 1] == '\t' || t[i - 1] == '\n')) {
+      const auto nl = t.find('\n', i);
+      if (nl == std::string_view::npos) break;
+      i = nl;
+    } else if (token_start && c == '"') {
+      dbl = true;
+    } else if (token_start && c == '\'') {
+      single = true;
+    } else if (token_start && c == '*') {
+      return i;
+    }
+  }
+  return std::string_view::npos;
+}
+
 // The line of the first document marker (--- or ...) after the first document's content.
 int marker_line(std::string_view text) {
   int line = 1;
@@ -401,6 +445,14 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     const auto column = bad - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
     throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
                       ": not printable UTF-8 text (byte " + std::to_string(bad) + ")");
+  }
+  if (const auto alias = alias_position(text); alias != std::string_view::npos) {
+    const auto before = text.substr(0, alias);
+    const auto line = std::count(before.begin(), before.end(), '\n') + 1;
+    const auto nl = before.rfind('\n');
+    const auto column = alias - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
+                      ": YAML aliases (*name) are not allowed in a configuration file");
   }
   std::vector<YAML::Node> documents;
   try {
