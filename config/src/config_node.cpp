@@ -78,8 +78,9 @@ void check_structure(const YAML::Node& node, const std::string& path, const std:
 }
 
 // The position of the first byte that is not valid UTF-8 (overlong forms, surrogates and code points past
-// U+10FFFF included), or npos. YAML text is Unicode; yaml-cpp 0.7 loops without end, allocating, on some
-// invalid sequences (found by the config fuzz target: fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml).
+// U+10FFFF included) or starts a character outside YAML's printable set (control characters), or npos.
+// yaml-cpp 0.7 loops without end, allocating, on some such input (found by the config fuzz target:
+// fuzz/corpus/config/fuzz_invalid_utf8_hang.yaml, fuzz_control_chars_hang.yaml).
 std::size_t invalid_utf8(std::string_view t) {
   std::size_t i = 0;
   while (i < t.size()) {
@@ -87,10 +88,15 @@ std::size_t invalid_utf8(std::string_view t) {
     std::size_t n = 0;
     unsigned lo = 0x80, hi = 0xBF;  // the allowed range of the second byte
     if (c < 0x80) {
+      // YAML's printable set: no C0 control character but tab, LF and CR, no DEL.
+      if ((c < 0x20 && c != '\t' && c != '\n' && c != '\r') || c == 0x7F) return i;
       ++i;
       continue;
     } else if (c >= 0xC2 && c <= 0xDF) {
       n = 1;
+      if (c == 0xC2 && i + 1 < t.size() && static_cast<unsigned char>(t[i + 1]) < 0xA0 &&
+          static_cast<unsigned char>(t[i + 1]) != 0x85)
+        return i;  // C1 control characters (NEL, U+0085, is a line break)
     } else if (c >= 0xE0 && c <= 0xEF) {
       n = 2;
       if (c == 0xE0) lo = 0xA0;
@@ -108,6 +114,50 @@ std::size_t invalid_utf8(std::string_view t) {
       if (k == 1 ? (b < lo || b > hi) : (b < 0x80 || b > 0xBF)) return i;
     }
     i += n + 1;
+  }
+  return std::string_view::npos;
+}
+
+// The position of the first alias (`*name`) outside quotes and comments, or npos. yaml-cpp 0.7 hangs on an
+// alias inside its own anchor's value (`d: &d [*d]`, the config fuzz target's third finding:
+// fuzz/corpus/config/fuzz_recursive_alias_hang.yaml), and aliases can expand a small file into a huge tree;
+// no configuration needs them. A `*` at the start of a token is always an alias in YAML (block scalars
+// aside, which configurations do not use: a `*` there is refused too).
+std::size_t alias_position(std::string_view t) {
+  bool single = false, dbl = false;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    const char c = t[i];
+    if (dbl) {
+      if (c == '\\') {
+        ++i;
+      } else if (c == '"') {
+        dbl = false;
+      }
+      continue;
+    }
+    if (single) {
+      if (c == '\'') {
+        if (i + 1 < t.size() && t[i + 1] == '\'') {
+          ++i;
+        } else {
+          single = false;
+        }
+      }
+      continue;
+    }
+    const bool token_start =
+        i == 0 || std::string_view(" \t\r\n[{,").find(t[i - 1]) != std::string_view::npos;
+    if (c == '#' && (i == 0 || t[i - 1] == ' ' || t[i - 1] == '\t' || t[i - 1] == '\n')) {
+      const auto nl = t.find('\n', i);
+      if (nl == std::string_view::npos) break;
+      i = nl;
+    } else if (token_start && c == '"') {
+      dbl = true;
+    } else if (token_start && c == '\'') {
+      single = true;
+    } else if (token_start && c == '*') {
+      return i;
+    }
   }
   return std::string_view::npos;
 }
@@ -443,7 +493,15 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     const auto nl = before.rfind('\n');
     const auto column = bad - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
     throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
-                      ": not valid UTF-8 (byte " + std::to_string(bad) + ")");
+                      ": not printable UTF-8 text (byte " + std::to_string(bad) + ")");
+  }
+  if (const auto alias = alias_position(text); alias != std::string_view::npos) {
+    const auto before = text.substr(0, alias);
+    const auto line = std::count(before.begin(), before.end(), '\n') + 1;
+    const auto nl = before.rfind('\n');
+    const auto column = alias - (nl == std::string_view::npos ? 0 : nl + 1) + 1;
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
+                      ": YAML aliases (*name) are not allowed in a configuration file");
   }
   std::vector<YAML::Node> documents;
   try {
