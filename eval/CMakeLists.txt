@@ -1,11 +1,13 @@
-add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/png_plot.cpp)
+pkg_check_modules(PLPLOT_CXX REQUIRED IMPORTED_TARGET plplot-c++)
+
+add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/plot.cpp)
 target_include_directories(aero2_eval PUBLIC include)
-target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PNG::PNG)
+target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PkgConfig::PLPLOT_CXX)
 
 add_executable(aero2-eval src/aero2_eval_main.cpp)
-target_link_libraries(aero2-eval PRIVATE aero2_eval aero2_warnings)
+target_link_libraries(aero2-eval PRIVATE aero2_eval aero2_cli aero2_warnings)
 install(TARGETS aero2-eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # MPC solve-time and tick-cost benchmark (docs/mpc.md).
 add_executable(aero2-mpc-bench src/mpc_bench_main.cpp)
-target_link_libraries(aero2-mpc-bench PRIVATE aero2_eval aero2_warnings)
+target_link_libraries(aero2-mpc-bench PRIVATE aero2_eval aero2_cli aero2_warnings)

@@ -5,4 +5,4 @@ target_link_libraries(aero2_sim PUBLIC aero2_config aero2_can PRIVATE aero2_warn
 
 # The simulated plant as a CAN node (docs/can.md). It reads the same configuration file as aero2d.
 add_executable(aero2-plant src/aero2_plant_main.cpp)
-target_link_libraries(aero2-plant PRIVATE aero2_sim aero2_system Threads::Threads aero2_warnings)
+target_link_libraries(aero2-plant PRIVATE aero2_sim aero2_system aero2_cli Threads::Threads aero2_warnings)

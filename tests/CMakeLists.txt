@@ -4,7 +4,8 @@ include(Catch)
 # One Catch2 executable for the unit and integration tests; ctest sees each TEST_CASE separately.
 file(GLOB AERO2_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(aero2_tests test_main.cpp ${AERO2_TEST_SOURCES})
-target_link_libraries(aero2_tests PRIVATE aero2_eval aero2_system Catch2::Catch2 aero2_warnings)
+target_link_libraries(aero2_tests PRIVATE aero2_eval aero2_system aero2_cli Catch2::Catch2 aero2_warnings)
+add_dependencies(aero2_tests aero2-eval aero2-mpc-bench aero2-plant)  # tests/test_cli_help.cpp runs them
 # The PPO trainer's pieces (tests/test_ppo*.cpp).
 target_link_libraries(aero2_tests PRIVATE aero2_train)
 add_dependencies(aero2_tests aero2-train)  # the CLI test runs it

@@ -8,9 +8,11 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <numbers>
+#include <sstream>
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
+#include "aero2/controllers/safetensors.hpp"
 #include "aero2/train/pitch_env.hpp"
 #include "aero2/train/ppo_trainer.hpp"
 #include "aero2/train/train_config.hpp"
@@ -141,6 +143,74 @@ TEST_CASE("a resumed checkpoint continues exactly like the uninterrupted run", "
   std::filesystem::remove_all(dir);
 }
 
+namespace {
+
+std::string read_bytes(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+void write_bytes(const std::filesystem::path& p, const std::string& bytes) {
+  std::ofstream(p, std::ios::binary | std::ios::trunc) << bytes;
+}
+
+}  // namespace
+
+TEST_CASE("a checkpoint is a safetensors file with a versioned header; other files are refused clearly",
+          "[ppo][train]") {
+  const auto dir = temp_dir("aero2_ppo_ckpt_format_test");
+  PpoTrainer a(tiny_config(), 9, 1);
+  (void)a.iterate();
+  a.save_checkpoint(dir / "c.ckpt");
+  const std::string good = read_bytes(dir / "c.ckpt");
+
+  // Readable by any safetensors reader: the project's own here.
+  const auto st = aero2::ctl::SafetensorsFile::load(dir / "c.ckpt");
+  CHECK(st.metadata().at("format") == "aero2-train-checkpoint");
+  CHECK(st.metadata().at("format_version") == "1");
+  REQUIRE(st.find("params") != nullptr);
+  CHECK(st.find("params")->dtype == aero2::ctl::Dtype::f32);
+  CHECK(st.find("history")->shape == std::vector<std::uint64_t>{1, 17});
+
+  PpoTrainer b(tiny_config(), 9, 1);
+  SECTION("a foreign file") {
+    write_bytes(dir / "f.ckpt", "steps: 3\nthis is YAML, not a checkpoint\n");
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "f.ckpt"),
+                      Catch::Contains("f.ckpt") && Catch::Contains("not an aero2-train checkpoint"));
+  }
+  SECTION("a policy file (safetensors, but not a checkpoint)") {
+    a.export_policy(dir / "p.safetensors", {{"command", "test"}});
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "p.safetensors"),
+                      Catch::Contains("p.safetensors") && Catch::Contains("a policy file?"));
+  }
+  SECTION("a wrong format version") {
+    std::string v2 = good;
+    const auto at = v2.find("\"format_version\":\"1\"");
+    REQUIRE(at != std::string::npos);
+    v2[at + std::string("\"format_version\":\"").size()] = '2';
+    write_bytes(dir / "v2.ckpt", v2);
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "v2.ckpt"),
+                      Catch::Contains("format version 2") && Catch::Contains("reads version 1"));
+  }
+  SECTION("a truncated file") {
+    write_bytes(dir / "t.ckpt", good.substr(0, good.size() - 100));
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "t.ckpt"),
+                      Catch::Contains("t.ckpt") && Catch::Contains("truncated"));
+    write_bytes(dir / "t4.ckpt", good.substr(0, 4));
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "t4.ckpt"), Catch::Contains("not an aero2-train checkpoint"));
+  }
+  SECTION("the struct dump of an older aero2-train") {
+    write_bytes(dir / "old.ckpt", std::string("A2PPOCK1") + std::string(64, '\0'));
+    CHECK_THROWS_WITH(b.load_checkpoint(dir / "old.ckpt"), Catch::Contains("older aero2-train"));
+  }
+  // A refused file leaves the trainer untouched: it still continues from its own start.
+  CHECK(b.steps() == 0);
+  CHECK(b.history().empty());
+  std::filesystem::remove_all(dir);
+}
+
 TEST_CASE("an exported policy loads in the runtime and acts like the trainer's actor", "[ppo][train]") {
   const auto dir = temp_dir("aero2_ppo_export_test");
   PpoTrainer t(tiny_config(), 3, 2);
@@ -199,6 +269,7 @@ TEST_CASE("aero2-train writes the policy, curve and summary", "[ppo][train]") {
   CHECK(s["step_tests"].size() == 8);
   CHECK(std::filesystem::exists(dir / "p_curve.csv"));
   CHECK(std::filesystem::exists(dir / "p_curve.png"));
+  CHECK(std::filesystem::exists(dir / "p_curve.svg"));
   CHECK(std::filesystem::exists(dir / "p.safetensors.ckpt"));
   CHECK_NOTHROW(aero2::ctl::PpoPolicy::load(dir / "p.safetensors"));
   // A bad invocation is refused with a message and exit code 2.

@@ -1,5 +1,5 @@
 # The PPO trainer (docs/ppo.md): batched MLPs, SB3's PPO, the vectorised environment on sim_backend.
-add_library(aero2_train STATIC src/train_config.cpp src/pitch_env.cpp src/ppo_trainer.cpp)
+add_library(aero2_train STATIC src/train_config.cpp src/pitch_env.cpp src/ppo_trainer.cpp src/ppo_checkpoint.cpp)
 target_include_directories(aero2_train PUBLIC include)
 target_link_libraries(aero2_train PUBLIC aero2_controllers aero2_rt aero2_sim aero2_config Eigen3::Eigen
                       Threads::Threads PRIVATE aero2_warnings)
@@ -7,7 +7,7 @@ target_link_libraries(aero2_train PUBLIC aero2_controllers aero2_rt aero2_sim ae
 target_compile_options(aero2_train PRIVATE -fno-math-errno)
 
 add_executable(aero2-train src/aero2_train_main.cpp)
-target_link_libraries(aero2-train PRIVATE aero2_train aero2_eval aero2_warnings)
+target_link_libraries(aero2-train PRIVATE aero2_train aero2_eval aero2_cli aero2_warnings)
 install(TARGETS aero2-train RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The update is minibatch GEMMs in float: AVX2/FMA make it about 2.3× faster than the x86-64 baseline. The

@@ -1,31 +1,18 @@
-// aero2-eval: the paper's evaluation protocol on the simulated plant, headless.
+// aero2-eval: the paper's evaluation protocol on the simulated plant, headless (docs/evaluation.md).
 //
-//   aero2-eval --config FILE --controller NAME|all --out DIR [--no-csv] [--no-figures] [--threads N]
+// Exit codes: 0 done, 1 a run faulted or an I/O error, 2 a usage or configuration error.
 #include <chrono>
 #include <cstdio>
-#include <cstring>
 #include <exception>
 #include <iostream>
 #include <string>
 #include <vector>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/report.hpp"
-
-namespace {
-
-void usage(std::FILE* to) {
-  std::fprintf(
-      to,
-      "usage: aero2-eval --config FILE --controller NAME|all --out DIR [--no-csv] [--no-figures] "
-      "[--threads N]\n"
-      "Runs the paper's protocol (80-s profile and eight step tests) on the simulated plant and writes\n"
-      "summary.json, table.md, a CSV per run and PNG figures to DIR.\n");
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
   std::string config_path;
@@ -33,45 +20,37 @@ int main(int argc, char** argv) {
   std::string out_dir = "results";
   aero2::eval::ReportOptions report;
   aero2::eval::EvaluationOptions options;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "aero2-eval: %s needs a value\n", arg.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
+  bool quiet = false;
+
+  CLI::App app{
+      "Runs the paper's protocol (80-s profile and eight step tests) on the simulated plant and writes\n"
+      "summary.json, table.md, a CSV per run and the figures (PNG and SVG) to DIR.",
+      "aero2-eval"};
+  aero2::cli::configure(app);
+  app.add_option("--config", config_path, "System configuration (YAML)")->type_name("FILE")->required();
+  app.add_option("--controller", controller, "lqi, mpc, ppo or all (every configured one)")
+      ->type_name("NAME")
+      ->capture_default_str();
+  app.add_option("--out", out_dir, "Output folder (created if needed)")
+      ->type_name("DIR")
+      ->capture_default_str();
+  app.add_flag(
+      "--no-csv", [&](std::int64_t) { report.csv = false; }, "Do not write the per-run CSVs");
+  app.add_flag(
+      "--no-figures", [&](std::int64_t) { report.figures = false; }, "Do not write the figures");
+  app.add_option("--threads", options.threads, "Worker threads (0: one per core)")
+      ->type_name("N")
+      ->check(CLI::Range(0U, 256U).description(""))
+      ->capture_default_str();
+  app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  if (!quiet) {
+    options.progress = [](const aero2::eval::RunProgress& p) {
+      std::fprintf(stderr, "aero2-eval: [%2zu/%zu] %s %s %.1f s%s\n", p.done, p.total, p.controller.c_str(),
+                   p.run.c_str(), p.wall_s, p.faulted ? " FAULTED" : "");
     };
-    if (arg == "--config") {
-      config_path = value();
-    } else if (arg == "--controller") {
-      controller = value();
-    } else if (arg == "--out") {
-      out_dir = value();
-    } else if (arg == "--no-csv") {
-      report.csv = false;
-    } else if (arg == "--no-figures") {
-      report.figures = false;
-    } else if (arg == "--threads") {
-      try {
-        options.threads = static_cast<unsigned>(std::stoul(value()));
-      } catch (const std::exception&) {
-        std::fprintf(stderr, "aero2-eval: --threads takes a whole number\n");
-        return 2;
-      }
-    } else if (arg == "-h" || arg == "--help") {
-      usage(stdout);
-      return 0;
-    } else {
-      std::fprintf(stderr, "aero2-eval: unknown argument '%s'\n", arg.c_str());
-      usage(stderr);
-      return 2;
-    }
   }
-  if (config_path.empty()) {
-    usage(stderr);
-    return 2;
-  }
+
   try {
     const auto config = aero2::config::load_system_config(config_path);
     std::vector<std::string> names;

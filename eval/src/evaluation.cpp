@@ -64,6 +64,8 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;
   std::mutex error_mutex;
+  std::mutex progress_mutex;
+  std::size_t finished = 0;  // guarded by progress_mutex
   auto run_one = [&](std::size_t c, std::size_t r) {
     const auto start = std::chrono::steady_clock::now();
     if (r == 0) {
@@ -76,7 +78,13 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
       rec.target_deg = target;
       rec.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::step(target / kRadToDeg));
     }
-    wall[c * runs_per + r] = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    wall[c * runs_per + r] = w;
+    if (options.progress) {
+      const RunRecord& rec = r == 0 ? out[c].profile : out[c].steps[r - 1];
+      const std::lock_guard<std::mutex> lock(progress_mutex);
+      options.progress({names[c], rec.name, ++finished, names.size() * runs_per, w, rec.result.faulted});
+    }
   };
   auto worker = [&]() {
     for (;;) {

@@ -1,8 +1,5 @@
 // aero2-mpc-bench: how long the MPC's Ipopt solves take, and what the 2-ms tick costs while MPC runs.
-//
-//   aero2-mpc-bench [--config FILE] [--formulation config|condensed|sparse|both] [--model
-//   config|linear|nonlinear]
-//                   [--runs protocol|profile] [--realtime SECONDS] [--solver-priority N] [--json FILE]
+// docs/mpc.md shows its --help. Exit codes: 0 done, 1 an error, 2 a usage or configuration error.
 //
 // Virtual part: the paper's protocol (the 80-s profile and the eight steps, or only the profile) on the
 // simulated plant, one run after the other on this thread, with the same loop and controller code as
@@ -31,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
@@ -251,13 +249,6 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
           {"solver", totals.json()}};
 }
 
-void usage(std::FILE* to) {
-  std::fprintf(to,
-               "usage: aero2-mpc-bench [--config FILE] [--formulation config|condensed|sparse|both]\n"
-               "                       [--model config|linear|nonlinear] [--runs protocol|profile]\n"
-               "                       [--realtime SECONDS] [--solver-priority N] [--json FILE]\n");
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -268,38 +259,33 @@ int main(int argc, char** argv) {
   std::string json_path;
   double realtime_s = 0.0;
   int solver_priority = -1;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "aero2-mpc-bench: %s needs a value\n", arg.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (arg == "--config") {
-      config_path = value();
-    } else if (arg == "--formulation") {
-      formulation = value();
-    } else if (arg == "--model") {
-      model = value();
-    } else if (arg == "--runs") {
-      runs = value();
-    } else if (arg == "--realtime") {
-      realtime_s = std::atof(value().c_str());
-    } else if (arg == "--solver-priority") {
-      solver_priority = std::atoi(value().c_str());
-    } else if (arg == "--json") {
-      json_path = value();
-    } else if (arg == "-h" || arg == "--help") {
-      usage(stdout);
-      return 0;
-    } else {
-      std::fprintf(stderr, "aero2-mpc-bench: unknown argument '%s'\n", arg.c_str());
-      usage(stderr);
-      return 2;
-    }
-  }
+  CLI::App app{
+      "How long the MPC's Ipopt solves take, and what the 2-ms tick costs while MPC runs (docs/mpc.md).",
+      "aero2-mpc-bench"};
+  aero2::cli::configure(app);
+  app.add_option("--config", config_path, "System configuration (YAML)")
+      ->type_name("FILE")
+      ->capture_default_str();
+  app.add_option("--formulation", formulation, "config, condensed, sparse or both")
+      ->type_name("NAME")
+      ->check(CLI::IsMember({"config", "condensed", "sparse", "both"}).description(""))
+      ->capture_default_str();
+  app.add_option("--model", model, "Prediction model: config, linear or nonlinear")
+      ->type_name("NAME")
+      ->check(CLI::IsMember({"config", "linear", "nonlinear"}).description(""))
+      ->capture_default_str();
+  app.add_option("--runs", runs, "protocol (80-s profile and eight steps) or profile")
+      ->type_name("NAME")
+      ->check(CLI::IsMember({"protocol", "profile"}).description(""))
+      ->capture_default_str();
+  app.add_option("--realtime", realtime_s, "Also run the first S seconds of the profile on the real clock")
+      ->type_name("S")
+      ->check(CLI::Range(0.0, 80.0).description(""));
+  app.add_option("--solver-priority", solver_priority, "SCHED_FIFO priority of the solver thread (real time)")
+      ->type_name("N")
+      ->check(CLI::Range(0, 99).description(""));
+  app.add_option("--json", json_path, "Also write the results as JSON")->type_name("FILE");
+  if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
   try {
     const auto config = aero2::config::load_system_config(config_path);
     MpcParams params = config.mpc;
@@ -310,10 +296,6 @@ int main(int argc, char** argv) {
     if (formulation == "config") forms.push_back(params.formulation);
     if (formulation == "condensed" || formulation == "both") forms.push_back(MpcFormulation::condensed);
     if (formulation == "sparse" || formulation == "both") forms.push_back(MpcFormulation::sparse);
-    if (forms.empty()) {
-      usage(stderr);
-      return 2;
-    }
     nlohmann::json report;
     report["config"] = config_path;
     report["horizon"] = params.horizon;

@@ -9,7 +9,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "aero2/eval/png_plot.hpp"
+#include "aero2/eval/plot.hpp"
 
 namespace aero2::eval {
 
@@ -88,7 +88,7 @@ void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& ru
   if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");
 }
 
-// Decimates a run to every n-th sample for plotting (figures need ~1 sample per pixel column, not 40,000).
+// One signal of a run between t_from and t_to as a plot series (plot.cpp reduces it to its envelope).
 Series series_of(const std::string& label, const rt::VirtualRunResult& run, double t_from, double t_to,
                  double (*value)(const rt::Sample&)) {
   Series s;
@@ -107,51 +107,96 @@ double pitch_deg(const rt::Sample& s) {
 double reference_deg(const rt::Sample& s) {
   return s.reference_rad * kRadToDeg;
 }
+// θ − r on the measured pitch, the signal the 80-s mean |Δ| is taken over (evaluation.cpp).
+double tracking_error_deg(const rt::Sample& s) {
+  return (s.pitch_rad - s.reference_rad) * kRadToDeg;
+}
 double voltage(const rt::Sample& s) {
   return s.voltage;
 }
 
+Series reference_series(const rt::VirtualRunResult& run, double t_from, double t_to) {
+  Series ref = series_of("reference r", run, t_from, t_to, reference_deg);
+  ref.dashed = true;
+  ref.rgb = 0x404040;
+  return ref;
+}
+
+// The voltage panels are shorter than the pitch panels: they show what each controller asks of the motor.
+constexpr double kVoltagePanelHeight = 0.7;
+
+// profile80: pitch against the reference, the tracking error, then each controller's voltage in its own
+// panel (PPO's ±24-V switching would flatten the others on a shared axis).
+Figure profile_figure(const std::vector<ControllerEvaluation>& results) {
+  Figure fig;
+  fig.title = "80-s reference run (simulated plant)";
+  fig.x_label = "time [s]";
+  Panel pitch{"pitch", "pitch [deg]", {reference_series(results.front().profile.result, 0.0, 1e9)}};
+  Panel error{"tracking error θ − r", "θ − r [deg]", {}};
+  for (const auto& ev : results) {
+    pitch.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, pitch_deg));
+    error.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, tracking_error_deg));
+  }
+  fig.panels = {pitch, error};
+  for (const auto& ev : results) {
+    Panel u{ev.controller + ": motor voltage",
+            "u [V]",
+            {series_of(ev.controller, ev.profile.result, 0.0, 1e9, voltage)}};
+    u.height = kVoltagePanelHeight;
+    fig.panels.push_back(u);
+  }
+  return fig;
+}
+
+// steps: positive targets left, negative right; under each pitch panel the voltage of the same runs.
+Figure steps_figure(const std::vector<ControllerEvaluation>& results) {
+  constexpr double kFrom = 8.0, kTo = 25.0;
+  Figure fig;
+  fig.title = "Step responses: 10 s at 0 deg, then the target (shown from 8 s to 25 s)";
+  fig.x_label = "time [s]";
+  fig.columns = 2;
+  fig.height_per_panel = 320;
+  const auto& first = results.front().steps;
+  std::vector<std::size_t> positive, negative;
+  for (std::size_t k = 0; k < first.size(); ++k)
+    (first[k].target_deg >= 0.0 ? positive : negative).push_back(k);
+  const std::size_t rows = std::max(positive.size(), negative.size());
+  auto pitch_panel = [&](std::size_t k) {
+    Panel p{"target " + fmt(Unit{0, " deg", true}, first[k].target_deg),
+            "pitch [deg]",
+            {reference_series(first[k].result, kFrom, kTo)}};
+    for (const auto& ev : results)
+      p.series.push_back(series_of(ev.controller, ev.steps[k].result, kFrom, kTo, pitch_deg));
+    return p;
+  };
+  auto voltage_panel = [&](std::size_t k) {
+    Panel p{"voltage, target " + fmt(Unit{0, " deg", true}, first[k].target_deg),
+            "u [V]",
+            {},
+            kVoltagePanelHeight};
+    for (const auto& ev : results)
+      p.series.push_back(series_of(ev.controller, ev.steps[k].result, kFrom, kTo, voltage));
+    return p;
+  };
+  // Row-major grid: a row of pitch panels, then the row of their voltages. A missing side stays blank.
+  for (std::size_t r = 0; r < rows; ++r) {
+    for (int kind = 0; kind < 2; ++kind) {
+      for (const auto* side : {&positive, &negative}) {
+        if (r < side->size()) {
+          fig.panels.push_back(kind == 0 ? pitch_panel((*side)[r]) : voltage_panel((*side)[r]));
+        } else {
+          fig.panels.emplace_back("", "", std::vector<Series>{}, kind == 0 ? 1.0 : kVoltagePanelHeight);
+        }
+      }
+    }
+  }
+  return fig;
+}
+
 void write_figures(const std::vector<ControllerEvaluation>& results, const std::filesystem::path& dir) {
   if (results.empty()) return;
-  {
-    Figure fig;
-    fig.title = "80-s reference run (simulated plant)";
-    fig.x_label = "time [s]";
-    Panel pitch{"pitch", "pitch [deg]", {}, std::nullopt, std::nullopt};
-    Panel volts{"voltage", "u [V]", {}, std::nullopt, std::nullopt};
-    Series ref = series_of("reference r", results.front().profile.result, 0.0, 1e9, reference_deg);
-    ref.dashed = true;
-    ref.rgb = 0x404040;
-    pitch.series.push_back(ref);
-    for (const auto& ev : results) {
-      pitch.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, pitch_deg));
-      volts.series.push_back(series_of(ev.controller, ev.profile.result, 0.0, 1e9, voltage));
-    }
-    fig.panels = {pitch, volts};
-    write_png(fig, dir / "profile80.png");
-  }
-  {
-    Figure fig;
-    fig.title = "Step responses: 10 s at 0 deg, then the target (shown from 8 s to 25 s)";
-    fig.x_label = "time [s]";
-    fig.height_per_panel = 260;
-    for (std::size_t k = 0; k < results.front().steps.size(); ++k) {
-      const auto& first = results.front().steps[k];
-      Panel p{"target " + fmt(Unit{0, " deg", true}, first.target_deg),
-              "pitch [deg]",
-              {},
-              std::nullopt,
-              std::nullopt};
-      Series ref = series_of("reference r", first.result, 8.0, 25.0, reference_deg);
-      ref.dashed = true;
-      ref.rgb = 0x404040;
-      p.series.push_back(ref);
-      for (const auto& ev : results)
-        p.series.push_back(series_of(ev.controller, ev.steps[k].result, 8.0, 25.0, pitch_deg));
-      fig.panels.push_back(p);
-    }
-    write_png(fig, dir / "steps.png");
-  }
+  write_figure(profile_figure(results), dir / "profile80");
+  write_figure(steps_figure(results), dir / "steps");
 }
 
 }  // namespace

@@ -1,15 +1,13 @@
 // aero2-plant: the simulated Aero 2 as a node on a CAN bus (or on a named seqpacket socket that carries the
 // same frames), for hardware-in-the-loop benches and for testing a controller against a plant it cannot tell
 // from the bench. docs/can.md describes the frame map, the two timing modes and the links.
-//
-//   aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] [--lockstep | --realtime]
-//               [--duration S] [--rt-priority N] [--quiet]
+// docs/can.md shows its --help.
 //
 // --rt-priority N runs the node under SCHED_FIFO at priority N (1..99) with its memory locked, as a bench's
 // I/O node would be; if the kernel refuses, the node says why on one line and runs without.
 // The plant model comes from the file's plant:/model: sections, the frame map and timing from can:. Exits 0
 // on SIGINT/SIGTERM or after --duration (sending a "stopped" heartbeat), 1 on a link error, 2 on a usage or
-// configuration error; every error is one line on stderr.
+// configuration error; every error is one line on stderr (a usage error adds one pointing at --help).
 #include <sched.h>
 #include <sys/mman.h>
 
@@ -21,6 +19,7 @@
 #include <string>
 #include <thread>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/sim/can_plant_node.hpp"
 
@@ -33,15 +32,6 @@ extern "C" void on_signal(int /*sig*/) {
   g_stop.store(true, std::memory_order_relaxed);
 }
 
-[[noreturn]] void usage(const char* why, int code = 2) {
-  std::fprintf(
-      code == 0 ? stdout : stderr,
-      "aero2-plant: %s\nusage: aero2-plant --config FILE [--can IFACE | --seqpacket PATH | --seqpacket-fd N] "
-      "[--lockstep | --realtime] [--duration S] [--rt-priority N] [--quiet]\n",
-      why);
-  std::exit(code);
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -50,56 +40,37 @@ int main(int argc, char** argv) {
   std::string can_if;
   std::string seq_path;
   int seq_fd = -1;
-  int timing = -1;  // -1: from the file, 0 lockstep, 1 realtime
   double duration_s = 0.0;
   bool quiet = false;
   int rt_priority = 0;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage((a + " needs a value").c_str());
-      return argv[++i];
-    };
-    if (a == "--config") {
-      config_file = value();
-    } else if (a == "--can") {
-      can_if = value();
-    } else if (a == "--seqpacket") {
-      seq_path = value();
-    } else if (a == "--seqpacket-fd") {
-      const std::string v = value();
-      char* end = nullptr;
-      const long fd = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end != '\0' || fd < 0 || fd > 1 << 20)
-        usage("--seqpacket-fd needs a file descriptor");
-      seq_fd = static_cast<int>(fd);
-    } else if (a == "--lockstep") {
-      timing = 0;
-    } else if (a == "--realtime") {
-      timing = 1;
-    } else if (a == "--duration") {
-      const std::string v = value();
-      char* end = nullptr;
-      duration_s = std::strtod(v.c_str(), &end);
-      if (end == v.c_str() || *end != '\0' || !(duration_s > 0.0)) usage("--duration needs seconds > 0");
-    } else if (a == "--rt-priority") {
-      const std::string v = value();
-      char* end = nullptr;
-      const long p = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end != '\0' || p < 1 || p > 99) usage("--rt-priority needs 1..99");
-      rt_priority = static_cast<int>(p);
-    } else if (a == "--quiet") {
-      quiet = true;
-    } else if (a == "--help" || a == "-h") {
-      usage("the simulated plant as a CAN node (docs/can.md)", 0);
-    } else {
-      usage(("unknown option " + a).c_str());
-    }
-  }
-  if (config_file.empty()) usage("--config FILE is required");
-  if ((!can_if.empty()) + (!seq_path.empty()) + (seq_fd >= 0) > 1) {
-    usage("give at most one of --can, --seqpacket, --seqpacket-fd");
-  }
+  bool lockstep = false, realtime = false;
+  CLI::App app{"The simulated Aero 2 as a node on a CAN bus or a seqpacket socket (docs/can.md).",
+               "aero2-plant"};
+  cli::configure(app);
+  app.add_option("--config", config_file, "System configuration (YAML): plant, model and can sections")
+      ->type_name("FILE")
+      ->required();
+  auto* can_opt = app.add_option("--can", can_if, "SocketCAN interface, e.g. vcan0")->type_name("IFACE");
+  auto* seq_opt =
+      app.add_option("--seqpacket", seq_path, "Listen on a named seqpacket socket")->type_name("PATH");
+  auto* fd_opt = app.add_option("--seqpacket-fd", seq_fd, "Serve an inherited seqpacket socket")
+                     ->type_name("N")
+                     ->check(CLI::Range(0, 1 << 20).description(""));
+  can_opt->excludes(seq_opt)->excludes(fd_opt);
+  seq_opt->excludes(fd_opt);
+  auto* lock_opt =
+      app.add_flag("--lockstep", lockstep, "One plant period per command (overrides can.timing)");
+  app.add_flag("--realtime", realtime, "Plant periods on the real clock (overrides can.timing)")
+      ->excludes(lock_opt);
+  app.add_option("--duration", duration_s, "Stop after S seconds (default: run until SIGINT/SIGTERM)")
+      ->type_name("S")
+      ->check(CLI::PositiveNumber.description(""));
+  app.add_option("--rt-priority", rt_priority, "Run under SCHED_FIFO at this priority, memory locked")
+      ->type_name("N")
+      ->check(CLI::Range(1, 99).description(""));
+  app.add_flag("--quiet", quiet, "No start-up line on stdout");
+  if (const auto code = cli::parse(app, argc, argv)) return *code;
+  const int timing = lockstep ? 0 : realtime ? 1 : -1;  // -1: from the file
 
   config::SystemConfig cfg;
   try {

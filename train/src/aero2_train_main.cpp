@@ -1,9 +1,7 @@
 // aero2-train: PPO with Stable-Baselines3's defaults on the simulated plant (paper §III-C), exported as a
 // frozen safetensors policy the ppo controller loads.
-//
-//   aero2-train --config FILE --steps N --seed S --out POLICY [--summary JSON] [--threads T]
-//               [--checkpoint FILE] [--checkpoint-every STEPS] [--resume FILE] [--curve PREFIX]
-//               [--eval-every ITERATIONS] [--no-protocol] [--quiet]
+// (docs/ppo.md shows its --help). Exit codes: 0 done, 1 an error while training, 2 a usage or configuration
+// error.
 #include <unistd.h>
 
 #include <chrono>
@@ -17,33 +15,17 @@
 #include <string>
 #include <vector>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
-#include "aero2/eval/png_plot.hpp"
+#include "aero2/eval/plot.hpp"
 #include "aero2/train/ppo_trainer.hpp"
 #include "aero2/train/train_config.hpp"
 
 namespace {
 
 using aero2::train::IterationStats;
-
-void usage(std::FILE* to) {
-  std::fprintf(
-      to,
-      "usage: aero2-train --config FILE --steps N --seed S --out POLICY [--summary JSON] [--threads T]\n"
-      "                   [--checkpoint FILE] [--checkpoint-every STEPS] [--resume FILE] [--curve PREFIX]\n"
-      "                   [--eval-every ITERATIONS] [--no-protocol] [--quiet]\n"
-      "Trains PPO (Stable-Baselines3 defaults) on the simulated plant and writes a safetensors policy.\n"
-      "  --threads T          worker threads (default 2); the result does not depend on T\n"
-      "  --checkpoint FILE    where checkpoints go (default POLICY.ckpt), every --checkpoint-every steps\n"
-      "                       (default 100000; 0 = none)\n"
-      "  --resume FILE        continue from a checkpoint (same config and seed) up to --steps\n"
-      "  --curve PREFIX       training curve PREFIX.csv and PREFIX.png (default: POLICY without extension\n"
-      "                       + _curve)\n"
-      "  --eval-every K       a deterministic 80-s episode every K iterations for the curve (default 10)\n"
-      "  --no-protocol        skip the final aero2-eval protocol run of the exported policy\n");
-}
 
 std::string human(double v) {
   char buf[32];
@@ -112,11 +94,13 @@ void write_curve(const std::vector<IterationStats>& h, const std::string& prefix
       det.y.push_back(s.eval_abs_error_deg);
     }
   }
-  ev::Panel p1{"mean |theta - r| over the 80-s episode", "deg", {err, det}, 0.0, std::nullopt};
-  ev::Panel p2{"mean episode reward (SB3 ep_rew_mean)", "reward", {rew}, std::nullopt, std::nullopt};
-  ev::Panel p3{"exploration: action standard deviation", "action units", {sd}, 0.0, std::nullopt};
+  ev::Panel p1{"mean |θ − r| over the 80-s episode", "deg", {err, det}};
+  p1.y_min = 0.0;
+  ev::Panel p2{"mean episode reward (SB3 ep_rew_mean)", "reward", {rew}};
+  ev::Panel p3{"exploration: action standard deviation", "action units", {sd}};
+  p3.y_min = 0.0;
   fig.panels = {p1, p2, p3};
-  ev::write_png(fig, prefix + ".png");
+  ev::write_figure(fig, prefix);
 }
 
 }  // namespace
@@ -136,68 +120,45 @@ int main(int argc, char** argv) {
   std::uint64_t steps = 0, seed = 0, checkpoint_every = 100000;
   unsigned threads = 2;
   std::size_t eval_every = 10;
-  bool have_steps = false, have_seed = false, protocol = true, quiet = false;
+  bool no_protocol = false, quiet = false;
   std::string command = "aero2-train";
   for (int i = 1; i < argc; ++i) command += std::string(" ") + argv[i];
-  try {
-    for (int i = 1; i < argc; ++i) {
-      const std::string arg = argv[i];
-      auto value = [&]() -> std::string {
-        if (i + 1 >= argc) throw std::invalid_argument(arg + " needs a value");
-        return argv[++i];
-      };
-      auto whole = [&](const std::string& v) -> std::uint64_t {
-        std::size_t pos = 0;
-        const unsigned long long n = std::stoull(v, &pos);
-        if (pos != v.size() || v.empty() || v[0] == '-')
-          throw std::invalid_argument(arg + " takes a whole number");
-        return n;
-      };
-      if (arg == "--config") {
-        config_path = value();
-      } else if (arg == "--steps") {
-        steps = whole(value());
-        have_steps = true;
-      } else if (arg == "--seed") {
-        seed = whole(value());
-        have_seed = true;
-      } else if (arg == "--out") {
-        out_path = value();
-      } else if (arg == "--summary") {
-        summary_path = value();
-      } else if (arg == "--threads") {
-        threads = static_cast<unsigned>(whole(value()));
-        if (threads < 1 || threads > 64) throw std::invalid_argument("--threads takes 1..64");
-      } else if (arg == "--checkpoint") {
-        checkpoint_path = value();
-      } else if (arg == "--checkpoint-every") {
-        checkpoint_every = whole(value());
-      } else if (arg == "--resume") {
-        resume_path = value();
-      } else if (arg == "--curve") {
-        curve_prefix = value();
-      } else if (arg == "--eval-every") {
-        eval_every = static_cast<std::size_t>(whole(value()));
-      } else if (arg == "--no-protocol") {
-        protocol = false;
-      } else if (arg == "--quiet") {
-        quiet = true;
-      } else if (arg == "-h" || arg == "--help") {
-        usage(stdout);
-        return 0;
-      } else {
-        throw std::invalid_argument("unknown argument '" + arg + "'");
-      }
-    }
-    if (config_path.empty() || out_path.empty() || !have_steps || !have_seed) {
-      throw std::invalid_argument("--config, --steps, --seed and --out are required");
-    }
-    if (steps == 0) throw std::invalid_argument("--steps must be > 0");
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "aero2-train: %s\n", e.what());
-    usage(stderr);
-    return 2;
-  }
+
+  CLI::App app{
+      "Trains PPO (Stable-Baselines3 defaults) on the simulated plant and writes a safetensors policy.",
+      "aero2-train"};
+  aero2::cli::configure(app);
+  app.add_option("--config", config_path, "Training configuration (YAML)")->type_name("FILE")->required();
+  app.add_option("--steps", steps, "Environment steps to train to")
+      ->type_name("N")
+      ->required()
+      ->check(CLI::PositiveNumber.description(""));
+  app.add_option("--seed", seed, "Seed of every random stream of the run")->type_name("S")->required();
+  app.add_option("--out", out_path, "Where the policy goes (safetensors)")->type_name("POLICY")->required();
+  app.add_option("--summary", summary_path, "Also write a JSON summary here")->type_name("JSON");
+  app.add_option("--threads", threads, "Worker threads; the result does not depend on T")
+      ->type_name("T")
+      ->check(CLI::Range(1U, 64U).description(""))
+      ->capture_default_str();
+  app.add_option("--checkpoint", checkpoint_path, "Where checkpoints go (default POLICY.ckpt)")
+      ->type_name("FILE");
+  app.add_option("--checkpoint-every", checkpoint_every, "Steps between checkpoints (0: none)")
+      ->type_name("STEPS")
+      ->capture_default_str();
+  app.add_option("--resume", resume_path, "Continue from a checkpoint (same config and seed) up to --steps")
+      ->type_name("FILE")
+      ->check(CLI::ExistingFile.description(""));
+  app.add_option("--curve", curve_prefix,
+                 "Training curve PREFIX.csv, PREFIX.png and PREFIX.svg (default: POLICY without extension + "
+                 "_curve)")
+      ->type_name("PREFIX");
+  app.add_option("--eval-every", eval_every, "A deterministic 80-s episode every K iterations for the curve")
+      ->type_name("K")
+      ->capture_default_str();
+  app.add_flag("--no-protocol", no_protocol, "Skip the final aero2-eval protocol run of the exported policy");
+  app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  const bool protocol = !no_protocol;
   if (checkpoint_path.empty()) checkpoint_path = out_path + ".ckpt";
   if (curve_prefix.empty()) {
     const std::filesystem::path p(out_path);
@@ -260,7 +221,7 @@ int main(int argc, char** argv) {
     const double rate = wall > 0.0 ? static_cast<double>(trained) / wall : 0.0;
     std::printf(
         "trained %llu steps in %.2f s (%.0f steps/s, %u threads; rollouts %.2f s, updates %.2f s, %.0f%% of "
-        "update chunks on two threads); policy %s; curve %s.csv/.png\n",
+        "update chunks on two threads); policy %s; curve %s.csv/.png/.svg\n",
         static_cast<unsigned long long>(trained), wall, rate, threads, rollout_s, update_s,
         chunks ? 100.0 * static_cast<double>(parallel) / static_cast<double>(chunks) : 0.0, out_path.c_str(),
         curve_prefix.c_str());

@@ -18,7 +18,6 @@ namespace aero2::train {
 namespace {
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
-constexpr char kCheckpointMagic[8] = {'A', '2', 'P', 'P', 'O', 'C', 'K', '1'};
 
 // Stream indices for Rng::derive, so every random stream of a run follows from its one seed.
 constexpr std::uint64_t kInitStream = 1;
@@ -26,74 +25,6 @@ constexpr std::uint64_t kShuffleStream = 2;
 constexpr std::uint64_t kActionStream = 1000;
 constexpr std::uint64_t kEnvStream = 100000;
 constexpr std::uint64_t kEvalStream = 999999;
-
-class Writer {
- public:
-  explicit Writer(std::ostream& out) : out_(out) {}
-  void bytes(const void* p, std::size_t n) {
-    out_.write(static_cast<const char*>(p), static_cast<std::streamsize>(n));
-  }
-  template <class T>
-  void pod(const T& v) {
-    static_assert(std::is_trivially_copyable_v<T>);
-    bytes(&v, sizeof v);
-  }
-  template <class V>
-  void vec(const V& v) {
-    pod(static_cast<std::uint64_t>(v.size()));
-    if (!v.empty()) bytes(v.data(), v.size() * sizeof(typename V::value_type));
-  }
-  void str(const std::string& s) {
-    pod(static_cast<std::uint64_t>(s.size()));
-    bytes(s.data(), s.size());
-  }
-
- private:
-  std::ostream& out_;
-};
-
-class Reader {
- public:
-  Reader(std::istream& in, std::string what) : in_(in), what_(std::move(what)) {}
-  void bytes(void* p, std::size_t n) {
-    in_.read(static_cast<char*>(p), static_cast<std::streamsize>(n));
-    if (in_.gcount() != static_cast<std::streamsize>(n))
-      throw std::runtime_error(what_ + ": truncated checkpoint");
-  }
-  template <class T>
-  T pod() {
-    T v{};
-    bytes(&v, sizeof v);
-    return v;
-  }
-  // A vector whose size must be `expected` (the configuration fixes every size).
-  template <class V>
-  void vec(V& v, std::size_t expected) {
-    const auto n = pod<std::uint64_t>();
-    if (n != expected)
-      throw std::runtime_error(what_ + ": checkpoint does not match this configuration (sizes)");
-    v.resize(n);
-    if (n != 0) bytes(v.data(), n * sizeof(typename V::value_type));
-  }
-  template <class T>
-  void vec_bounded(std::vector<T>& v, std::size_t max) {
-    const auto n = pod<std::uint64_t>();
-    if (n > max) throw std::runtime_error(what_ + ": corrupt checkpoint (size)");
-    v.resize(n);
-    if (n != 0) bytes(v.data(), n * sizeof(T));
-  }
-  std::string str(std::size_t max) {
-    const auto n = pod<std::uint64_t>();
-    if (n > max) throw std::runtime_error(what_ + ": corrupt checkpoint (string)");
-    std::string s(n, '\0');
-    bytes(s.data(), n);
-    return s;
-  }
-
- private:
-  std::istream& in_;
-  std::string what_;
-};
 
 }  // namespace
 
@@ -520,67 +451,6 @@ std::string PpoTrainer::fingerprint() const {
     << ' ' << pl.stop_max_rad << ' ' << pl.stop_restitution << ' ' << pl.dead_zone_v << ' '
     << pl.max_substep_s << ' ' << pl.seed;
   return s.str();
-}
-
-void PpoTrainer::save_checkpoint(const std::filesystem::path& path) const {
-  const auto tmp = std::filesystem::path(path.string() + ".tmp");
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(path.string() + ": cannot write checkpoint");
-    Writer w(out);
-    w.bytes(kCheckpointMagic, sizeof kCheckpointMagic);
-    w.str(fingerprint());
-    w.pod(steps_);
-    w.pod(wall_s_);
-    w.pod(adam_step_);
-    w.pod(static_cast<std::uint64_t>(episodes_));
-    w.vec(params_);
-    w.vec(adam_m_);
-    w.vec(adam_v_);
-    w.pod(shuffle_rng_.state());
-    for (const auto& r : action_rngs_) w.pod(r.state());
-    for (const auto& e : envs_) w.pod(e.state());
-    w.vec(last_obs_);
-    w.vec(last_dones_);
-    w.vec(episode_reward_);
-    w.vec(episode_abs_error_);
-    w.vec(std::vector<std::array<double, 2>>(recent_.begin(), recent_.end()));
-    w.vec(history_);
-    out.flush();
-    if (!out) throw std::runtime_error(path.string() + ": checkpoint write failed");
-  }
-  std::filesystem::rename(tmp, path);
-}
-
-void PpoTrainer::load_checkpoint(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error(path.string() + ": cannot open checkpoint");
-  Reader r(in, path.string());
-  char magic[8];
-  r.bytes(magic, sizeof magic);
-  if (std::memcmp(magic, kCheckpointMagic, sizeof magic) != 0)
-    throw std::runtime_error(path.string() + ": not an aero2-train checkpoint");
-  if (r.str(1 << 16) != fingerprint()) {
-    throw std::runtime_error(path.string() + ": checkpoint was made with a different configuration or seed");
-  }
-  steps_ = r.pod<std::uint64_t>();
-  wall_s_ = r.pod<double>();
-  adam_step_ = r.pod<std::uint64_t>();
-  episodes_ = static_cast<std::size_t>(r.pod<std::uint64_t>());
-  r.vec(params_, params_.size());
-  r.vec(adam_m_, adam_m_.size());
-  r.vec(adam_v_, adam_v_.size());
-  shuffle_rng_.set_state(r.pod<std::array<std::uint64_t, 4>>());
-  for (auto& a : action_rngs_) a.set_state(r.pod<std::array<std::uint64_t, 4>>());
-  for (auto& e : envs_) e.restore(r.pod<EnvState>());
-  r.vec(last_obs_, last_obs_.size());
-  r.vec(last_dones_, last_dones_.size());
-  r.vec(episode_reward_, episode_reward_.size());
-  r.vec(episode_abs_error_, episode_abs_error_.size());
-  std::vector<std::array<double, 2>> recent;
-  r.vec_bounded(recent, 100);
-  recent_.assign(recent.begin(), recent.end());
-  r.vec_bounded(history_, 100'000'000);
 }
 
 }  // namespace aero2::train

@@ -2,6 +2,7 @@
 // eight step tests, each from rest at 0° with a fresh plant and a fresh controller.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -30,8 +31,20 @@ struct ControllerEvaluation {
   double wall_s = 0.0;  // wall time of the whole protocol for this controller
 };
 
+// One finished run, reported while the evaluation works (aero2-eval prints a line per run to stderr).
+struct RunProgress {
+  const std::string& controller;
+  const std::string& run;  // "profile80", "step_+5", ...
+  std::size_t done = 0;    // runs finished so far, this one included
+  std::size_t total = 0;
+  double wall_s = 0.0;  // this run
+  bool faulted = false;
+};
+
 struct EvaluationOptions {
   unsigned threads = 0;  // 0: one per core
+  // Called from the worker threads, one call at a time, after each run; empty: no reports.
+  std::function<void(const RunProgress&)> progress;
 };
 
 // Runs the protocol for each named controller. Runs are independent and spread over threads.

@@ -1,5 +1,5 @@
 // Writes the evaluation's results: summary.json, a CSV per run, table.md in the layout of the paper's Table I
-// with the paper's bench numbers beside ours, and PNG figures like the paper's.
+// with the paper's bench numbers beside ours, and the figures (PNG + SVG, plot.hpp).
 #pragma once
 
 #include <filesystem>

@@ -1,0 +1,96 @@
+// The programs' command lines (cli/include/aero2/cli/cli.hpp): each doc quotes its program's real --help, and
+// this test fails when the quote and the program's output differ, so the docs cannot drift. --version and a
+// usage error behave the same in every program.
+//
+// A doc marks the quote with the line `<!-- PROGRAM --help -->` followed by a ```text fenced block.
+#include <sys/wait.h>
+
+#include <array>
+#include <catch2/catch.hpp>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace {
+
+struct Documented {
+  const char* program;
+  const char* doc;  // relative to the source tree
+};
+
+// aero2d and aero2ctl join this list when their command lines move to aero2::cli.
+constexpr std::array kPrograms{
+    Documented{"aero2-eval", "docs/evaluation.md"},
+    Documented{"aero2-train", "docs/ppo.md"},
+    Documented{"aero2-mpc-bench", "docs/mpc.md"},
+    Documented{"aero2-plant", "docs/can.md"},
+};
+
+struct Output {
+  std::string out;
+  int status = -1;
+};
+
+// Runs `command` through the shell; stdout captured, stderr merged into it when asked.
+Output run(const std::string& command) {
+  Output o;
+  std::FILE* p = ::popen(command.c_str(), "r");
+  REQUIRE(p != nullptr);
+  char buf[4096];
+  std::size_t n = 0;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) o.out.append(buf, n);
+  const int status = ::pclose(p);
+  o.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return o;
+}
+
+std::string trim_end(std::string s) {
+  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
+  return s;
+}
+
+// The fenced block after the marker line; empty when the doc has no marker.
+std::string quoted_help(const std::string& doc_path, const std::string& program) {
+  std::ifstream in(doc_path);
+  REQUIRE(in);
+  const std::string marker = "<!-- " + program + " --help -->";
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line != marker) continue;
+    REQUIRE(std::getline(in, line));
+    REQUIRE(line == "```text");
+    std::string block;
+    while (std::getline(in, line) && line != "```") block += line + "\n";
+    return trim_end(block);
+  }
+  return {};
+}
+
+}  // namespace
+
+TEST_CASE("every program's --help is quoted verbatim in its doc", "[cli]") {
+  for (const auto& p : kPrograms) {
+    INFO(p.program << " in " << p.doc << " (regenerate the block with: build/bin/" << p.program
+                   << " --help)");
+    const std::string doc = quoted_help(std::string(AERO2_SOURCE_DIR "/") + p.doc, p.program);
+    REQUIRE_FALSE(doc.empty());
+    const Output help = run(std::string(AERO2_BIN_DIR "/") + p.program + " --help 2>/dev/null");
+    CHECK(help.status == 0);
+    CHECK(trim_end(help.out) == doc);
+  }
+}
+
+TEST_CASE("every program prints its version and refuses a bad option with exit code 2", "[cli]") {
+  for (const auto& p : kPrograms) {
+    INFO(p.program);
+    const std::string bin = std::string(AERO2_BIN_DIR "/") + p.program;
+    const Output version = run(bin + " --version 2>&1");
+    CHECK(version.status == 0);
+    CHECK(trim_end(version.out) == std::string(p.program) + " " + AERO2_VERSION);
+    const Output bad = run(bin + " --config x.yaml --no-such-option 2>&1 >/dev/null");
+    CHECK(bad.status == 2);
+    CHECK(bad.out.rfind(std::string(p.program) + ": ", 0) == 0);
+    CHECK(bad.out.find("Run with --help") != std::string::npos);
+  }
+}
