@@ -1,10 +1,14 @@
-# The two commands a lab needs: `make run` (the paper's evaluation on the simulated plant) and `make test`.
+# The two commands a lab needs: `make run` (the paper's evaluation on the simulated plant) and `make test`;
+# `make` alone builds.
 BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
 CONFIG ?= configs/sim.yaml
 OUT ?= results
 
-.PHONY: deps configure build run test bench clean format
+.PHONY: all deps configure build run test bench clean format
+
+# `make` alone builds everything (after installing missing packages).
+all: build
 
 deps:
 	@bash scripts/install-deps.sh

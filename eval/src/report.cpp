@@ -252,7 +252,10 @@ std::string summary_json(const std::vector<ControllerEvaluation>& results,
 std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
   std::ostringstream t;
   t << "| metric | r |";
-  for (const auto& ev : results) t << " " << ev.controller << " (sim) | paper (bench) |";
+  // A faulted controller's numbers come from runs that ended in the safe state: marked in its header and
+  // explained under the table.
+  for (const auto& ev : results)
+    t << " " << ev.controller << (ev.faulted ? " (sim, FAULTED)" : " (sim)") << " | paper (bench) |";
   t << "\n|---|---|";
   for (std::size_t i = 0; i < results.size(); ++i) t << "---|---|";
   t << "\n";
@@ -318,6 +321,8 @@ std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
   t << "\n| solver fallbacks | |";
   for (const auto& ev : results) t << " " << ev.fallbacks << " | – |";
   t << "\n";
+  for (const auto& ev : results)
+    if (ev.faulted) t << "\n**" << ev.controller << " faulted**: " << ev.fault << "\n";
   return t.str();
 }
 
