@@ -1,5 +1,6 @@
 // Riccati solutions and discretisation checked against independent computations: the equations' residuals,
-// a fixed-point iteration of the discrete Riccati equation, and the reference values of REFERENCE §2.
+// a fixed-point iteration of the discrete Riccati equation, and the reference values of the paper's design
+// (docs/lqi.md, docs/mpc.md).
 #include <catch2/catch.hpp>
 #include <cmath>
 

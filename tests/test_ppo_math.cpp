@@ -1,5 +1,5 @@
 // The trainer's PPO pieces against independent computations: finite differences, closed forms and
-// hand-computed values (REFERENCE §5).
+// hand-computed values (Stable-Baselines3's PPO; docs/ppo.md).
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <numbers>

@@ -1,4 +1,5 @@
-// safetensors reader/writer: round trips, and refusal of malformed or hostile files (REFERENCE §6).
+// safetensors reader/writer: round trips, and refusal of malformed or hostile files (format: docs/ppo.md,
+// "The policy file").
 #include <catch2/catch.hpp>
 #include <chrono>
 #include <cstring>

@@ -5,7 +5,7 @@ Python standard library only (no numpy or torch on the build machines): the weig
 xorshift generator, are rounded to float32 with struct, and are written as safetensors by hand (8-byte
 little-endian header length, JSON header, raw little-endian buffer) with the exact names and shapes of
 Stable-Baselines3's `model.policy.state_dict()` for MlpPolicy with a 3-D observation and a 1-D action
-(REFERENCE §5). The reference forward pass is written here from the definition (y = x·Wᵀ + b, tanh hidden
+(Stable-Baselines3's ActorCriticPolicy; docs/ppo.md). The reference forward pass is written here from the definition (y = x·Wᵀ + b, tanh hidden
 layers, linear action head, deterministic action = clip(mean)), not from the C++ implementation.
 
     python3 tests/data/ppo_sb3_reference.py tests/data

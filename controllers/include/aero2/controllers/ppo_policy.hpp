@@ -1,6 +1,7 @@
 // A frozen PPO policy: Stable-Baselines3's actor (MLP with tanh hidden layers, linear action head,
 // state-independent log std) loaded from a safetensors file whose tensors are named as SB3's
-// `policy.state_dict()` (REFERENCE §5), so an SB3 policy is exported with
+// `policy.state_dict()` (Stable-Baselines3's ActorCriticPolicy; names in docs/ppo.md), so an SB3 policy is
+// exported with
 //
 //   safetensors.torch.save_file(model.policy.state_dict(), "p.safetensors", metadata={
 //       "format": "aero2-ppo-policy-1", "observation": "delta_rad,pitch_step_rad,pitch_rad",

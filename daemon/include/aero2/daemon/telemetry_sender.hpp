@@ -1,4 +1,4 @@
-// Live telemetry over UDP, PlotJuggler-compatible (REFERENCE §7, docs/protocol.md): one JSON object per
+// Live telemetry over UDP, PlotJuggler-compatible (docs/protocol.md, docs/telemetry.md): one JSON object per
 // datagram with a top-level "timestamp" (seconds of the loop clock) and an "aero2" object.
 //
 // The RT thread offers every tick's record (offer(): decimation, then a wait-free push into a preallocated

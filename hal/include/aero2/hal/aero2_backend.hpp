@@ -1,6 +1,6 @@
 // The physical bench: a Quanser Aero 2 on USB, driven through Quanser's HIL C API (libhil, loaded at run
-// time) with a libusb presence check and hot-unplug stop. Channel map and scaling: REFERENCE §4 and
-// hil_api.hpp.
+// time) with a libusb presence check and hot-unplug stop. Channel map and scaling: docs/bench.md (from the
+// Aero 2 user manual and Quanser's Python pal/products/aero2.py) and hil_api.hpp.
 //
 // Safe sequencing, on every path:
 //   configure()  load libhil, check the USB device, open the board, 0 V, amplifiers off, zero the encoders,

@@ -1,4 +1,4 @@
-// The `aero2:` section of a configuration file: the physical bench behind Quanser's HIL API (REFERENCE §4).
+// The `aero2:` section of a configuration file: the physical bench behind Quanser's HIL API (docs/bench.md).
 // Not real-time safe (configure time only).
 #pragma once
 

@@ -1,7 +1,8 @@
 // The part of Quanser's HIL C API (libhil, Quanser's SDK for Linux) that the aero2 backend calls: its C types
-// and function signatures, written from the documented API shape (REFERENCE §4). No Quanser header is used or
-// needed: the backend loads libhil at run time with dlopen and calls it through these pointer types, and
-// tests/emulated_hil exports functions with exactly these signatures.
+// and function signatures, written from the documented API shape (Quanser's HIL C API documentation;
+// docs/bench.md). No Quanser header is used or needed: the backend loads libhil at run time with dlopen and
+// calls it through these pointer types, and tests/emulated_hil exports functions with exactly these
+// signatures.
 //
 // Conventions of the API: every call returns t_error, negative = error (text via msg_get_error_messageA);
 // hil_watchdog_reload returns 1 when reloaded in time and 0 when the watchdog had expired.

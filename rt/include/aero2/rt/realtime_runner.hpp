@@ -1,5 +1,5 @@
-// The real-clock runner of the loop core (REFERENCE §7, after cyclictest): one dedicated thread with
-// SCHED_FIFO, memory locked, optional CPU affinity and /dev/cpu_dma_latency held at 0, waking with
+// The real-clock runner of the loop core (after cyclictest in rt-tests; docs/daemon.md): one dedicated thread
+// with SCHED_FIFO, memory locked, optional CPU affinity and /dev/cpu_dma_latency held at 0, waking with
 // clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) every base period and calling ControlLoop::tick().
 //
 // Timing: tick k belongs to loop time k·period, and the deadline of tick k is start + k·period. When a tick

@@ -1,5 +1,5 @@
-// Piecewise-constant reference profiles: the paper's 80-s run and its step tests (REFERENCE §3).
-// Built before activation; value_at() is real-time safe.
+// Piecewise-constant reference profiles: the paper's 80-s run and its step tests (Schäfer et al., Sec. II-B;
+// docs/evaluation.md). Built before activation; value_at() is real-time safe.
 #pragma once
 
 #include <string>

@@ -5,7 +5,7 @@
 //   dθ/dt = ω
 //   dω/dt = -damping·ω - gravity·sin θ + input_gain·thrust(u) + imbalance
 //
-// with gravity = d_S·m·g/J_p, damping = k_d/J_p, input_gain = 2·k_u (REFERENCE §1).
+// with gravity = d_S·m·g/J_p, damping = k_d/J_p, input_gain = 2·k_u (Schäfer et al., Sec. II-A).
 //
 // SimPlant is plain data plus arithmetic: no allocation, no locking, no syscalls, so every method is
 // real-time safe. It is used by the HAL's sim backend, the PPO trainer's environment, the emulated libhil and
@@ -17,7 +17,8 @@
 
 namespace aero2::sim {
 
-// Linear model parameters as identified in the paper (REFERENCE §1); also what the controllers design on.
+// Linear model parameters as identified in the paper (Schäfer et al., Sec. II-A: A = [[0, 1], [−0.8185,
+// −0.0503]], b = [0, 0.0682]); also what the controllers design on.
 struct PitchModel {
   double gravity = 0.8185;     // d_S·m·g/J_p [1/s²]
   double damping = 0.0503;     // k_d/J_p [1/s]

@@ -1,7 +1,7 @@
-// The pieces of Stable-Baselines3's PPO (REFERENCE §5) as plain functions, so each is tested on its own:
-// the diagonal Gaussian, GAE with the time-limit bootstrap, the clipped surrogate and value losses with their
-// gradients, per-minibatch advantage normalisation, global gradient-norm clipping and PyTorch's Adam.
-// All real-time safe in the sense of allocation-free (they write into caller buffers).
+// The pieces of Stable-Baselines3's PPO (stable_baselines3/ppo/ppo.py; docs/ppo.md) as plain functions, so
+// each is tested on its own: the diagonal Gaussian, GAE with the time-limit bootstrap, the clipped surrogate
+// and value losses with their gradients, per-minibatch advantage normalisation, global gradient-norm clipping
+// and PyTorch's Adam. All real-time safe in the sense of allocation-free (they write into caller buffers).
 #pragma once
 
 #include <algorithm>

@@ -1,4 +1,5 @@
-// PPO as Stable-Baselines3 runs it (REFERENCE §5), on vectorised PitchEnvs, in float like PyTorch.
+// PPO as Stable-Baselines3 runs it (stable_baselines3/ppo/ppo.py; docs/ppo.md), on vectorised PitchEnvs, in
+// float like PyTorch.
 //
 // One iteration = a rollout of n_steps in each of n_envs environments, then n_epochs passes over the
 // shuffled rollout in minibatches. Work is split so the result does not depend on the thread count:

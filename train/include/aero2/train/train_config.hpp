@@ -21,9 +21,9 @@
 
 namespace aero2::train {
 
-// Stable-Baselines3's PPO defaults (REFERENCE §5), except n_steps: 8 environments × 256 steps keep SB3's
-// 2048-sample rollout (and so its number of gradient steps per sample) while the environments run in
-// parallel.
+// Stable-Baselines3's PPO defaults (its documentation; docs/ppo.md), except n_steps: 8 environments × 256
+// steps keep SB3's 2048-sample rollout (and so its number of gradient steps per sample) while the
+// environments run in parallel.
 struct PpoSettings {
   std::size_t n_envs = 8;
   std::size_t n_steps = 256;  // per environment
