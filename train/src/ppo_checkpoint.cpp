@@ -26,6 +26,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
+#include <type_traits>
 
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/train/ppo_trainer.hpp"
@@ -39,11 +40,45 @@ static_assert(std::endian::native == std::endian::little, "checkpoints are writt
 constexpr const char* kFormat = "aero2-train-checkpoint";
 constexpr int kFormatVersion = 1;
 constexpr std::size_t kEnvReals = 7 + std::tuple_size_v<decltype(EnvState::targets)>;
-constexpr const char* kHistoryColumns =
-    "steps wall_s rollout_s update_s chunks parallel_chunks mean_episode_reward mean_episode_abs_error_deg "
-    "episodes policy_loss value_loss entropy_loss approx_kl clip_fraction explained_variance action_std "
-    "eval_abs_error_deg";
-constexpr std::size_t kHistoryWidth = 17;
+// Every IterationStats field, in the order of the `history` tensor's columns: one list for writing, reading
+// and the column names.
+template <class Stats, class F>
+void history_columns(Stats& s, F&& f) {
+  f("steps", s.steps);
+  f("wall_s", s.wall_s);
+  f("rollout_s", s.rollout_s);
+  f("update_s", s.update_s);
+  f("chunks", s.chunks);
+  f("parallel_chunks", s.parallel_chunks);
+  f("mean_episode_reward", s.mean_episode_reward);
+  f("mean_episode_abs_error_deg", s.mean_episode_abs_error_deg);
+  f("episodes", s.episodes);
+  f("policy_loss", s.policy_loss);
+  f("value_loss", s.value_loss);
+  f("entropy_loss", s.entropy_loss);
+  f("approx_kl", s.approx_kl);
+  f("clip_fraction", s.clip_fraction);
+  f("explained_variance", s.explained_variance);
+  f("action_std", s.action_std);
+  f("eval_abs_error_deg", s.eval_abs_error_deg);
+}
+
+std::string history_column_names() {
+  std::string names;
+  IterationStats s;
+  history_columns(s, [&](const char* name, const auto&) {
+    if (!names.empty()) names += ' ';
+    names += name;
+  });
+  return names;
+}
+
+std::size_t history_width() {
+  std::size_t n = 0;
+  IterationStats s;
+  history_columns(s, [&](const char*, const auto&) { ++n; });
+  return n;
+}
 
 struct Tensor {
   std::string name;
@@ -188,7 +223,7 @@ class Contents {
   ctl::SafetensorsFile file_;
 };
 
-double exact_count(std::uint64_t v, const char* what) {
+double exact_count(std::uint64_t v, const char* what) {  // for the float64 history columns
   if (v > (1ULL << 53)) throw std::runtime_error(std::string("checkpoint: ") + what + " beyond 2^53");
   return static_cast<double>(v);
 }
@@ -216,12 +251,13 @@ void PpoTrainer::save_checkpoint(const std::filesystem::path& path) const {
   for (const auto& r : action_rngs_) action_rng.insert(action_rng.end(), r.state().begin(), r.state().end());
   std::vector<double> history;
   for (const auto& h : history_) {
-    history.insert(
-        history.end(),
-        {exact_count(h.steps, "steps"), h.wall_s, h.rollout_s, h.update_s, exact_count(h.chunks, "chunks"),
-         exact_count(h.parallel_chunks, "chunks"), h.mean_episode_reward, h.mean_episode_abs_error_deg,
-         exact_count(h.episodes, "episodes"), h.policy_loss, h.value_loss, h.entropy_loss, h.approx_kl,
-         h.clip_fraction, h.explained_variance, h.action_std, h.eval_abs_error_deg});
+    history_columns(h, [&](const char* name, const auto& v) {
+      if constexpr (std::is_integral_v<std::decay_t<decltype(v)>>) {
+        history.push_back(exact_count(v, name));
+      } else {
+        history.push_back(v);
+      }
+    });
   }
   const std::uint64_t p = params_.size();
   const std::vector<Tensor> tensors{
@@ -234,7 +270,7 @@ void PpoTrainer::save_checkpoint(const std::filesystem::path& path) const {
       tensor("episode_abs_error", {n_envs}, episode_abs_error_.data(), episode_abs_error_.size()),
       tensor("recent", {recent_.size(), 2}, recent.data(), recent.size()),
       tensor("env_real", {n_envs, kEnvReals}, env_real.data(), env_real.size()),
-      tensor("history", {history_.size(), kHistoryWidth}, history.data(), history.size()),
+      tensor("history", {history_.size(), history_width()}, history.data(), history.size()),
   };
   const std::map<std::string, std::string> metadata{
       {"format", kFormat},
@@ -251,7 +287,7 @@ void PpoTrainer::save_checkpoint(const std::filesystem::path& path) const {
       {"env.step", words(env_step)},
       {"env.reads", words(env_reads)},
       {"env.plant_seed", words(env_seed)},
-      {"history.columns", kHistoryColumns},
+      {"history.columns", history_column_names()},
   };
   const std::vector<std::uint8_t> bytes = encode(tensors, metadata);
   const auto tmp = std::filesystem::path(path.string() + ".tmp");
@@ -309,8 +345,10 @@ void PpoTrainer::load_checkpoint(const std::filesystem::path& path) {
   const auto recent = c.values("recent", ctl::Dtype::f64, {0, 2});
   if (recent.size() > 200) refuse(path, "tensor 'recent' holds more than the last 100 episodes");
   const auto env_real = c.values("env_real", ctl::Dtype::f64, {n_envs, kEnvReals});
-  const auto history = c.values("history", ctl::Dtype::f64, {0, kHistoryWidth});
-  if (c.meta("history.columns") != kHistoryColumns) refuse(path, "checkpoint history has other columns");
+  const std::size_t width = history_width();
+  const auto history = c.values("history", ctl::Dtype::f64, {0, width});
+  if (c.meta("history.columns") != history_column_names())
+    refuse(path, "checkpoint history has other columns");
   const auto shuffle = c.meta_words("rng.shuffle", 4);
   const auto action_rng = c.meta_words("rng.actions", 4 * n_envs);
   const auto env_rng = c.meta_words("env.rng", 4 * n_envs);
@@ -323,26 +361,18 @@ void PpoTrainer::load_checkpoint(const std::filesystem::path& path) {
   const double wall_s = c.meta_real("wall_s");
 
   std::vector<IterationStats> parsed_history;
-  for (std::size_t i = 0; i < history.size(); i += kHistoryWidth) {
+  for (std::size_t i = 0; i < history.size(); i += width) {
     const double* h = history.data() + i;
     IterationStats s;
-    s.steps = c.count(h[0], "steps");
-    s.wall_s = h[1];
-    s.rollout_s = h[2];
-    s.update_s = h[3];
-    s.chunks = static_cast<std::size_t>(c.count(h[4], "chunks"));
-    s.parallel_chunks = static_cast<std::size_t>(c.count(h[5], "parallel_chunks"));
-    s.mean_episode_reward = h[6];
-    s.mean_episode_abs_error_deg = h[7];
-    s.episodes = static_cast<std::size_t>(c.count(h[8], "episodes"));
-    s.policy_loss = h[9];
-    s.value_loss = h[10];
-    s.entropy_loss = h[11];
-    s.approx_kl = h[12];
-    s.clip_fraction = h[13];
-    s.explained_variance = h[14];
-    s.action_std = h[15];
-    s.eval_abs_error_deg = h[16];
+    std::size_t k = 0;
+    history_columns(s, [&](const char* name, auto& v) {
+      using T = std::decay_t<decltype(v)>;
+      if constexpr (std::is_integral_v<T>) {
+        v = static_cast<T>(c.count(h[k++], name));
+      } else {
+        v = h[k++];
+      }
+    });
     parsed_history.push_back(s);
   }
 
