@@ -162,22 +162,29 @@ std::size_t alias_position(std::string_view t) {
   return std::string_view::npos;
 }
 
-// The line of the first document marker (--- or ...) after the first document's content.
-int marker_line(std::string_view text) {
+// The line of the marker that starts a second document: a `---` after content, or a `...` with content after
+// it; 0 when the text is one document. (yaml-cpp's LoadAll would say so too, but it allocates without end on
+// a stray ',' at the top level: the config fuzz target's findings, fuzz/corpus/config/fuzz_*_hang.yaml.)
+int second_document_line(std::string_view text) {
   int line = 1;
   bool content = false;
+  int end_marker = 0;  // the line of a `...` after content
   std::size_t pos = 0;
-  while (pos <= text.size()) {
+  while (pos < text.size()) {
     const std::size_t nl = std::min(text.find('\n', pos), text.size());
     const std::string_view l = text.substr(pos, nl - pos);
-    const bool marker = l.substr(0, 3) == "---" || l.substr(0, 3) == "...";
-    if (marker && content) return line;
+    const bool marker = (l.substr(0, 3) == "---" || l.substr(0, 3) == "...") &&
+                        (l.size() == 3 || l[3] == ' ' || l[3] == '\t' || l[3] == '\r');
     const auto first = l.find_first_not_of(" \t\r");
-    if (!marker && first != std::string_view::npos && l[first] != '#') content = true;
+    const bool has_content = !marker && first != std::string_view::npos && l[first] != '#';
+    if (marker && content && l[0] == '-') return end_marker != 0 ? end_marker : line;
+    if (marker && content && l[0] == '.' && end_marker == 0) end_marker = line;
+    if (has_content && end_marker != 0) return end_marker;
+    if (has_content) content = true;
     pos = nl + 1;
     ++line;
   }
-  return line - 1;
+  return 0;
 }
 
 void walk_unknown(const YAML::Node& node, const std::string& path, const DocumentState& doc) {
@@ -454,10 +461,13 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
     throw ConfigError(pretend_file.string() + ":" + std::to_string(line) + ":" + std::to_string(column) +
                       ": YAML aliases (*name) are not allowed in a configuration file");
   }
-  std::vector<YAML::Node> documents;
+  if (const int line = second_document_line(text); line > 0) {
+    throw ConfigError(pretend_file.string() + ":" + std::to_string(line) +
+                      ":1: a second YAML document (after --- or ...): a configuration file is one document");
+  }
   try {
-    // LoadAll, not Load: Load reads the first document and ignores everything after `---` or `...` unread.
-    documents = YAML::LoadAll(std::string(text));
+    // Load, not LoadAll: see second_document_line().
+    state->root = YAML::Load(std::string(text));
   } catch (const YAML::DeepRecursion& e) {
     throw ConfigError(mark_text(pretend_file, e.mark) + ": nested deeper than the YAML reader's limit (" +
                       std::to_string(e.depth()) + " levels)");
@@ -467,12 +477,6 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
         << ": YAML syntax error: " << e.msg;
     throw ConfigError(msg.str());
   }
-  if (documents.size() > 1) {
-    // Named at the marker that ends the first document (an empty second document has no position).
-    throw ConfigError(pretend_file.string() + ":" + std::to_string(marker_line(text)) +
-                      ":1: a second YAML document (after --- or ...): a configuration file is one document");
-  }
-  if (!documents.empty()) state->root = documents.front();
   if (!state->root || state->root.IsNull()) state->root = YAML::Node(YAML::NodeType::Map);
   if (!state->root.IsMap())
     throw ConfigError(pretend_file.string() + ":1:1: the top level must be a mapping");
