@@ -461,10 +461,12 @@ TEST_CASE("aero2d on the aero2 backend starts disarmed: 0 V and amplifiers off u
   const auto arm = client->request(R"({"cmd":"arm"})");
   INFO(arm.dump());
   REQUIRE(arm["ok"] == true);
-  REQUIRE(wait_status(
+  const bool lifted = wait_status(
       *client,
       [](const nlohmann::json& j) { return j["state"] == "armed" && j["pitch_deg"].get<double>() > 2.0; },
-      30.0, st));
+      30.0, st);
+  INFO(st.dump());
+  REQUIRE(lifted);
   CHECK(st["amplifiers"] == true);
   CHECK(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
   d.signal(SIGTERM);

@@ -269,6 +269,16 @@ void Aero2Backend::activate() {
   if (watchdog_expired_) {
     throw Error("aero2: activate() after the hardware watchdog expired: configure() again");
   }
+  if (watchdog_running_) {
+    // A disarmed loop ran on the configured board (aero2d on a physical backend) and started the watchdog;
+    // its thread has stopped, and the next one starts only after this call. Stop and clear the watchdog
+    // (the outputs are at 0 V with the amplifiers off already): the new loop's first read() starts it
+    // again, so the gap between the two threads cannot expire it.
+    const auto& f = lib_->fn();
+    (void)f.watchdog_stop(card_);
+    (void)f.watchdog_clear(card_);
+    watchdog_running_ = false;
+  }
   // 0 V now; the amplifiers are enabled by the first write(), after the first read() has started the
   // watchdog, so they are never on without a running watchdog.
   const hil::t_error e = write_voltages(0.0, 0.0);
@@ -544,15 +554,30 @@ IoStatus Aero2Backend::commission_read(double now_s, Measurement& out) noexcept 
 
 IoStatus Aero2Backend::commission_write_motors(double u0, double u1) noexcept {
   if (state_ != State::active || !std::isfinite(u0) || !std::isfinite(u1)) return IoStatus::fault;
-  return write_voltages(std::clamp(u0, -kMaxMotorVoltage, kMaxMotorVoltage),
-                        std::clamp(u1, -kMaxMotorVoltage, kMaxMotorVoltage)) < 0
-             ? IoStatus::fault
-             : IoStatus::ok;
+  if (write_voltages(std::clamp(u0, -kMaxMotorVoltage, kMaxMotorVoltage),
+                     std::clamp(u1, -kMaxMotorVoltage, kMaxMotorVoltage)) < 0)
+    return IoStatus::fault;
+  if (!amplifiers_on_) {
+    // As the loop's first write(): the amplifiers come on only once the watchdog runs, after the voltages.
+    if (!watchdog_running_) return u0 == 0.0 && u1 == 0.0 ? IoStatus::ok : IoStatus::fault;
+    if (write_amplifiers(true, true) < 0) return IoStatus::fault;
+    amplifiers_on_ = true;
+  }
+  return IoStatus::ok;
 }
 
 int Aero2Backend::commission_reload_watchdog() noexcept {
   if (card_ == nullptr) return -1;
-  return static_cast<int>(lib_->fn().watchdog_reload(card_));
+  const auto& f = lib_->fn();
+  if (!watchdog_running_ && !watchdog_expired_) {
+    // Commissioning drives the board without the loop: its first reload starts the watchdog, as the loop's
+    // first read() does.
+    const hil::t_error rc = f.watchdog_start(card_, params_.watchdog_timeout_s);
+    if (rc < 0) return static_cast<int>(rc);
+    watchdog_running_ = true;
+    return 1;
+  }
+  return static_cast<int>(f.watchdog_reload(card_));
 }
 
 IoStatus Aero2Backend::commission_write_led(const std::array<double, 3>& rgb) noexcept {
