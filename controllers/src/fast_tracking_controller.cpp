@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "aero2/controllers/bracketed_root.hpp"
 #include "aero2/controllers/linear_design.hpp"
 
 namespace aero2::ctl {
@@ -55,19 +56,7 @@ FastTrackingController::FastTrackingController(const FastTrackingParams& params)
   k_ = lqr_gain(a_aug, b_aug, q, r).row(0);
 
   // The same observer as the LQI's: [θ, ω, d], d a constant acceleration, current-estimator form.
-  StateSpace obs;
-  obs.a = Eigen::MatrixXd::Zero(3, 3);
-  obs.a.topLeftCorner(2, 2) = plant.a;
-  obs.a(1, 2) = 1.0;
-  obs.b = Eigen::MatrixXd::Zero(3, 1);
-  obs.b(1, 0) = params_.model.input_gain;
-  obs.c = Eigen::MatrixXd::Zero(1, 3);
-  obs.c(0, 0) = 1.0;
-  const StateSpace obs_d = discretise_zoh(obs, params_.period_s);
-  std::vector<double> z_poles;
-  for (double p : params_.observer_poles) z_poles.push_back(std::exp(p * params_.period_s));
-  const Eigen::VectorXd l_pred = place_observer(obs_d.a, obs_d.c.row(0), z_poles);
-  observer_gain_ = obs_d.a.partialPivLu().solve(l_pred);
+  observer_gain_ = pitch_observer_gain(params_.model, params_.period_s, params_.observer_poles);
 
   plan_voltage_ = params_.plan_voltage_fraction * params_.voltage_limit;
   brake_voltage_ = params_.brake_voltage_fraction * params_.voltage_limit;
@@ -157,26 +146,8 @@ void FastTrackingController::start_plan(double target) noexcept {
     f_hi = g(hi);
   }
   double x = f_hi < 0.0 ? hi : lo;
-  if (f_lo < 0.0 && f_hi >= 0.0) {
-    // Illinois false position: bracketed like bisection, superlinear on this smooth monotone function.
-    int side = 0;
-    for (int i = 0; i < params_.max_plan_iterations; ++i) {
-      x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
-      const double fx = g(x);
-      if (std::abs(fx) < 1e-7 || hi - lo < 1e-6) break;
-      if (fx < 0.0) {
-        lo = x;
-        f_lo = fx;
-        if (side == -1) f_hi *= 0.5;
-        side = -1;
-      } else {
-        hi = x;
-        f_hi = fx;
-        if (side == 1) f_lo *= 0.5;
-        side = 1;
-      }
-    }
-  }
+  if (f_lo < 0.0 && f_hi >= 0.0)
+    x = illinois_root(g, lo, hi, f_lo, f_hi, params_.max_plan_iterations, 1e-7, 1e-6);
   plan_.active = true;
   plan_.target = target;
   plan_.direction = s;

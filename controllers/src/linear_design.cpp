@@ -148,4 +148,23 @@ bool is_positive_semidefinite(const Eigen::MatrixXd& m) {
   return es.eigenvalues().minCoeff() >= -1e-12 * (1.0 + m.cwiseAbs().maxCoeff());
 }
 
+Eigen::Vector3d pitch_observer_gain(const sim::PitchModel& model, double period_s,
+                                    const std::vector<double>& continuous_poles) {
+  const StateSpace plant = linearised_pitch_model(model);
+  StateSpace obs;
+  obs.a = Eigen::MatrixXd::Zero(3, 3);
+  obs.a.topLeftCorner(2, 2) = plant.a;
+  obs.a(1, 2) = 1.0;
+  obs.b = Eigen::MatrixXd::Zero(3, 1);
+  obs.b(1, 0) = model.input_gain;
+  obs.c = Eigen::MatrixXd::Zero(1, 3);
+  obs.c(0, 0) = 1.0;
+  const StateSpace obs_d = discretise_zoh(obs, period_s);
+  std::vector<double> z_poles;
+  for (double p : continuous_poles) z_poles.push_back(std::exp(p * period_s));
+  const Eigen::VectorXd l_pred = place_observer(obs_d.a, obs_d.c.row(0), z_poles);
+  // Current-estimator gain: same error eigenvalues, correction with the newest measurement.
+  return obs_d.a.partialPivLu().solve(l_pred);
+}
+
 }  // namespace aero2::ctl

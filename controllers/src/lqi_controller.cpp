@@ -49,20 +49,7 @@ LqiController::LqiController(const LqiParams& params) : params_(params) {
   k_ = k.row(0);
 
   // Observer on [θ, ω, d] with d a constant acceleration, discretised at the controller's period.
-  StateSpace obs;
-  obs.a = Eigen::MatrixXd::Zero(3, 3);
-  obs.a.topLeftCorner(2, 2) = plant.a;
-  obs.a(1, 2) = 1.0;
-  obs.b = Eigen::MatrixXd::Zero(3, 1);
-  obs.b(1, 0) = params_.model.input_gain;
-  obs.c = Eigen::MatrixXd::Zero(1, 3);
-  obs.c(0, 0) = 1.0;
-  const StateSpace obs_d = discretise_zoh(obs, params_.period_s);
-  std::vector<double> z_poles;
-  for (double p : params_.observer_poles) z_poles.push_back(std::exp(p * params_.period_s));
-  const Eigen::VectorXd l_pred = place_observer(obs_d.a, obs_d.c.row(0), z_poles);
-  // Current-estimator gain: same error eigenvalues, correction with the newest measurement.
-  observer_gain_ = obs_d.a.partialPivLu().solve(l_pred);
+  observer_gain_ = pitch_observer_gain(params_.model, params_.period_s, params_.observer_poles);
 
   const double wc = 2.0 * std::numbers::pi * params_.derivative_cutoff_hz;
   derivative_alpha_ = 1.0 - std::exp(-wc * params_.period_s);

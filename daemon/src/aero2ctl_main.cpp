@@ -1,8 +1,8 @@
 // aero2ctl: the command-line client of aero2d's control socket, and a telemetry receiver (docs/daemon.md).
 //
 //   aero2ctl [--socket PATH] status | set-reference DEG | select NAME [--force] | run-profile NAME | arm |
-//            disarm | reset | commission [--yes] | stop | record FILE [csv|binary] | record-stop | send JSON |
-//            watch [--interval MS] [--count N]
+//            disarm | reset | commission [--yes] | stop | record FILE [csv|binary] | record-stop | send JSON
+//            | watch [--interval MS] [--count N]
 //   aero2ctl listen [HOST:]PORT [--duration S]
 #include <arpa/inet.h>
 #include <netdb.h>

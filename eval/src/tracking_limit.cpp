@@ -4,6 +4,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "aero2/controllers/bracketed_root.hpp"
+
 namespace aero2::eval {
 
 namespace {
@@ -127,28 +129,8 @@ TransitionBound time_optimal_transition(const sim::PlantParams& params, double v
     hi *= 2.0;
     if (hi > 100.0) throw std::invalid_argument("limit: full voltage does not reach the target");
   }
-  // Illinois false position on the smooth, monotone stopping point: superlinear, and bracketed like
-  // bisection, so it cannot leave [lo, hi].
-  double f_lo = overshoot(lo);
-  double f_hi = overshoot(hi);
-  double x = hi;
-  int side = 0;
-  for (int i = 0; i < 100 && hi - lo > 1e-12; ++i) {
-    x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
-    const double fx = overshoot(x);
-    if (std::abs(fx) < 1e-13) break;
-    if (fx < 0.0) {
-      lo = x;
-      f_lo = fx;
-      if (side == -1) f_hi *= 0.5;
-      side = -1;
-    } else {
-      hi = x;
-      f_hi = fx;
-      if (side == 1) f_lo *= 0.5;
-      side = 1;
-    }
-  }
+  // The stopping point is smooth and monotone in the switch time: bracketed false position converges fast.
+  const double x = ctl::illinois_root(overshoot, lo, hi, overshoot(lo), overshoot(hi), 100, 1e-13, 1e-12);
   out.switch_time_s = x;
   TrajectoryMeasure m;
   m.from = from_rad;

@@ -578,7 +578,8 @@ t_error fill_other(Board& b, const t_uint32 channels[], t_uint32 n, t_double buf
     if (c == aero2_channels::kPitchRate) {
       // The true rate at the encoder's scaling (counts/s), unquantised.
       buffer[i] = (b.plant->state().rate_rad_s + hand_rate_rad_s(b)) / (2.0 * std::numbers::pi) *
-                  b.plant_params.encoder_counts_per_rev * b.opt.rate_scale * (b.opt.encoder_reversed ? -1.0 : 1.0);
+                  b.plant_params.encoder_counts_per_rev * b.opt.rate_scale *
+                  (b.opt.encoder_reversed ? -1.0 : 1.0);
     } else if (c == 14000 || c == 14001) {
       buffer[i] = 0.0;  // motor tachometers: not modelled
     } else {

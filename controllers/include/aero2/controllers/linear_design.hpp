@@ -44,6 +44,12 @@ Eigen::MatrixXd dlqr_gain(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, co
 
 // Observer gain L (n×1) for a single-output pair (A, c) such that eig(A − L·c) are the given real poles
 // (Ackermann's formula). Throws DesignError when (A, c) is not observable.
+// Current-estimator gain of the pitch observer on [θ, ω, d] (d a constant acceleration: imbalance and model
+// error) at the given period, with the given continuous-time real poles (rad/s): the LQI's and fast's
+// estimator. x̂ = x̂⁻ + L·(θ − θ̂⁻) after a prediction with the model.
+Eigen::Vector3d pitch_observer_gain(const sim::PitchModel& model, double period_s,
+                                    const std::vector<double>& continuous_poles);
+
 Eigen::VectorXd place_observer(const Eigen::MatrixXd& a, const Eigen::RowVectorXd& c,
                                const std::vector<double>& poles);
 
