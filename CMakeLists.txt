@@ -41,15 +41,21 @@ if(AERO2_WERROR)
   target_compile_options(aero2_warnings INTERFACE -Werror)
 endif()
 
-add_subdirectory(cli)
+# One folder, one layer, one library; each links only to the layers below it (docs/architecture.md "Layers";
+# scripts/check_layers.py, a test, fails on an include that points upward).
+add_subdirectory(base)
 add_subdirectory(config)
+add_subdirectory(can)
+add_subdirectory(cli)
 add_subdirectory(sim_backend)
 add_subdirectory(hal)
 add_subdirectory(controllers)
 add_subdirectory(rt)
+add_subdirectory(system)
 add_subdirectory(eval)
 add_subdirectory(train)
 add_subdirectory(daemon)
+add_subdirectory(plant)
 add_subdirectory(systemd)
 
 if(AERO2_BUILD_TESTS)

@@ -8,5 +8,5 @@ target_sources(aero2_controllers PRIVATE src/mpc_params.cpp src/mpc_design.cpp s
                                          src/mpc_solver.cpp src/mpc_controller.cpp)
 # PUBLIC: mpc_problem.hpp (the TNLPs, used by the tests) includes Ipopt's headers.
 target_link_libraries(aero2_controllers PUBLIC PkgConfig::IPOPT Threads::Threads)
-target_link_libraries(aero2_controllers PUBLIC aero2_config aero2_sim Eigen3::Eigen
+target_link_libraries(aero2_controllers PUBLIC aero2_base aero2_config aero2_sim Eigen3::Eigen
                       PRIVATE aero2_warnings ${SLICOT_LIBRARY} LAPACK::LAPACK gfortran)

@@ -1,18 +1,12 @@
 # aero2d and aero2ctl (docs/daemon.md, docs/protocol.md).
 find_package(nlohmann_json 3 REQUIRED)
 
-# The daemon's configuration sections, parsed by every process (aero2_system links this), so it depends on
-# the configuration reader and the RT runner's parameters only.
-add_library(aero2_daemon_config STATIC src/daemon_config.cpp)
-target_include_directories(aero2_daemon_config PUBLIC include)
-target_link_libraries(aero2_daemon_config PUBLIC aero2_config aero2_rt PRIVATE aero2_warnings)
-
 # Everything of aero2d except main(): telemetry, recording, control socket, the service itself (the tests
 # link it too).
 add_library(aero2_daemon STATIC src/telemetry_sender.cpp src/sample_recorder.cpp src/control_socket_server.cpp
                                 src/service_notifier.cpp src/plant_service.cpp src/run_state_store.cpp src/commissioning.cpp)
 target_include_directories(aero2_daemon PUBLIC include)
-target_link_libraries(aero2_daemon PUBLIC aero2_system aero2_daemon_config nlohmann_json::nlohmann_json Threads::Threads
+target_link_libraries(aero2_daemon PUBLIC aero2_system aero2_base nlohmann_json::nlohmann_json Threads::Threads
                       PRIVATE aero2_warnings)
 if(SYSTEMD_FOUND)
   # sd_notify READY/STATUS/WATCHDOG; without libsystemd the daemon builds and runs without notifications.

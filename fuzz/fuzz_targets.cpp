@@ -10,12 +10,12 @@
 #include <sstream>
 #include <string>
 
+#include "aero2/can/can_frame_map.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
-#include "aero2/hal/can_frame_map.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::fuzz {
 

@@ -13,12 +13,12 @@
 #include <thread>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/hal/aero2_backend.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/reference_profile.hpp"
 #include "aero2/rt/virtual_run.hpp"
+#include "aero2/system/system_config.hpp"
 #include "emulated_hil/hil_test_support.hpp"
 
 using namespace aero2;

@@ -18,11 +18,11 @@
 #include <sstream>
 #include <thread>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/reference_profile.hpp"
 #include "aero2/rt/virtual_run.hpp"
+#include "aero2/system/system_config.hpp"
 #include "emulated_hil/hil_test_support.hpp"
 #include "test_daemon_harness.hpp"
 

@@ -9,10 +9,10 @@
 #include <thread>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 #include "aero2/hal/aero2_backend.hpp"
 #include "aero2/rt/realtime_runner.hpp"
+#include "aero2/system/system_config.hpp"
 #include "emulated_hil/hil_test_support.hpp"
 
 using namespace aero2;

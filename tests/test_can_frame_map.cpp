@@ -3,9 +3,9 @@
 #include <fstream>
 #include <sstream>
 
+#include "aero2/can/can_frame_map.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
-#include "aero2/hal/can_frame_map.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 using namespace aero2::hal;

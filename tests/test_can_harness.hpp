@@ -14,10 +14,10 @@
 #include <string>
 #include <thread>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/hal/can_backend.hpp"
 #include "aero2/rt/virtual_run.hpp"
 #include "aero2/sim/can_plant_node.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::test {
 

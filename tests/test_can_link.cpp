@@ -12,8 +12,8 @@
 #include <filesystem>
 #include <thread>
 
-#include "aero2/hal/can_frame_map.hpp"
-#include "aero2/hal/can_link.hpp"
+#include "aero2/can/can_frame_map.hpp"
+#include "aero2/can/can_link.hpp"
 #include "test_can_harness.hpp"
 
 using namespace aero2::hal;

@@ -4,8 +4,8 @@
 #include <cmath>
 #include <cstdio>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
+#include "aero2/system/system_config.hpp"
 
 TEST_CASE("LQI on the default simulated plant meets the paper's bands", "[lqi][closed_loop]") {
   const auto config = aero2::config::load_system_config(AERO2_SOURCE_DIR "/configs/sim.yaml");

@@ -7,7 +7,7 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 
 using aero2::config::ConfigError;
 using aero2::config::load_system_config;

@@ -6,9 +6,9 @@
 #include <numbers>
 #include <thread>
 
+#include "aero2/base/spsc_queue.hpp"
 #include "aero2/hal/sim_backend.hpp"
 #include "aero2/rt/control_loop.hpp"
-#include "aero2/rt/spsc_queue.hpp"
 #include "aero2/rt/virtual_run.hpp"
 
 using namespace aero2;
@@ -212,7 +212,7 @@ TEST_CASE("a controller period that is not a multiple of the base period is refu
 }
 
 TEST_CASE("the SPSC queue keeps order, refuses when full and wraps", "[rt][queue]") {
-  rt::SpscQueue<int> q(3);
+  base::SpscQueue<int> q(3);
   CHECK(q.capacity() >= 3);
   int pushed = 0;
   while (q.try_push(pushed)) ++pushed;
@@ -231,7 +231,7 @@ TEST_CASE("the SPSC queue keeps order, refuses when full and wraps", "[rt][queue
 }
 
 TEST_CASE("the SPSC queue hands every item across threads in order", "[rt][queue]") {
-  rt::SpscQueue<std::uint64_t> q(64);
+  base::SpscQueue<std::uint64_t> q(64);
   constexpr std::uint64_t kN = 200000;
   std::thread producer([&] {
     for (std::uint64_t i = 0; i < kN; ++i) {

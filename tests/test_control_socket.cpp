@@ -4,7 +4,7 @@
 #include <catch2/catch.hpp>
 #include <cstdio>
 
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
 #include "test_daemon_harness.hpp"
 
@@ -18,7 +18,7 @@ using aero2::test::TelemetryReceiver;
 using aero2::test::TempDir;
 
 TEST_CASE("request pre-checks: size and nesting depth and JSON object", "[control_socket]") {
-  using aero2::config::json_nesting_depth;
+  using aero2::base::json_nesting_depth;
   using aero2::daemon::parse_control_request;
   CHECK(json_nesting_depth(R"({"a":[1,{"b":2}]})") == 3);
   CHECK(json_nesting_depth(R"({"a":"[[[[{{{{"})") == 1);    // brackets inside strings do not count

@@ -7,9 +7,9 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
+#include "aero2/system/system_config.hpp"
 #include "test_daemon_harness.hpp"
 
 using namespace aero2;

@@ -8,10 +8,10 @@
 #include <sstream>
 #include <string>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/tracking_limit.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 

@@ -1,9 +1,9 @@
 #include <catch2/catch.hpp>
 #include <numbers>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/system/system_config.hpp"
 
 TEST_CASE("LQI gain matches the reference for the paper's weights within 0.5 %", "[lqi]") {
   aero2::ctl::LqiParams p;

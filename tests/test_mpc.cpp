@@ -10,14 +10,14 @@
 #include <thread>
 #include <vector>
 
+#include "aero2/base/latest_value.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/controllers/mpc_design.hpp"
-#include "aero2/controllers/mpc_handoff.hpp"
 #include "aero2/controllers/mpc_problem.hpp"
 #include "aero2/controllers/mpc_solver.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 
@@ -319,7 +319,7 @@ TEST_CASE("MPC hand-off mailbox: never torn, newest value wins", "[mpc]") {
     std::uint64_t a = 0;
     std::uint64_t b = 0;  // always ~a when consistent
   };
-  ctl::LatestValue<Pair> box;
+  base::LatestValue<Pair> box;
   Pair got;
   CHECK_FALSE(box.fetch(got));
   box.publish(Pair{1, ~1ULL});

@@ -10,11 +10,11 @@
 #include <numbers>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/reference_profile.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 

@@ -10,10 +10,10 @@
 #include <numbers>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/controllers/safetensors.hpp"
+#include "aero2/system/system_config.hpp"
 
 using aero2::ctl::PolicyError;
 using aero2::ctl::PpoPolicy;

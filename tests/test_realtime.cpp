@@ -7,10 +7,10 @@
 #include <cstdio>
 #include <thread>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 #include "aero2/hal/sim_backend.hpp"
 #include "aero2/rt/realtime_runner.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 
@@ -109,7 +109,7 @@ TEST_CASE("SeqlockCell never returns a torn record", "[realtime]") {
   struct Wide {
     std::uint64_t a, b, c, d, e, f, g, h;
   };
-  rt::SeqlockCell<Wide> cell;
+  base::SeqlockCell<Wide> cell;
   std::atomic<bool> stop{false};
   std::thread writer([&] {
     for (std::uint64_t i = 1; !stop.load(std::memory_order_relaxed); ++i)

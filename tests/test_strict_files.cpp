@@ -9,8 +9,8 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/safetensors.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/train/train_config.hpp"
 
 using aero2::config::ConfigError;

@@ -15,8 +15,8 @@
 #include <string>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/rt/control_loop.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 

@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 
 namespace aero2::ctl {
 
@@ -191,7 +191,7 @@ SafetensorsFile SafetensorsFile::parse(std::span<const std::uint8_t> bytes, cons
   // object) would be accepted unread. The format pads with spaces only.
   if (const auto nul = text.find('\0'); nul != std::string_view::npos)
     fail("header holds a NUL byte at offset " + std::to_string(nul) + " (padding must be spaces)");
-  if (config::json_nesting_depth(text, limits.max_json_depth) > limits.max_json_depth)
+  if (base::json_nesting_depth(text, limits.max_json_depth) > limits.max_json_depth)
     fail("header nesting deeper than " + std::to_string(limits.max_json_depth));
 
   json header;

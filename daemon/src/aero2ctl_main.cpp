@@ -21,7 +21,7 @@
 #include <thread>
 #include <vector>
 
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
 
 namespace {
@@ -92,7 +92,7 @@ class Connection {
         const std::string reply = buffer_.substr(0, nl);
         buffer_.erase(0, nl + 1);
         auto j = nlohmann::json::parse(reply, nullptr, false);
-        if (j.is_discarded() || aero2::config::json_nesting_depth(reply) > 32) {
+        if (j.is_discarded() || aero2::base::json_nesting_depth(reply) > 32) {
           throw std::runtime_error("malformed reply from the daemon");
         }
         return j;

@@ -10,8 +10,8 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/daemon/plant_service.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace {
 

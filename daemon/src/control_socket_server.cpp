@@ -12,7 +12,7 @@
 #include <cstring>
 #include <stdexcept>
 
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 
 namespace aero2::daemon {
 
@@ -50,7 +50,7 @@ bool parse_control_request(std::string_view line, std::size_t max_bytes, nlohman
     error = "request contains a NUL byte at offset " + std::to_string(nul);
     return false;
   }
-  if (config::json_nesting_depth(line, kMaxDepth) > kMaxDepth) {
+  if (base::json_nesting_depth(line, kMaxDepth) > kMaxDepth) {
     error = "request nests deeper than " + std::to_string(kMaxDepth) + " levels";
     return false;
   }

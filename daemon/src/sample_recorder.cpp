@@ -15,7 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 #include "aero2/daemon/bounded_number.hpp"
 
 namespace aero2::daemon {
@@ -101,7 +101,7 @@ BinaryRecording read_binary_recording(std::istream& in, const std::string& name)
   in.read(text.data(), header_len);
   if (!in) throw std::runtime_error(name + ": truncated header");
   // nlohmann recurses per nesting level: bound the depth before parsing a hostile header.
-  if (config::json_nesting_depth(text, kMaxHeaderDepth) > kMaxHeaderDepth)
+  if (base::json_nesting_depth(text, kMaxHeaderDepth) > kMaxHeaderDepth)
     throw std::runtime_error(name + ": bad header (nested deeper than " + std::to_string(kMaxHeaderDepth) +
                              ")");
   const auto header = nlohmann::json::parse(text, nullptr, false);

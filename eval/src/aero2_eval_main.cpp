@@ -10,9 +10,9 @@
 
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/report.hpp"
+#include "aero2/system/system_config.hpp"
 
 int main(int argc, char** argv) {
   std::string config_path;

@@ -30,12 +30,12 @@
 
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/reference_profile.hpp"
 #include "aero2/rt/virtual_run.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace {
 

@@ -17,9 +17,9 @@
 
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plot.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/train/ppo_trainer.hpp"
 #include "aero2/train/train_config.hpp"
 

@@ -17,7 +17,7 @@ using config::ConfigNode;
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 // model:, plant: and loop: of a system configuration file (the same parsers and keys as load_system_config;
-// the loop keys mirror config/src/system_config.cpp).
+// the loop keys mirror system/src/system_config.cpp).
 void read_system(const std::filesystem::path& file, TrainConfig& c) {
   const ConfigDocument doc = ConfigDocument::load_file(file);
   const ConfigNode root = doc.root();

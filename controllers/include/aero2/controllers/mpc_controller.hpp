@@ -16,7 +16,7 @@
 //   ExecutionMode::virtual_clock: step 3 solves inline, the result waits for update k+1.
 //   ExecutionMode::real_time: step 3 posts the request to a solver thread started in prepare() (SCHED_OTHER);
 //     update k+1 takes the result if it has arrived, else falls back. The RT thread never waits: the request
-//     and the result travel through wait-free mailboxes (mpc_handoff.hpp), update() never allocates.
+//     and the result travel through wait-free mailboxes (base/latest_value.hpp), update() never allocates.
 //
 // Construction designs the controller and sets up Ipopt (not real-time safe). reset() and update() are
 // real-time safe in real_time mode; in virtual_clock mode update() runs Ipopt inline (it allocates), which is
@@ -30,9 +30,9 @@
 #include <memory>
 #include <thread>
 
+#include "aero2/base/latest_value.hpp"
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/mpc_design.hpp"
-#include "aero2/controllers/mpc_handoff.hpp"
 #include "aero2/controllers/mpc_params.hpp"
 #include "aero2/controllers/mpc_solver.hpp"
 
@@ -158,8 +158,8 @@ class MpcController final : public Controller {
   std::atomic<std::uint64_t> late_{0};
 
   // Solver-thread state and statistics (written by the solving thread).
-  LatestValue<Request> requests_;
-  LatestValue<Result> results_;
+  base::LatestValue<Request> requests_;
+  base::LatestValue<Result> results_;
   std::atomic<std::uint64_t> completed_seq_{0};
   std::atomic<bool> stop_{false};
   std::thread worker_;

@@ -25,9 +25,9 @@
 #include <thread>
 #include <vector>
 
-#include "aero2/daemon/daemon_config.hpp"
 #include "aero2/hal/backend.hpp"
 #include "aero2/hal/commissioning_access.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 namespace aero2::daemon {
 

@@ -26,8 +26,8 @@
 #include <string_view>
 #include <vector>
 
-#include "aero2/daemon/daemon_config.hpp"
 #include "aero2/daemon/worker_thread.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 namespace aero2::daemon {
 

@@ -25,16 +25,16 @@
 #include <string>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/daemon/commissioning.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
-#include "aero2/daemon/daemon_config.hpp"
 #include "aero2/daemon/observed_backend.hpp"
 #include "aero2/daemon/run_state_store.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "aero2/daemon/service_notifier.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
 #include "aero2/rt/realtime_runner.hpp"
+#include "aero2/system/daemon_config.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::daemon {
 

@@ -24,10 +24,10 @@
 #include <string>
 #include <vector>
 
-#include "aero2/daemon/daemon_config.hpp"
+#include "aero2/base/spsc_queue.hpp"
 #include "aero2/daemon/worker_thread.hpp"
 #include "aero2/rt/realtime_runner.hpp"
-#include "aero2/rt/spsc_queue.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 namespace aero2::daemon {
 
@@ -116,7 +116,7 @@ class SampleRecorder {
   RecordParams params_;
   std::vector<std::string> controller_names_;
   double base_period_s_;
-  rt::SpscQueue<rt::TickRecord> queue_;
+  base::SpscQueue<rt::TickRecord> queue_;
   WorkerThread thread_;
   std::atomic<bool> stopping_{false};
   int wake_fd_ = -1;  // eventfd: stop() ends the writer's pause

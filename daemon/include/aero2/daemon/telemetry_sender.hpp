@@ -16,10 +16,10 @@
 #include <string>
 #include <vector>
 
-#include "aero2/daemon/daemon_config.hpp"
+#include "aero2/base/spsc_queue.hpp"
 #include "aero2/daemon/worker_thread.hpp"
 #include "aero2/rt/realtime_runner.hpp"
-#include "aero2/rt/spsc_queue.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 namespace aero2::daemon {
 
@@ -73,7 +73,7 @@ class TelemetrySender {
   socklen_t address_len_ = 0;
   int socket_ = -1;
   int wake_fd_ = -1;  // eventfd: stop() ends the sender's pause
-  rt::SpscQueue<TelemetryItem> queue_;
+  base::SpscQueue<TelemetryItem> queue_;
   WorkerThread thread_;
   std::atomic<bool> stopping_{false};
   // Producer-side counters (RT thread).

@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/virtual_run.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::eval {
 

@@ -24,9 +24,9 @@
 #include <cstdint>
 #include <memory>
 
+#include "aero2/can/can_link.hpp"
+#include "aero2/can/can_params.hpp"
 #include "aero2/hal/backend.hpp"
-#include "aero2/hal/can_link.hpp"
-#include "aero2/hal/can_params.hpp"
 
 namespace aero2::hal {
 

@@ -2,8 +2,8 @@
 // in docs/can.md; errors name file, line and key like every other section.
 #pragma once
 
+#include "aero2/can/can_params.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/hal/can_params.hpp"
 
 namespace aero2::hal {
 

@@ -12,8 +12,8 @@
 #include <string_view>
 #include <vector>
 
+#include "aero2/base/spsc_queue.hpp"
 #include "aero2/rt/reference_profile.hpp"
-#include "aero2/rt/spsc_queue.hpp"
 
 namespace aero2::rt {
 
@@ -51,7 +51,7 @@ class ReferencePlayer {
 
   std::vector<ReferenceProfile> profiles_;
   double period_s_;
-  SpscQueue<Request> requests_{64};
+  base::SpscQueue<Request> requests_{64};
   std::mutex producer_mutex_;  // several non-RT producers share the single-producer queue
   // RT-thread state.
   int profile_ = -1;

@@ -35,10 +35,10 @@
 #include <string>
 #include <vector>
 
+#include "aero2/base/seqlock_cell.hpp"
 #include "aero2/hal/sample_clock.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/realtime_reference.hpp"
-#include "aero2/rt/realtime_snapshot.hpp"
 #include "aero2/rt/realtime_stats.hpp"
 
 namespace aero2::rt {
@@ -88,7 +88,7 @@ struct TickRecord {
   bool final = false;          // the last tick: the stop tick (0 V commanded) or the fault tick
 };
 
-// Called on the RT thread after each tick: must be real-time safe (typically a SpscQueue::try_push).
+// Called on the RT thread after each tick: must be real-time safe (typically a base::SpscQueue::try_push).
 class TickSink {
  public:
   virtual void on_tick(const TickRecord& record) noexcept = 0;
@@ -166,7 +166,7 @@ class RealtimeRunner {
 
   RealtimeSetup setup_;
   RealtimeStats stats_;
-  SeqlockCell<TickRecord> latest_;
+  base::SeqlockCell<TickRecord> latest_;
 
   pthread_t thread_{};
   bool thread_started_ = false;

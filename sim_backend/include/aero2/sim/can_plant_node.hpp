@@ -19,8 +19,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "aero2/hal/can_link.hpp"
-#include "aero2/hal/can_params.hpp"
+#include "aero2/can/can_link.hpp"
+#include "aero2/can/can_params.hpp"
 #include "aero2/sim/plant_model.hpp"
 
 namespace aero2::sim {

@@ -4,9 +4,9 @@
 
 #include <string_view>
 
-namespace aero2::config {
+namespace aero2::base {
 
 // Nesting depth of a JSON text ([ and { outside strings). Stops counting at limit + 1.
 int json_nesting_depth(std::string_view text, int limit = 32) noexcept;
 
-}  // namespace aero2::config
+}  // namespace aero2::base

@@ -1,4 +1,4 @@
-#include "aero2/hal/can_link.hpp"
+#include "aero2/can/can_link.hpp"
 
 #include <fcntl.h>
 #include <poll.h>

@@ -11,7 +11,7 @@
 #include <cerrno>
 #include <cstring>
 
-#include "aero2/hal/can_link.hpp"
+#include "aero2/can/can_link.hpp"
 
 namespace aero2::hal {
 

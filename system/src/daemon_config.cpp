@@ -1,4 +1,4 @@
-#include "aero2/daemon/daemon_config.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 #include <algorithm>
 #include <charconv>

@@ -1,8 +1,8 @@
-#include "aero2/config/json_depth.hpp"
+#include "aero2/base/json_depth.hpp"
 
 #include <algorithm>
 
-namespace aero2::config {
+namespace aero2::base {
 
 int json_nesting_depth(std::string_view text, int limit) noexcept {
   int depth = 0;
@@ -32,4 +32,4 @@ int json_nesting_depth(std::string_view text, int limit) noexcept {
   return max_depth;
 }
 
-}  // namespace aero2::config
+}  // namespace aero2::base

@@ -11,7 +11,7 @@
 #include <stdexcept>
 #include <vector>
 
-namespace aero2::rt {
+namespace aero2::base {
 
 template <typename T>
 class SpscQueue {
@@ -66,4 +66,4 @@ class SpscQueue {
   alignas(64) std::size_t head_cache_ = 0;  // consumer's view of head
 };
 
-}  // namespace aero2::rt
+}  // namespace aero2::base

@@ -1,4 +1,4 @@
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 
 #include <cmath>
 #include <cstdio>

@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "aero2/hal/can_frame_map.hpp"
+#include "aero2/can/can_frame_map.hpp"
 
 namespace aero2::hal {
 

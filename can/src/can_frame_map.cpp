@@ -1,4 +1,4 @@
-#include "aero2/hal/can_frame_map.hpp"
+#include "aero2/can/can_frame_map.hpp"
 
 #include <cmath>
 #include <cstring>

@@ -10,18 +10,18 @@
 #include <string>
 #include <vector>
 
+#include "aero2/can/can_params.hpp"
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 #include "aero2/controllers/mpc_params.hpp"
 #include "aero2/controllers/ppo_controller.hpp"
-#include "aero2/daemon/daemon_config.hpp"
 #include "aero2/hal/aero2_params.hpp"
 #include "aero2/hal/backend.hpp"
-#include "aero2/hal/can_params.hpp"
 #include "aero2/hal/sim_backend.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/sim/plant_model.hpp"
+#include "aero2/system/daemon_config.hpp"
 
 namespace aero2::config {
 

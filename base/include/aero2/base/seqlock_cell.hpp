@@ -13,7 +13,7 @@
 #include <cstring>
 #include <type_traits>
 
-namespace aero2::rt {
+namespace aero2::base {
 
 template <typename T>
 class SeqlockCell {
@@ -57,4 +57,4 @@ class SeqlockCell {
   std::array<std::atomic<std::uint64_t>, kWords> words_{};
 };
 
-}  // namespace aero2::rt
+}  // namespace aero2::base

@@ -20,8 +20,8 @@
 #include <thread>
 
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/system_config.hpp"
 #include "aero2/sim/can_plant_node.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace {
 

@@ -11,7 +11,7 @@
 #include <cstdint>
 #include <type_traits>
 
-namespace aero2::ctl {
+namespace aero2::base {
 
 template <class T>
 class LatestValue {
@@ -49,4 +49,4 @@ class LatestValue {
   std::atomic<std::uint8_t> middle_{2};
 };
 
-}  // namespace aero2::ctl
+}  // namespace aero2::base
