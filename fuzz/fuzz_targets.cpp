@@ -21,6 +21,8 @@ namespace aero2::fuzz {
 
 namespace {
 
+// The last-resort path (docs/architecture.md "Logging"): the line right before abort(), in a harness that may
+// run without aero2::log::init (libFuzzer's own main), so straight to stderr.
 [[noreturn]] void breach(const char* target, const char* what) {
   std::fprintf(stderr, "fuzz %s: contract breach: %s\n", target, what);
   std::fflush(stderr);

@@ -9,6 +9,7 @@
 #include <iterator>
 #include <vector>
 
+#include "aero2/base/log.hpp"
 #include "fuzz_targets.hpp"
 
 namespace {
@@ -16,7 +17,7 @@ namespace {
 void replay_file(aero2::fuzz::Entry entry, const std::filesystem::path& p, std::size_t& count) {
   std::ifstream in(p, std::ios::binary);
   const std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  std::fprintf(stderr, "replay %s (%zu bytes)\n", p.c_str(), bytes.size());
+  spdlog::info("replay {} ({} bytes)", p.string(), bytes.size());
   entry(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
   ++count;
 }
@@ -24,13 +25,14 @@ void replay_file(aero2::fuzz::Entry entry, const std::filesystem::path& p, std::
 }  // namespace
 
 int main(int argc, char** argv) {
+  aero2::log::init("aero2_fuzz_replay");
   if (argc < 3) {
-    std::fprintf(stderr, "usage: aero2_fuzz_replay TARGET PATH...\n");
+    spdlog::error("usage: aero2_fuzz_replay TARGET PATH...");
     return 2;
   }
   const auto entry = aero2::fuzz::find_target(argv[1]);
   if (entry == nullptr) {
-    std::fprintf(stderr, "aero2_fuzz_replay: unknown target '%s'\n", argv[1]);
+    spdlog::error("unknown target '{}'", argv[1]);
     return 2;
   }
   std::size_t count = 0;
@@ -41,7 +43,7 @@ int main(int argc, char** argv) {
       continue;
     }
     if (!std::filesystem::is_directory(root)) {
-      std::fprintf(stderr, "aero2_fuzz_replay: %s: no such file or folder\n", argv[i]);
+      spdlog::error("{}: no such file or folder", argv[i]);
       return 2;
     }
     std::vector<std::filesystem::path> files;

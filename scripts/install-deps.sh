@@ -7,7 +7,7 @@ packages=(
   libeigen3-dev coinor-libipopt-dev libslicot-dev
   libusb-1.0-0-dev libspdlog-dev libyaml-cpp-dev catch2 libsystemd-dev nlohmann-json3-dev libcli11-dev
   libplplot-dev plplot-driver-cairo fonts-dejavu-core
-  rt-tests stress-ng systemd iproute2 jq
+  rt-tests stress-ng systemd iproute2 jq python3
 )
 missing=()
 for p in "${packages[@]}"; do

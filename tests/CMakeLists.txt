@@ -16,3 +16,12 @@ target_compile_definitions(aero2_tests PRIVATE AERO2_SOURCE_DIR="${PROJECT_SOURC
                                                AERO2_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 catch_discover_tests(aero2_tests PROPERTIES TIMEOUT 300)
 add_subdirectory(emulated_hil)
+
+# The layers (docs/architecture.md "Layers"): no include or link points upward, the RT-path folders do not
+# log, and the doc's table is the one the script generates; the second entry proves the check fails on a
+# deliberate bad edge (a temporary copy of the tree).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME check_layers COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_layers.py
+                                   --root ${PROJECT_SOURCE_DIR} --check-doc docs/architecture.md)
+add_test(NAME check_layers_fails_on_bad_edges
+         COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/test_check_layers.py)

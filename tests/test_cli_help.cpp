@@ -1,13 +1,15 @@
 // The programs' command lines (cli/include/aero2/cli/cli.hpp): each doc quotes its program's real --help, and
 // this test fails when the quote and the program's output differ, so the docs cannot drift. --version and a
-// usage error behave the same in every program.
+// usage error behave the same in every program, and so does the log (base/log.hpp) with --log-level.
 //
 // A doc marks the quote with the line `<!-- PROGRAM --help -->` followed by a ```text fenced block.
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <catch2/catch.hpp>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -93,4 +95,43 @@ TEST_CASE("every program prints its version and refuses a bad option with exit c
     CHECK(bad.out.rfind(std::string(p.program) + ": ", 0) == 0);
     CHECK(bad.out.find("Run with --help") != std::string::npos);
   }
+}
+
+TEST_CASE("log: a program logs on stderr at the chosen level, the configuration's or --log-level", "[log]") {
+  const std::string bin = AERO2_BIN_DIR "/aero2-eval";
+  const auto dir = std::filesystem::temp_directory_path() / ("aero2_log_test_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto quiet_cfg = dir / "quiet.yaml";
+  std::ofstream(quiet_cfg) << "log:\n  level: warning\n";
+  const auto bad_cfg = dir / "bad.yaml";
+  std::ofstream(bad_cfg) << "log:\n  level: loud\n";
+  const std::string common =
+      " --controller lqi --no-csv --no-figures --threads 1 --out " + (dir / "out").string();
+
+  // Default info: the progress entries, "aero2-eval: [ n/9] ..." without a level word.
+  const Output info =
+      run(bin + " --config " AERO2_SOURCE_DIR "/configs/sim.yaml" + common + " 2>&1 >/dev/null");
+  CHECK(info.status == 0);
+  CHECK(info.out.find("aero2-eval: [ 1/9] lqi ") != std::string::npos);
+  // log.level: warning in the file silences them ...
+  const Output quiet = run(bin + " --config " + quiet_cfg.string() + common + " 2>&1 >/dev/null");
+  CHECK(quiet.status == 0);
+  CHECK(quiet.out.empty());
+  // ... and --log-level overrides the file.
+  const Output loud =
+      run(bin + " --config " + quiet_cfg.string() + common + " --log-level info 2>&1 >/dev/null");
+  CHECK(loud.out.find("aero2-eval: [ 1/9] lqi ") != std::string::npos);
+  // A configuration error is an error entry naming file, line and key; exit 2.
+  const Output bad = run(bin + " --config " + bad_cfg.string() + common + " 2>&1 >/dev/null");
+  CHECK(bad.status == 2);
+  CHECK(bad.out ==
+        "aero2-eval: error: " + bad_cfg.string() +
+            ":2:10: log.level: must be one of trace, debug, info, warning, error, critical, off, got "
+            "'loud'\n");
+  // An unknown --log-level is a usage error.
+  const Output usage =
+      run(bin + " --config " AERO2_SOURCE_DIR "/configs/sim.yaml --log-level loud 2>&1 >/dev/null");
+  CHECK(usage.status == 2);
+  CHECK(usage.out.find("--log-level") != std::string::npos);
+  std::filesystem::remove_all(dir);
 }

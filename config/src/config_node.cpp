@@ -1,6 +1,7 @@
 #include "aero2/config/config_node.hpp"
 
 #include <yaml-cpp/depthguard.h>
+#include <yaml-cpp/yaml.h>
 
 #include <algorithm>
 #include <cmath>
@@ -14,6 +15,36 @@ struct DocumentState {
   std::filesystem::path file;
   YAML::Node root;
   std::set<std::string> read_paths;  // "a.b.c" for every key an accessor asked for
+};
+
+// The yaml-cpp node behind a ConfigNode (the header only names it).
+struct YamlNode {
+  YAML::Node node;
+};
+
+// The lookups every accessor shares, kept here so that the header needs no yaml-cpp type.
+struct NodeAccess {
+  static const YAML::Node& self(const ConfigNode& c) { return c.node_->node; }
+
+  // The value of key (undefined when absent), marking the key as read.
+  static YAML::Node get(const ConfigNode& c, std::string_view key) {
+    c.doc_->read_paths.insert(c.key_path(key));
+    const YAML::Node& map = self(c);  // const: operator[] must never insert
+    if (!map.IsMap()) return YAML::Node(YAML::NodeType::Undefined);
+    return map[std::string(key)];
+  }
+
+  static std::string where(const ConfigNode& c, const YAML::Node& node) {
+    std::ostringstream s;
+    s << c.doc_->file.string();
+    const auto mark = node.Mark();
+    if (mark.line >= 0) s << ":" << (mark.line + 1) << ":" << (mark.column + 1);
+    return s.str();
+  }
+
+  static ConfigNode make(const YAML::Node& node, std::shared_ptr<DocumentState> doc, std::string path) {
+    return ConfigNode(std::make_shared<const YamlNode>(YamlNode{node}), std::move(doc), std::move(path));
+  }
 };
 
 namespace {
@@ -205,8 +236,9 @@ void walk_unknown(const YAML::Node& node, const std::string& path, const Documen
 
 }  // namespace
 
-ConfigNode::ConfigNode(const YAML::Node& node, std::shared_ptr<DocumentState> doc, std::string path)
-    : node_(node), doc_(std::move(doc)), path_(std::move(path)) {}
+ConfigNode::ConfigNode(std::shared_ptr<const YamlNode> node, std::shared_ptr<DocumentState> doc,
+                       std::string path)
+    : node_(std::move(node)), doc_(std::move(doc)), path_(std::move(path)) {}
 
 const std::filesystem::path& ConfigNode::file_path() const {
   return doc_->file;
@@ -216,49 +248,35 @@ std::string ConfigNode::key_path(std::string_view key) const {
   return path_.empty() ? std::string(key) : path_ + "." + std::string(key);
 }
 
-std::string ConfigNode::where(const YAML::Node& node) const {
-  std::ostringstream s;
-  s << doc_->file.string();
-  const auto mark = node.Mark();
-  if (mark.line >= 0) s << ":" << (mark.line + 1) << ":" << (mark.column + 1);
-  return s.str();
-}
-
 void ConfigNode::fail(std::string_view key, std::string_view message) const {
-  const YAML::Node& self = node_;
+  const YAML::Node& self = NodeAccess::self(*this);
   YAML::Node at = self.IsMap() && self[std::string(key)] ? self[std::string(key)] : self;
-  throw ConfigError(where(at) + ": " + key_path(key) + ": " + std::string(message));
+  throw ConfigError(NodeAccess::where(*this, at) + ": " + key_path(key) + ": " + std::string(message));
 }
 
 void ConfigNode::fail_here(std::string_view message) const {
-  throw ConfigError(where(node_) + ": " + (path_.empty() ? "(top level)" : path_) + ": " +
-                    std::string(message));
+  throw ConfigError(NodeAccess::where(*this, NodeAccess::self(*this)) + ": " +
+                    (path_.empty() ? "(top level)" : path_) + ": " + std::string(message));
 }
 
 bool ConfigNode::has(std::string_view key) const {
-  const YAML::Node& self = node_;  // const: operator[] must never insert
+  const YAML::Node& self = NodeAccess::self(*this);  // const: operator[] must never insert
   return self.IsMap() && static_cast<bool>(self[std::string(key)]);
 }
 
 std::vector<std::string> ConfigNode::keys() const {
   std::vector<std::string> out;
-  if (!node_.IsMap()) return out;
-  for (const auto& kv : node_) out.push_back(kv.first.as<std::string>());
+  const YAML::Node& self = NodeAccess::self(*this);
+  if (!self.IsMap()) return out;
+  for (const auto& kv : self) out.push_back(kv.first.as<std::string>());
   return out;
 }
 
-YAML::Node ConfigNode::get(std::string_view key) const {
-  doc_->read_paths.insert(key_path(key));
-  const YAML::Node& self = node_;
-  if (!self.IsMap()) return YAML::Node(YAML::NodeType::Undefined);
-  return self[std::string(key)];
-}
-
 ConfigNode ConfigNode::child(std::string_view key) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) fail_here("missing required section '" + std::string(key) + "'");
   if (!n.IsMap()) fail(key, "expected a mapping, got " + describe(n));
-  return ConfigNode(n, doc_, key_path(key));
+  return NodeAccess::make(n, doc_, key_path(key));
 }
 
 std::optional<ConfigNode> ConfigNode::optional_child(std::string_view key) const {
@@ -271,11 +289,11 @@ std::optional<ConfigNode> ConfigNode::optional_child(std::string_view key) const
 
 ConfigNode ConfigNode::child_or_empty(std::string_view key) const {
   if (auto c = optional_child(key)) return *c;
-  return ConfigNode(YAML::Node(YAML::NodeType::Map), doc_, key_path(key));
+  return NodeAccess::make(YAML::Node(YAML::NodeType::Map), doc_, key_path(key));
 }
 
 double ConfigNode::number(std::string_view key) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) fail_here("missing required key '" + std::string(key) + "'");
   if (!n.IsScalar()) fail(key, "expected a number, got " + describe(n));
   double v = 0.0;
@@ -287,7 +305,7 @@ double ConfigNode::number(std::string_view key) const {
 
 double ConfigNode::number(std::string_view key, double fallback) const {
   if (!has(key)) {
-    get(key);
+    NodeAccess::get(*this, key);
     return fallback;
   }
   return number(key);
@@ -309,7 +327,7 @@ double ConfigNode::positive(std::string_view key, double fallback) const {
 }
 
 long long ConfigNode::integer(std::string_view key) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) fail_here("missing required key '" + std::string(key) + "'");
   long long v = 0;
   if (!n.IsScalar() || !YAML::convert<long long>::decode(n, v)) {
@@ -323,7 +341,7 @@ long long ConfigNode::integer_in(std::string_view key, long long fallback, long 
   if (has(key)) {
     v = integer(key);
   } else {
-    get(key);
+    NodeAccess::get(*this, key);
   }
   if (v < lo || v > hi) {
     fail(key,
@@ -333,7 +351,7 @@ long long ConfigNode::integer_in(std::string_view key, long long fallback, long 
 }
 
 bool ConfigNode::boolean(std::string_view key, bool fallback) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) return fallback;
   bool v = false;
   if (!n.IsScalar() || !YAML::convert<bool>::decode(n, v)) {
@@ -343,7 +361,7 @@ bool ConfigNode::boolean(std::string_view key, bool fallback) const {
 }
 
 std::string ConfigNode::string(std::string_view key) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) fail_here("missing required key '" + std::string(key) + "'");
   if (!n.IsScalar()) fail(key, "expected a string, got " + describe(n));
   return n.Scalar();
@@ -351,7 +369,7 @@ std::string ConfigNode::string(std::string_view key) const {
 
 std::string ConfigNode::string(std::string_view key, std::string_view fallback) const {
   if (!has(key)) {
-    get(key);
+    NodeAccess::get(*this, key);
     return std::string(fallback);
   }
   return string(key);
@@ -369,7 +387,7 @@ std::string ConfigNode::choice(std::string_view key, std::string_view fallback,
 }
 
 std::vector<double> ConfigNode::numbers(std::string_view key, std::size_t expected_size) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) fail_here("missing required key '" + std::string(key) + "'");
   if (!n.IsSequence()) fail(key, "expected a list of numbers, got " + describe(n));
   std::vector<double> out;
@@ -390,7 +408,7 @@ std::vector<double> ConfigNode::numbers(std::string_view key, std::size_t expect
 std::vector<double> ConfigNode::numbers(std::string_view key, const std::vector<double>& fallback,
                                         std::size_t expected_size) const {
   if (!has(key)) {
-    get(key);
+    NodeAccess::get(*this, key);
     return fallback;
   }
   return numbers(key, expected_size);
@@ -398,7 +416,7 @@ std::vector<double> ConfigNode::numbers(std::string_view key, const std::vector<
 
 std::vector<std::string> ConfigNode::strings(std::string_view key,
                                              const std::vector<std::string>& fallback) const {
-  auto n = get(key);
+  auto n = NodeAccess::get(*this, key);
   if (!n) return fallback;
   if (!n.IsSequence()) fail(key, "expected a list of strings, got " + describe(n));
   std::vector<std::string> out;
@@ -535,7 +553,7 @@ ConfigDocument ConfigDocument::load_string(std::string_view text, const std::fil
 }
 
 ConfigNode ConfigDocument::root() const {
-  return ConfigNode(state_->root, state_, "");
+  return NodeAccess::make(state_->root, state_, "");
 }
 
 void ConfigDocument::reject_unknown_keys() const {

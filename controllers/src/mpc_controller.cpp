@@ -1,11 +1,12 @@
 #include "aero2/controllers/mpc_controller.hpp"
 
 #include <pthread.h>
-#include <sched.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+
+#include "aero2/base/rt_thread.hpp"
 
 namespace aero2::ctl {
 
@@ -77,12 +78,9 @@ void MpcController::worker_main() {
   // SCHED_FIFO priority below the loop's (solver.thread_priority) so that other processes' load cannot delay
   // the plan past its period. If the FIFO priority is not permitted, SCHED_OTHER it is (counted as late, if
   // it matters, in solve_stats()).
-  sched_param sp{};
-  sp.sched_priority = params_.solver_thread_priority;
-  if (sp.sched_priority <= 0 || pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) != 0) {
-    sp.sched_priority = 0;
-    (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
-  }
+  base::name_thread(pthread_self(), "aero2-mpc");
+  if (!base::try_set_fifo_priority(pthread_self(), params_.solver_thread_priority))
+    base::set_time_shared(pthread_self());
   using Clock = std::chrono::steady_clock;
   const auto poll = std::chrono::microseconds(100);
   const auto idle_poll = std::chrono::milliseconds(2);

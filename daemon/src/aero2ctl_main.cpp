@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "aero2/base/json_depth.hpp"
+#include "aero2/base/log.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
 
 namespace {
@@ -301,6 +302,7 @@ int listen(const std::string& where, double duration_s) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  aero2::log::init("aero2ctl");  // problems on stderr; the replies are the product and go to stdout
   const char* socket_env = std::getenv("AERO2_SOCKET");
   std::string socket = socket_env != nullptr ? socket_env : "/run/aero2/aero2d.sock";
   std::vector<std::string> args;

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <string>
 
+#include "aero2/base/log.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/daemon/plant_service.hpp"
 #include "aero2/system/system_config.hpp"
@@ -19,6 +20,7 @@ void usage(std::FILE* out) {
   std::fprintf(
       out,
       "usage: aero2d --config FILE [--control-socket PATH] [--telemetry HOST:PORT] [--duration SECONDS]\n"
+      "              [--log-level LEVEL]\n"
       "Runs the configured controller on the configured backend in real time, streams telemetry over\n"
       "UDP, serves the control socket. SIGTERM/SIGINT stop it with 0 V commanded and amplifiers off.\n"
       "Exit codes: 0 requested stop, 1 fault, 2 usage or configuration error, 3 recording lost samples.\n");
@@ -29,6 +31,8 @@ void usage(std::FILE* out) {
 int main(int argc, char** argv) {
   using aero2::daemon::kExitFault;
   using aero2::daemon::kExitUsage;
+  aero2::log::init("aero2d");  // the journal under systemd, stderr otherwise
+  std::string log_level;
   // Block the stop signals before any thread exists, so that every thread inherits the mask and they are
   // only ever delivered to the signalfd the main thread reads: no work in signal handlers.
   sigset_t stop_signals;
@@ -70,6 +74,13 @@ int main(int argc, char** argv) {
         return kExitUsage;
       }
       options.duration_s = d;
+    } else if (arg == "--log-level") {
+      log_level = value();
+      if (!aero2::log::parse_level(log_level)) {
+        std::fprintf(stderr,
+                     "aero2d: --log-level: expected trace, debug, info, warning, error, critical or off\n");
+        return kExitUsage;
+      }
     } else if (arg == "--help" || arg == "-h") {
       usage(stdout);
       return 0;
@@ -85,7 +96,9 @@ int main(int argc, char** argv) {
   }
 
   try {
+    aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
     auto config = aero2::config::load_system_config(config_file);
+    aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     aero2::daemon::PlantService service(std::move(config), options);
     return service.run(signal_fd);
   } catch (const aero2::config::ConfigError& e) {

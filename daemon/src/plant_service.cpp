@@ -15,6 +15,7 @@
 #include <thread>
 #include <utility>
 
+#include "aero2/base/rt_thread.hpp"
 #include "aero2/rt/reference_profile.hpp"
 
 namespace aero2::daemon {
@@ -53,17 +54,8 @@ const std::vector<std::string>* allowed_fields(const std::string& cmd) {
 }
 
 void keep_off_cpu(int cpu) {
-  const long cpus = sysconf(_SC_NPROCESSORS_ONLN);
-  if (cpu < 0 || cpus < 2 || cpu >= cpus)
-    return;  // an unavailable CPU is reported by the loop thread's set-up
-  cpu_set_t set;
-  CPU_ZERO(&set);
-  for (long c = 0; c < cpus && c < CPU_SETSIZE; ++c) {
-    if (c != cpu) CPU_SET(static_cast<std::size_t>(c), &set);
-  }
-  if (pthread_setaffinity_np(pthread_self(), sizeof set, &set) != 0) {
-    std::fprintf(stderr, "aero2d: warning: cannot keep the non-RT threads off CPU %d\n", cpu);
-  }
+  if (const auto refused = base::keep_off_cpu(pthread_self(), cpu))
+    std::fprintf(stderr, "aero2d: warning: %s\n", refused->c_str());
 }
 
 bool safe_file_name(const std::string& name) {

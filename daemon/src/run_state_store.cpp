@@ -7,6 +7,8 @@
 #include <fstream>
 #include <system_error>
 
+#include "aero2/base/log.hpp"
+
 namespace aero2::daemon {
 
 std::string utc_now_iso8601() {
@@ -71,7 +73,7 @@ void RunStateStore::write() {
     if (!out) {
       if (problem_.empty()) {
         problem_ = "cannot write " + tmp + " (daemon.state_directory): a restart will not know this run";
-        std::fprintf(stderr, "aero2d: warning: %s\n", problem_.c_str());
+        spdlog::warn("{}", problem_);
       }
       return;
     }
@@ -79,7 +81,7 @@ void RunStateStore::write() {
   std::filesystem::rename(tmp, path_, ec);
   if (ec && problem_.empty()) {
     problem_ = "cannot replace " + path_.string() + ": " + ec.message();
-    std::fprintf(stderr, "aero2d: warning: %s\n", problem_.c_str());
+    spdlog::warn("{}", problem_);
   }
 }
 

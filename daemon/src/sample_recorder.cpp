@@ -16,6 +16,7 @@
 #include <stdexcept>
 
 #include "aero2/base/json_depth.hpp"
+#include "aero2/base/log.hpp"
 #include "aero2/daemon/bounded_number.hpp"
 
 namespace aero2::daemon {
@@ -227,7 +228,7 @@ void SampleRecorder::end() {
 void SampleRecorder::fail_locked(const std::string& message) noexcept {
   write_failed_ = true;
   error_ = message;
-  std::fprintf(stderr, "aero2d: error: %s; recording stopped\n", error_.c_str());
+  spdlog::error("{}; recording stopped", error_);
   out_.clear();
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;
@@ -273,7 +274,7 @@ void SampleRecorder::close_locked() noexcept {
   if (::close(fd_) != 0 && !write_failed_) {
     write_failed_ = true;
     error_ = "record: writing " + path_ + " failed: " + std::strerror(errno);
-    std::fprintf(stderr, "aero2d: error: %s\n", error_.c_str());
+    spdlog::error("{}", error_);
   }
   fd_ = -1;
 }
@@ -283,8 +284,8 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
   if (has_last_ && r.seq != last_seq_ + 1) {
     const std::uint64_t gap = r.seq - last_seq_ - 1;
     lost_ += gap;
-    std::fprintf(stderr, "aero2d: error: recording %s lost %llu samples before loop seq %llu (queue full)\n",
-                 path_.c_str(), static_cast<unsigned long long>(gap), static_cast<unsigned long long>(r.seq));
+    // The recorder thread (not the RT thread) logs: the loop only counted the drop into the queue's gap.
+    spdlog::error("recording {} lost {} samples before loop seq {} (queue full)", path_, gap, r.seq);
   }
   has_last_ = true;
   last_seq_ = r.seq;

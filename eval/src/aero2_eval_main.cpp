@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/eval/evaluation.hpp"
@@ -15,6 +16,8 @@
 #include "aero2/system/system_config.hpp"
 
 int main(int argc, char** argv) {
+  aero2::log::init("aero2-eval");
+  std::string log_level;
   std::string config_path;
   std::string controller = "all";
   std::string out_dir = "results";
@@ -42,25 +45,27 @@ int main(int argc, char** argv) {
       ->type_name("N")
       ->check(CLI::Range(0U, 256U).description(""))
       ->capture_default_str();
-  app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  app.add_flag("--quiet", quiet, "No progress lines (the log's info entries)");
+  aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
   if (!quiet) {
     options.progress = [](const aero2::eval::RunProgress& p) {
-      std::fprintf(stderr, "aero2-eval: [%2zu/%zu] %s %s %.1f s%s\n", p.done, p.total, p.controller.c_str(),
-                   p.run.c_str(), p.wall_s, p.faulted ? " FAULTED" : "");
+      spdlog::info("[{:2}/{}] {} {} {:.1f} s{}", p.done, p.total, p.controller, p.run, p.wall_s,
+                   p.faulted ? " FAULTED" : "");
     };
   }
 
   try {
     const auto config = aero2::config::load_system_config(config_path);
+    aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     std::vector<std::string> names;
     if (controller == "all") {
       for (const auto& n : aero2::config::controller_names()) {
         if (aero2::config::controller_configured(config, n)) {
           names.push_back(n);
         } else {
-          std::fprintf(stderr, "aero2-eval: %s not configured in %s, left out of 'all'\n", n.c_str(),
-                       config_path.c_str());
+          spdlog::info("{} not configured in {}, left out of 'all'", n, config_path);
         }
       }
     } else {
@@ -77,16 +82,16 @@ int main(int argc, char** argv) {
     int rc = 0;
     for (const auto& r : results) {
       if (r.faulted) {
-        std::fprintf(stderr, "aero2-eval: %s faulted: %s\n", r.controller.c_str(), r.fault.c_str());
+        spdlog::error("{} faulted: {}", r.controller, r.fault);
         rc = 1;
       }
     }
     return rc;
   } catch (const aero2::config::ConfigError& e) {
-    std::fprintf(stderr, "aero2-eval: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 2;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "aero2-eval: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 1;
   }
 }

@@ -11,7 +11,6 @@
 // ExecutionMode::real_time with its solver thread — measuring the tick's own compute time (read + controller
 // + write) and the solves.
 #include <pthread.h>
-#include <sched.h>
 #include <time.h>
 
 #include <algorithm>
@@ -28,6 +27,8 @@
 #include <string>
 #include <vector>
 
+#include "aero2/base/log.hpp"
+#include "aero2/base/rt_thread.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
@@ -181,9 +182,7 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
   aero2::rt::ControlLoop loop(base.loop, *backend, slots, 0);
   backend->configure();
   backend->activate();
-  sched_param sp{};
-  sp.sched_priority = 80;
-  const bool fifo = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
+  const bool fifo = aero2::base::try_set_fifo_priority(pthread_self(), 80);
   const auto profile = aero2::rt::ReferenceProfile::paper_80s();
   const double period = base.loop.base_period_s;
   const auto ticks =
@@ -222,8 +221,7 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
     if (after.tv_sec > next.tv_sec || (after.tv_sec == next.tv_sec && after.tv_nsec > next.tv_nsec))
       ++overruns;
   }
-  sp.sched_priority = 0;
-  (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+  aero2::base::set_time_shared(pthread_self());
   backend->deactivate();
   MergedTimes wall, cpu;
   wall.add(ctrl->solve_wall_us());
@@ -252,6 +250,8 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
 }  // namespace
 
 int main(int argc, char** argv) {
+  aero2::log::init("aero2-mpc-bench");
+  std::string log_level;
   std::string config_path = "configs/sim.yaml";
   std::string formulation = "config";
   std::string model = "config";
@@ -285,9 +285,12 @@ int main(int argc, char** argv) {
       ->type_name("N")
       ->check(CLI::Range(0, 99).description(""));
   app.add_option("--json", json_path, "Also write the results as JSON")->type_name("FILE");
+  aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
   try {
     const auto config = aero2::config::load_system_config(config_path);
+    aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     MpcParams params = config.mpc;
     if (model == "linear") params.prediction = MpcModel::linear;
     if (model == "nonlinear") params.prediction = MpcModel::nonlinear;
@@ -351,10 +354,10 @@ int main(int argc, char** argv) {
     }
     return 0;
   } catch (const aero2::config::ConfigError& e) {
-    std::fprintf(stderr, "aero2-mpc-bench: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 2;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "aero2-mpc-bench: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 1;
   }
 }

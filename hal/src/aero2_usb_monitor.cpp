@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <vector>
 
+#include "aero2/base/rt_thread.hpp"
 #include "aero2/hal/backend.hpp"
 
 namespace aero2::hal {
@@ -106,7 +107,7 @@ UsbDeviceMonitor::~UsbDeviceMonitor() {
 }
 
 void UsbDeviceMonitor::run() noexcept {
-  pthread_setname_np(pthread_self(), "aero2-usb");
+  base::name_thread(pthread_self(), "aero2-usb");
   while (!stop_.load(std::memory_order_acquire)) {
     // A bounded wait so that stop_ is seen within 100 ms even if no event ever comes.
     timeval tv{0, 100000};

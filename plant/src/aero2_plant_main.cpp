@@ -4,14 +4,13 @@
 // docs/can.md shows its --help.
 //
 // --rt-priority N runs the node under SCHED_FIFO at priority N (1..99) with its memory locked, as a bench's
-// I/O node would be; if the kernel refuses, the node says why on one line and runs without.
+// I/O node would be; if the kernel refuses, the node logs why (a warning) and runs without.
 // The plant model comes from the file's plant:/model: sections, the frame map and timing from can:. Exits 0
 // on SIGINT/SIGTERM or after --duration (sending a "stopped" heartbeat), 1 on a link error, 2 on a usage or
-// configuration error; every error is one line on stderr (a usage error adds one pointing at --help).
-#include <sched.h>
-#include <sys/mman.h>
+// configuration error; every error is one log entry (stderr, or the journal under systemd; a usage error adds
+// a line pointing at --help).
+#include <pthread.h>
 
-#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -19,6 +18,8 @@
 #include <string>
 #include <thread>
 
+#include "aero2/base/log.hpp"
+#include "aero2/base/rt_thread.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/sim/can_plant_node.hpp"
 #include "aero2/system/system_config.hpp"
@@ -36,6 +37,8 @@ extern "C" void on_signal(int /*sig*/) {
 
 int main(int argc, char** argv) {
   using namespace aero2;
+  log::init("aero2-plant");
+  std::string log_level;
   std::string config_file;
   std::string can_if;
   std::string seq_path;
@@ -69,16 +72,19 @@ int main(int argc, char** argv) {
       ->type_name("N")
       ->check(CLI::Range(1, 99).description(""));
   app.add_flag("--quiet", quiet, "No start-up line on stdout");
+  cli::add_log_level(app, log_level);
   if (const auto code = cli::parse(app, argc, argv)) return *code;
+  log::set_level(log::pick_level(log_level, "info"));
   const int timing = lockstep ? 0 : realtime ? 1 : -1;  // -1: from the file
 
   config::SystemConfig cfg;
   try {
     cfg = config::load_system_config(config_file);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s\n", e.what());
+    spdlog::error("{}", e.what());
     return 2;
   }
+  log::set_level(log::pick_level(log_level, cfg.log_level));
   hal::CanParams can = cfg.can;
   if (timing == 0) {
     can.timing = hal::CanTiming::lockstep;
@@ -96,16 +102,12 @@ int main(int argc, char** argv) {
   }
 
   if (rt_priority > 0) {
-    sched_param sp{};
-    sp.sched_priority = rt_priority;
-    if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
-      std::fprintf(stderr,
-                   "aero2-plant: warning: SCHED_FIFO %d refused (%s): running without; grant CAP_SYS_NICE or "
-                   "LimitRTPRIO\n",
-                   rt_priority, strerrordesc_np(errno));
-    } else if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
-      std::fprintf(stderr, "aero2-plant: warning: mlockall refused (%s): raise RLIMIT_MEMLOCK\n",
-                   strerrordesc_np(errno));
+    // The main thread serves the node; threads started after this inherit its policy.
+    base::name_thread(pthread_self(), "aero2-plant");
+    if (const auto refused = base::set_fifo_priority(pthread_self(), rt_priority)) {
+      spdlog::warn("{}; running without", *refused);
+    } else if (const auto unlocked = base::lock_all_memory()) {
+      spdlog::warn("{}", *unlocked);
     }
   }
   std::signal(SIGINT, on_signal);
@@ -149,13 +151,12 @@ int main(int argc, char** argv) {
       }
       const auto end = node.serve(*link, g_stop);
       if (end == sim::CanPlantNode::End::link_error) {
-        std::fprintf(stderr, "aero2-plant: %s failed: %s\n", link->describe(),
-                     strerrordesc_np(link->last_error()));
+        spdlog::error("{} failed: {}", link->describe(), strerrordesc_np(link->last_error()));
         rc = 1;
       }
     }
   } catch (const hal::CanLinkError& e) {
-    std::fprintf(stderr, "aero2-plant: %s\n", e.what());
+    spdlog::error("{}", e.what());
     rc = 1;
   }
   g_stop.store(true);

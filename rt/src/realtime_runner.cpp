@@ -1,10 +1,7 @@
 #include "aero2/rt/realtime_runner.hpp"
 
 #include <fcntl.h>
-#include <sched.h>
 #include <sys/eventfd.h>
-#include <sys/mman.h>
-#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -12,18 +9,16 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
-#include <fstream>
 #include <string>
 #include <system_error>
+
+#include "aero2/base/rt_thread.hpp"
 
 namespace aero2::rt {
 
 namespace {
 
 constexpr std::int64_t kNsPerS = 1'000'000'000;
-constexpr int kCapIpcLock = 14;
-constexpr int kCapSysNice = 23;
-
 std::int64_t monotonic_ns() noexcept {
   timespec ts{};
   clock_gettime(CLOCK_MONOTONIC, &ts);  // vDSO: no syscall
@@ -35,72 +30,6 @@ timespec to_timespec(std::int64_t ns) noexcept {
   ts.tv_sec = static_cast<time_t>(ns / kNsPerS);
   ts.tv_nsec = static_cast<long>(ns % kNsPerS);
   return ts;
-}
-
-// The effective capability set of this process, from /proc (no libcap dependency).
-bool has_capability(int cap) {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line)) {
-    if (line.rfind("CapEff:", 0) == 0) {
-      const unsigned long long bits = std::stoull(line.substr(7), nullptr, 16);
-      return ((bits >> cap) & 1ULL) != 0;
-    }
-  }
-  return false;
-}
-
-std::string proc_status_field(const char* key) {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line)) {
-    if (line.rfind(key, 0) == 0) {
-      const auto first = line.find_first_not_of(" \t", std::strlen(key));
-      return first == std::string::npos ? std::string() : line.substr(first);
-    }
-  }
-  return "?";
-}
-
-std::string limit_text(rlim_t v, bool kib) {
-  if (v == RLIM_INFINITY) return "unlimited";
-  return kib ? std::to_string(v / 1024) + " KiB" : std::to_string(v);
-}
-
-std::string explain_mlock_failure(int err) {
-  rlimit lim{};
-  getrlimit(RLIMIT_MEMLOCK, &lim);
-  std::string text = "mlockall(MCL_CURRENT|MCL_FUTURE) refused (" + std::string(std::strerror(err)) + "): ";
-  if (has_capability(kCapIpcLock)) {
-    text += "CAP_IPC_LOCK is held, so the system is out of lockable memory";
-  } else {
-    text += "RLIMIT_MEMLOCK is " + limit_text(lim.rlim_cur, true) + ", the process maps " +
-            proc_status_field("VmSize:") +
-            ", and it has no CAP_IPC_LOCK; set LimitMEMLOCK=infinity in the unit or `ulimit -l unlimited`";
-  }
-  return text + "; page faults may now delay the loop";
-}
-
-std::string explain_sched_failure(int err, int priority) {
-  rlimit lim{};
-  getrlimit(RLIMIT_RTPRIO, &lim);
-  std::string text =
-      "SCHED_FIFO priority " + std::to_string(priority) + " refused (" + std::strerror(err) + "): ";
-  if (err == EPERM) {
-    if (has_capability(kCapSysNice)) {
-      text +=
-          "CAP_SYS_NICE is held, so the control group has no real-time budget (cpu.rt_runtime_us is 0 under "
-          "CONFIG_RT_GROUP_SCHED); run the daemon in a cgroup with an RT budget";
-    } else {
-      text += "no CAP_SYS_NICE and RLIMIT_RTPRIO is " + limit_text(lim.rlim_cur, false) +
-              "; set LimitRTPRIO=" + std::to_string(priority) + " in the unit or `ulimit -r " +
-              std::to_string(priority) + "`";
-    }
-  } else {
-    text += "priority outside the SCHED_FIFO range " + std::to_string(sched_get_priority_min(SCHED_FIFO)) +
-            ".." + std::to_string(sched_get_priority_max(SCHED_FIFO));
-  }
-  return text + "; the loop runs under SCHED_OTHER";
 }
 
 // Touches the loop thread's stack so that its pages are resident (and locked) before the first tick.
@@ -165,10 +94,10 @@ const RealtimeSetup& RealtimeRunner::start() {
   }
 
   if (params_.lock_memory) {
-    if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) {
-      setup_.memory_locked = true;
+    if (const auto refused = base::lock_all_memory()) {
+      setup_.problems.push_back(*refused + "; page faults may now delay the loop");
     } else {
-      setup_.problems.push_back(explain_mlock_failure(errno));
+      setup_.memory_locked = true;
     }
   }
 
@@ -226,30 +155,21 @@ void* RealtimeRunner::thread_entry(void* self) {
 void RealtimeRunner::thread_setup() noexcept {
   // Runs on the loop thread before it is released, so the set-up can still allocate (problem strings).
   try {
-    pthread_setname_np(pthread_self(), "aero2-loop");
+    base::name_thread(pthread_self(), "aero2-loop");
     if (params_.cpu >= 0) {
-      cpu_set_t set;
-      CPU_ZERO(&set);
-      CPU_SET(static_cast<std::size_t>(params_.cpu), &set);
-      const int rc = pthread_setaffinity_np(pthread_self(), sizeof set, &set);
-      if (rc == 0) {
+      if (const auto refused = base::pin_to_cpu(pthread_self(), params_.cpu)) {
+        setup_.problems.push_back(*refused);
+      } else {
         setup_.affinity = true;
         setup_.cpu = params_.cpu;
-      } else {
-        setup_.problems.push_back("CPU affinity to CPU " + std::to_string(params_.cpu) + " refused (" +
-                                  std::strerror(rc) + "): the CPU is not online or not in the allowed set (" +
-                                  std::to_string(sysconf(_SC_NPROCESSORS_ONLN)) + " CPUs online)");
       }
     }
     if (params_.priority > 0) {
-      sched_param sp{};
-      sp.sched_priority = params_.priority;
-      const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
-      if (rc == 0) {
+      if (const auto refused = base::set_fifo_priority(pthread_self(), params_.priority)) {
+        setup_.problems.push_back(*refused + "; the loop runs under SCHED_OTHER");
+      } else {
         setup_.sched_fifo = true;
         setup_.priority = params_.priority;
-      } else {
-        setup_.problems.push_back(explain_sched_failure(rc, params_.priority));
       }
     } else {
       setup_.problems.push_back("rt.priority is 0: the loop runs under SCHED_OTHER, not real-time");

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <numbers>
 
+#include "aero2/base/log.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
@@ -58,6 +59,7 @@ SystemConfig parse(const ConfigDocument& doc) {
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg, c.backend != "sim");
+  c.log_level = parse_log_level(root);
   // A SCHED_FIFO solver thread at or above the loop's priority could preempt the base tick with a solve.
   if (c.mpc.solver_thread_priority > 0 && c.mpc.solver_thread_priority >= c.daemon.rt.priority) {
     controllers.child_or_empty("mpc").child_or_empty("solver").fail(
@@ -92,6 +94,10 @@ SystemConfig parse(const ConfigDocument& doc) {
 }
 
 }  // namespace
+
+std::string parse_log_level(const ConfigNode& root) {
+  return root.child_or_empty("log").choice("level", "info", log::level_names());
+}
 
 SystemConfig load_system_config(const std::filesystem::path& file) {
   SystemConfig c = parse(ConfigDocument::load_file(file));

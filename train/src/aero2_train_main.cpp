@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/eval/evaluation.hpp"
@@ -106,16 +107,18 @@ void write_curve(const std::vector<IterationStats>& h, const std::string& prefix
 }  // namespace
 
 int main(int argc, char** argv) {
+  aero2::log::init("aero2-train");
 #ifdef AERO2_TRAIN_X86_64_V3
   // This file is built for the baseline ISA, so the check itself runs anywhere.
   __builtin_cpu_init();
   if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
-    std::fprintf(stderr,
-                 "aero2-train: built for x86-64-v3 (AVX2, FMA), which this CPU lacks; rebuild with "
-                 "-DAERO2_TRAIN_X86_64_V3=OFF\n");
+    spdlog::error(
+        "built for x86-64-v3 (AVX2, FMA), which this CPU lacks; rebuild with "
+        "-DAERO2_TRAIN_X86_64_V3=OFF");
     return 1;
   }
 #endif
+  std::string log_level;
   std::string config_path, out_path, summary_path, checkpoint_path, resume_path, curve_prefix;
   std::uint64_t steps = 0, seed = 0, checkpoint_every = 100000;
   unsigned threads = 2;
@@ -164,7 +167,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--no-protocol", no_protocol, "Skip the final aero2-eval protocol run of the exported policy");
   app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
   const bool protocol = !no_protocol;
   if (checkpoint_path.empty()) checkpoint_path = out_path + ".ckpt";
   if (curve_prefix.empty()) {
@@ -174,11 +179,11 @@ int main(int argc, char** argv) {
 
   try {
     const auto config = aero2::train::load_train_config(config_path);
+    aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     aero2::train::PpoTrainer trainer(config, seed, threads);
     if (!resume_path.empty()) {
       trainer.load_checkpoint(resume_path);
-      std::fprintf(stderr, "aero2-train: resumed %s at %llu steps\n", resume_path.c_str(),
-                   static_cast<unsigned long long>(trainer.steps()));
+      spdlog::info("resumed {} at {} steps", resume_path, trainer.steps());
     }
     const bool tty = isatty(STDERR_FILENO) != 0;
     const std::uint64_t start_steps = trainer.steps();
@@ -211,6 +216,7 @@ int main(int argc, char** argv) {
       }
     }
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    // Ends the progress bar: a terminal display redrawn with \r, not log entries (docs/architecture.md).
     if (!quiet && tty) std::fprintf(stderr, "\n");
     if (checkpoint_every != 0) trainer.save_checkpoint(checkpoint_path);
 
@@ -280,10 +286,10 @@ int main(int argc, char** argv) {
     }
     return 0;
   } catch (const aero2::config::ConfigError& e) {
-    std::fprintf(stderr, "aero2-train: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 2;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "aero2-train: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return 1;
   }
 }

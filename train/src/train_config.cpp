@@ -6,6 +6,7 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/sim/plant_config.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::train {
 
@@ -120,6 +121,7 @@ TrainConfig parse(const ConfigDocument& doc) {
   read_system(c.system_file, c);
   parse_environment(root.child_or_empty("environment"), c);
   parse_ppo(root.child_or_empty("ppo"), c.ppo);
+  c.log_level = config::parse_log_level(root);
   doc.reject_unknown_keys();
   return c;
 }

@@ -12,6 +12,8 @@
 #include <optional>
 #include <string>
 
+#include "aero2/base/log.hpp"
+
 #ifndef AERO2_VERSION
 #error "AERO2_VERSION comes from cli/CMakeLists.txt (link aero2_cli)"
 #endif
@@ -31,6 +33,16 @@ inline void configure(CLI::App& app) {
     return a->get_name() + ": " + e.what() + "\nRun with --help for more information.\n";
   });
   app.get_formatter()->column_width(34);
+}
+
+// --log-level LEVEL, the same on every program. `level` stays empty when the option is not given, so that
+// the configuration's log.level applies (aero2::log::pick_level).
+inline CLI::Option* add_log_level(CLI::App& app, std::string& level) {
+  std::string names;
+  for (const auto& n : log::level_names()) names += (names.empty() ? "" : ", ") + n;
+  return app.add_option("--log-level", level, "Log level: " + names + " (default: log.level, else info)")
+      ->type_name("LEVEL")
+      ->check(CLI::IsMember(log::level_names()).description(""));
 }
 
 // Parses the command line. nullopt: go on; otherwise the program returns the code (0 after --help or

@@ -4,10 +4,11 @@
 // is powered. A ConfigDocument remembers every key that was read; reject_unknown_keys() then fails on the
 // first key that no parser asked for, so a misspelt key is an error and never silently ignored.
 //
+// The YAML library (yaml-cpp) stays behind config_node.cpp: a ConfigNode holds an opaque handle, so no header
+// of a module that reads its own section includes yaml-cpp (scripts/check_layers.py's layers build on this).
+//
 // Not real-time safe: used only while configuring.
 #pragma once
-
-#include <yaml-cpp/yaml.h>
 
 #include <filesystem>
 #include <memory>
@@ -26,13 +27,13 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-struct DocumentState;
+struct DocumentState;  // the parsed file and the keys read so far (config_node.cpp)
+struct YamlNode;       // one node of the parsed file (config_node.cpp)
 
-// A view of one YAML mapping in a configuration file, with typed, range-checked accessors.
+// A view of one YAML mapping in a configuration file, with typed, range-checked accessors. Made by
+// ConfigDocument::root() and the accessors; cheap to copy (it shares the document).
 class ConfigNode {
  public:
-  ConfigNode(const YAML::Node& node, std::shared_ptr<DocumentState> doc, std::string path);
-
   bool has(std::string_view key) const;
   // Keys present in this mapping, in file order.
   std::vector<std::string> keys() const;
@@ -81,10 +82,10 @@ class ConfigNode {
   const std::filesystem::path& file_path() const;
 
  private:
-  YAML::Node get(std::string_view key) const;  // marks the key as read
-  std::string where(const YAML::Node& node) const;
+  friend struct NodeAccess;  // config_node.cpp: the accessors' shared lookups
+  ConfigNode(std::shared_ptr<const YamlNode> node, std::shared_ptr<DocumentState> doc, std::string path);
 
-  YAML::Node node_;
+  std::shared_ptr<const YamlNode> node_;
   std::shared_ptr<DocumentState> doc_;
   std::string path_;
 };

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <pthread.h>
-#include <sched.h>
 #include <sys/prctl.h>
 
 #include <cstring>
@@ -12,6 +11,8 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
+
+#include "aero2/base/rt_thread.hpp"
 
 namespace aero2::daemon {
 
@@ -51,16 +52,12 @@ class WorkerThread {
   void boost() noexcept {
     if (running_) boost_thread(thread_);
   }
-  static void boost_thread(pthread_t thread) noexcept {
-    sched_param sp{};
-    sp.sched_priority = 1;
-    (void)pthread_setschedparam(thread, SCHED_FIFO, &sp);
-  }
+  static void boost_thread(pthread_t thread) noexcept { (void)base::try_set_fifo_priority(thread, 1); }
 
  private:
   static void* entry(void* self) {
     auto* t = static_cast<WorkerThread*>(self);
-    pthread_setname_np(pthread_self(), t->name_.substr(0, 15).c_str());
+    base::name_thread(pthread_self(), t->name_);
     // Workers' timers may be late by 0.5 ms: the kernel can batch their wake-ups with others'.
     prctl(PR_SET_TIMERSLACK, 500'000UL, 0UL, 0UL, 0UL);
     t->body_();

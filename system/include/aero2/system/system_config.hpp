@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "aero2/can/can_params.hpp"
+#include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
@@ -39,8 +40,13 @@ struct SystemConfig {
   ctl::FastTrackingParams
       fast;            // controllers.fast: near-time-optimal tracking (docs/fast.md), beyond the paper
   ctl::PpoParams ppo;  // controllers.ppo (docs/ppo.md); without that section there is no policy to run
-  daemon::DaemonParams daemon;  // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
+  daemon::DaemonParams daemon;     // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
+  std::string log_level = "info";  // log.level (docs/configuration.md); a program's --log-level overrides it
 };
+
+// `log:` of a configuration file: log.level, one of aero2::log::level_names() (default info). Also used by
+// the trainer's configuration.
+std::string parse_log_level(const ConfigNode& root);
 
 // Reads and checks a configuration file. Throws ConfigError (file:line:column: key: message).
 SystemConfig load_system_config(const std::filesystem::path& file);

@@ -49,6 +49,7 @@ struct TrainConfig {
   rt::LoopConfig loop;
   EnvOptions env;
   PpoSettings ppo;
+  std::string log_level = "info";  // log.level of the training file; --log-level overrides it
 };
 
 // Throws config::ConfigError.
