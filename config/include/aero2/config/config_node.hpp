@@ -4,8 +4,8 @@
 // is powered. A ConfigDocument remembers every key that was read; reject_unknown_keys() then fails on the
 // first key that no parser asked for, so a misspelt key is an error and never silently ignored.
 //
-// The YAML library (yaml-cpp) stays behind config_node.cpp: a ConfigNode holds an opaque handle, so no header
-// of a module that reads its own section includes yaml-cpp (scripts/check_layers.py's layers build on this).
+// The YAML library stays behind config_node.cpp: a ConfigNode holds an opaque handle, so no header
+// of a module that reads its own section includes the YAML library (scripts/check_layers.py checks it).
 //
 // Not real-time safe: used only while configuring.
 #pragma once
