@@ -1,4 +1,6 @@
-add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp)
+find_package(nlohmann_json 3 REQUIRED)
+add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp
+                                     src/external_controller.cpp)
 # PPO runtime: safetensors reader/writer, the frozen policy, its observation and the controller.
 target_sources(aero2_controllers PRIVATE src/safetensors.cpp src/ppo_observation.cpp src/ppo_policy.cpp
                                          src/ppo_controller.cpp)
@@ -9,4 +11,4 @@ target_sources(aero2_controllers PRIVATE src/mpc_params.cpp src/mpc_design.cpp s
 # PUBLIC: mpc_problem.hpp (the TNLPs, used by the tests) includes Ipopt's headers.
 target_link_libraries(aero2_controllers PUBLIC PkgConfig::IPOPT Threads::Threads)
 target_link_libraries(aero2_controllers PUBLIC aero2_config aero2_sim Eigen3::Eigen
-                      PRIVATE aero2_warnings ${SLICOT_LIBRARY} LAPACK::LAPACK gfortran)
+                      PRIVATE aero2_warnings nlohmann_json::nlohmann_json ${SLICOT_LIBRARY} LAPACK::LAPACK gfortran)

@@ -31,6 +31,7 @@ struct SwitchBench {
       : config(config::load_system_config(file)) {
     if (slew_v_per_s >= 0.0) config.loop.switch_slew_v_per_s = slew_v_per_s;
     for (const auto& name : config::controller_names()) {
+      if (!config::controller_configured(config, name)) continue;
       owned.push_back(config::make_controller(config, name));
       owned.back()->prepare(ctl::ExecutionMode::virtual_clock);
       ptrs.push_back(owned.back().get());

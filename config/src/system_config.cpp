@@ -5,6 +5,7 @@
 #include <numbers>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/external_controller.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/hal/aero2_backend.hpp"
@@ -55,6 +56,10 @@ SystemConfig parse(const ConfigDocument& doc) {
                          c.loop.pitch_limit_rad);
   c.fast = ctl::parse_fast_tracking(controllers.child_or_empty("fast"), c.model, c.loop.voltage_limit);
   if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
+  if (const auto ext = controllers.optional_child("external"))
+    c.external = ctl::parse_external(*ext, c.lqi, c.loop.base_period_s, c.loop.voltage_limit);
+  if (c.controller == "external" && !c.external)
+    root.fail("controller", "external needs a controllers.external section (socket: PATH)");
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg, c.backend != "sim");
@@ -87,6 +92,7 @@ SystemConfig parse(const ConfigDocument& doc) {
   check_period("lqi", c.lqi.period_s);
   check_period("mpc", c.mpc.period_s);
   if (c.ppo.policy) check_period("ppo", c.ppo.period_s);
+  if (c.external) check_period("external", c.external->period_s);
   doc.reject_unknown_keys();
   return c;
 }
@@ -106,16 +112,18 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
 }
 
 std::vector<std::string> controller_names() {
-  return {"lqi", "mpc", "ppo", "fast"};
+  return {"lqi", "mpc", "ppo", "fast", "external"};
 }
 
 bool controller_configured(const SystemConfig& config, std::string_view name) {
   if (name == "ppo") return config.ppo.policy != nullptr;
+  if (name == "external") return config.external.has_value();
   return name == "lqi" || name == "mpc" || name == "fast";
 }
 
 bool controller_solver_serialised(std::string_view name) {
-  return name == "mpc";
+  // external: one socket path per configuration, so one instance at a time.
+  return name == "mpc" || name == "external";
 }
 
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
@@ -141,6 +149,13 @@ std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std
         throw ConfigError(config.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");
       }
       return std::make_unique<ctl::PpoController>(config.ppo);
+    }
+    if (name == "external") {
+      if (!config.external) {
+        throw ConfigError(config.file.string() +
+                          ": controllers.external: not configured (needs socket: PATH)");
+      }
+      return std::make_unique<ctl::ExternalController>(*config.external);
     }
   } catch (const ctl::DesignError& e) {
     throw ConfigError(config.file.string() + ": controllers." + std::string(name) + ": " + e.what());

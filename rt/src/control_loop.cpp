@@ -103,6 +103,16 @@ double ControlLoop::slew_limited(double target, bool& limited) noexcept {
   return applied_voltage_ + (delta > 0.0 ? step : -step);
 }
 
+void ControlLoop::hold_output(const ctl::ControlOutput& out, Sample& s) noexcept {
+  s.update_status = out.status;
+  if (out.status == ctl::UpdateStatus::fault || !std::isfinite(out.voltage)) {
+    enter_fault(hal::FaultCode::controller_error, "controller returned a fault or a non-finite voltage");
+    return;
+  }
+  if (out.status == ctl::UpdateStatus::fallback) ++fallbacks_;
+  held_voltage_ = out.voltage;
+}
+
 LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   const double now = static_cast<double>(tick) * config_.base_period_s;
   Sample s;
@@ -150,14 +160,11 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
         t2 = TimingClock::now();
         s.control_us = micros_since(t1, t2);
         s.controller_ran = true;
-        s.update_status = out.status;
-        if (out.status == ctl::UpdateStatus::fault || !std::isfinite(out.voltage)) {
-          enter_fault(hal::FaultCode::controller_error,
-                      "controller returned a fault or a non-finite voltage");
-        } else {
-          if (out.status == ctl::UpdateStatus::fallback) ++fallbacks_;
-          held_voltage_ = out.voltage;
-        }
+        hold_output(out, s);
+      } else {
+        // Between its updates a controller may deliver an output that arrived asynchronously (external).
+        ctl::ControlOutput out;
+        if (controllers_[active_]->poll(in, out)) hold_output(out, s);
       }
     }
   }

@@ -7,10 +7,12 @@
 
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/external_controller.hpp"
 #include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
 #include "aero2/controllers/mpc_params.hpp"
@@ -39,6 +41,8 @@ struct SystemConfig {
   ctl::FastTrackingParams
       fast;            // controllers.fast: near-time-optimal tracking (docs/fast.md), beyond the paper
   ctl::PpoParams ppo;  // controllers.ppo (docs/ppo.md); without that section there is no policy to run
+  // controllers.external: a controller in another process (docs/external.md); absent without that section.
+  std::optional<ctl::ExternalParams> external;
   daemon::DaemonParams daemon;  // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
 };
 

@@ -92,8 +92,18 @@ class Controller {
   // the daemon refuses such a switch on a physical backend unless the request forces it.
   virtual bool bumpless() const noexcept { return true; }
 
+  // Called by the loop in every armed tick in which the active controller is not due: a controller whose
+  // output arrives asynchronously (an external process, external_controller.hpp) sets `output` and returns
+  // true to have the loop hold a new voltage from this tick on (status fallback is counted like update()'s).
+  // Real-time safe. The default has nothing new: the loop keeps holding the last update's output.
+  virtual bool poll(const ControlInput& /*input*/, ControlOutput& /*output*/) noexcept { return false; }
+
   // Counters for the evaluation summary and telemetry.
   virtual std::uint64_t fallback_count() const noexcept { return 0; }
+
+  // A short, static description of a degraded condition for status (e.g. "controller process
+  // disconnected"); empty when all is well. Thread-safe: status reads it from another thread.
+  virtual std::string_view condition() const noexcept { return {}; }
 };
 
 }  // namespace aero2::ctl

@@ -89,6 +89,8 @@ class ControlLoop {
 
  private:
   void enter_fault(hal::FaultCode code, const char* text) noexcept;
+  // Holds a controller's output from this tick on (a fault or non-finite voltage enters the safe state).
+  void hold_output(const ctl::ControlOutput& out, Sample& s) noexcept;
   void apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept;
   double slew_limited(double target, bool& limited) noexcept;
 

@@ -1,0 +1,150 @@
+// A controller that runs in another process, in any language, at its own period (docs/external.md).
+//
+// The controller process connects to a Unix stream socket that this controller listens on and is sent, once
+// per period, one JSON line with the measurement and the estimated state; it answers with one JSON line:
+//
+//   aero2 → process (on connect):  {"aero2_external":1,"controller":"external","period_s":0.01,
+//                                   "base_period_s":0.002,"voltage_limit":24}
+//   aero2 → process (each period): {"seq":7,"tick":35,"t":0.07,"theta":0.01,"omega":0.2,"r":0.17,
+//                                   "u_last":3.1,"reset":false}
+//   process → aero2:               {"seq":7,"u":4.2}
+//
+// Timing rule, the same under the virtual and the real clock: the reply to the state sent at update tick k is
+// applied from tick k + 1 (one base tick of transport delay) — under the real clock from the first tick after
+// it arrived — and it must have arrived by the deadline, k + ⌈deadline_fraction · N⌉ ticks (N = period in base
+// ticks). A reply that is missing at the deadline, late, malformed or non-finite is a miss: counted as a
+// fallback, and from that tick the loop either holds the last voltage (`on_miss: hold`) or runs an LQI designed
+// on the model at the base tick (`on_miss: lqi`, default), which tracks the plant and the applied voltage
+// while the process is in charge, so that it takes over bumplessly and hands back at the next good reply.
+//
+//   ExecutionMode::virtual_clock (aero2-eval, tests): lockstep — update() sends the state and waits for the
+//     reply on the calling thread, so a run is reproducible whatever the process's speed.
+//   ExecutionMode::real_time (aero2d): a worker thread (SCHED_OTHER) owns the sockets; the state and the
+//     reply travel through wait-free mailboxes (mpc_handoff.hpp). update() and poll() never wait, allocate,
+//     lock or make a syscall: they are real-time safe. A process that exits or closes the socket is reported
+//     by condition() and replaced by the fallback at its next deadline; a new connection is accepted.
+//
+// `command:` (optional) makes the controller start the process itself (posix_spawnp) with the socket path in
+// AERO2_EXTERNAL_SOCKET, and stop it (SIGTERM, then SIGKILL after 2 s) when the controller is destroyed.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/controllers/mpc_handoff.hpp"
+
+namespace aero2::ctl {
+
+enum class ExternalMissPolicy : std::uint8_t { hold, lqi };
+
+struct ExternalParams {
+  std::string name = "external";
+  std::filesystem::path socket;  // where this controller listens
+  double period_s = 0.01;
+  double base_period_s = 0.002;     // the loop's tick (the deadline is counted in its ticks)
+  double deadline_fraction = 0.5;   // of the period
+  ExternalMissPolicy on_miss = ExternalMissPolicy::lqi;
+  std::vector<std::string> command;  // optional: the process to start (argv)
+  double connect_timeout_s = 10.0;   // virtual clock: how long to wait for the process to connect / reply
+  double voltage_limit = 24.0;
+  LqiParams fallback;  // the on_miss: lqi law (controllers.lqi's weights, designed at the base tick)
+};
+
+// controllers.external; `lqi` is the parsed controllers.lqi (its weights and estimator are the fallback's).
+ExternalParams parse_external(const config::ConfigNode& node, const LqiParams& lqi, double base_period_s,
+                              double voltage_limit);
+
+class ExternalController final : public Controller {
+ public:
+  explicit ExternalController(const ExternalParams& params);
+  ~ExternalController() override;
+
+  std::string_view name() const noexcept override { return params_.name; }
+  double period_s() const noexcept override { return params_.period_s; }
+  // Listens on the socket, starts `command` if configured, and (real time) the worker thread. Virtual
+  // clock: waits up to connect_timeout_s for the process to connect. Not real-time safe.
+  void prepare(ExecutionMode mode) override;
+  void reset(const ControlInput& input) noexcept override;
+  ControlOutput update(const ControlInput& input) noexcept override;
+  bool poll(const ControlInput& input, ControlOutput& output) noexcept override;
+  void track(const ControlInput& input) noexcept override;
+  // Bumpless only as far as the process makes it: it is told `"reset": true` and the applied voltage.
+  bool bumpless() const noexcept override { return false; }
+  std::uint64_t fallback_count() const noexcept override { return misses_.load(std::memory_order_relaxed); }
+  std::string_view condition() const noexcept override;
+
+  struct Counters {
+    std::uint64_t requests = 0;  // states sent
+    std::uint64_t replies = 0;   // replies applied
+    std::uint64_t misses = 0;    // = fallbacks
+    std::uint64_t late = 0;      // replies that arrived after their deadline (discarded)
+    std::uint64_t bad = 0;       // malformed or non-finite replies
+    std::uint64_t connects = 0;  // connections accepted
+  };
+  Counters counters() const noexcept;
+
+ private:
+  struct Request {
+    std::uint64_t seq = 0;
+    std::uint64_t tick = 0;
+    double t = 0.0, theta = 0.0, omega = 0.0, r = 0.0, u_last = 0.0;
+    bool reset = false;
+    std::int64_t deadline_ns = 0;  // real time: steady_clock deadline of the reply
+  };
+  struct Reply {
+    std::uint64_t seq = 0;
+    double u = 0.0;
+    bool usable = false;
+  };
+
+  void worker_main();
+  void listen_socket();
+  // Accepts a connection within timeout_s (0: only one already waiting). Never throws (the worker calls it).
+  void accept_blocking(double timeout_s);
+  bool exchange_lockstep(const Request& req, Reply& reply);
+  void send_hello();
+  void close_client() noexcept;
+  // The per-tick part shared by update() and poll(): applies an arrived reply, detects a miss.
+  bool step(const ControlInput& input, std::uint64_t tick, ControlOutput& output) noexcept;
+  // The fallback LQI follows the plant and the voltage held in this tick (tracking mode).
+  void track_fallback(const ControlInput& input) noexcept;
+  void spawn_command();
+  void stop_command() noexcept;
+
+  ExternalParams params_;
+  ExecutionMode mode_ = ExecutionMode::virtual_clock;
+  std::uint64_t period_ticks_ = 5;
+  std::uint64_t deadline_ticks_ = 3;
+  LqiController fallback_;
+
+  // RT-thread state.
+  std::uint64_t seq_ = 0;           // last request sent
+  std::uint64_t deadline_tick_ = 0;  // of request seq_
+  bool awaiting_ = false;           // request seq_ neither answered nor missed yet
+  bool in_fallback_ = false;        // the LQI is in charge
+  bool reset_pending_ = true;
+  double held_ = 0.0;
+  Reply lockstep_reply_;            // virtual clock: the reply of seq_, applied from the next tick
+
+  LatestValue<Request> requests_;
+  LatestValue<Reply> replies_;
+  std::atomic<bool> stop_{false};
+  std::atomic<const char*> condition_{"not started"};
+  std::atomic<std::uint64_t> misses_{0}, late_{0}, bad_{0}, connects_{0}, requests_count_{0}, replies_count_{0};
+  std::thread worker_;
+  int listen_fd_ = -1;
+  int client_fd_ = -1;
+  std::string rx_;  // bytes received from the client, not yet a whole line (worker / lockstep thread only)
+  int child_pid_ = -1;
+  bool child_exited_ = false;  // the command exited (accept_blocking reaped it)
+};
+
+}  // namespace aero2::ctl

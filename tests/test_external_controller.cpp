@@ -1,0 +1,261 @@
+// The external controller (controllers/src/external_controller.cpp): a Python PD controller through the
+// Unix-socket protocol, in lockstep under the virtual clock (reproduces the same law written in C++) and under
+// the real clock (deadline misses counted exactly, a dying process replaced by the fallback).
+#include <unistd.h>
+
+#include <algorithm>
+#include <catch2/catch.hpp>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <memory>
+#include <numbers>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "aero2/config/system_config.hpp"
+#include "aero2/controllers/external_controller.hpp"
+#include "aero2/rt/control_loop.hpp"
+#include "aero2/rt/realtime_runner.hpp"
+
+using namespace aero2;
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+constexpr double kKp = 200.0;  // ω_n ≈ 3.8 rad/s, ζ ≈ 0.54 on the nominal model
+constexpr double kKd = 60.0;
+
+std::filesystem::path temp_folder() {
+  char tmpl[] = "/tmp/aero2-ext-XXXXXX";
+  const char* dir = ::mkdtemp(tmpl);
+  REQUIRE(dir != nullptr);
+  return dir;
+}
+
+// configs/sim.yaml's plant and loop with an external PD controller started by the controller itself.
+config::SystemConfig external_config(const std::filesystem::path& dir, const std::string& extra_args,
+                                     double period_ms, const std::string& on_miss = "lqi") {
+  const std::string yaml = "plant: {encoder_counts_per_rev: 2048, imbalance: 0.1}\n"
+                           "controllers:\n"
+                           "  external:\n"
+                           "    socket: " +
+                           (dir / "ext.sock").string() + "\n    period_ms: " + std::to_string(period_ms) +
+                           "\n    deadline_fraction: 0.5\n    on_miss: " + on_miss +
+                           "\n    command: [python3, " AERO2_SOURCE_DIR "/examples/external/pd.py, --kp, '" +
+                           std::to_string(kKp) + "', --kd, '" + std::to_string(kKd) + "'" + extra_args +
+                           "]\n";
+  return config::load_system_config_string(yaml, dir / "external.yaml");
+}
+
+// The same PD law as examples/external/pd.py, in C++, with the external controller's timing (its output is
+// applied from the tick after the update) and the same rate estimate (an LQI observer at the base tick that
+// tracks the applied voltage, as ExternalController's fallback does).
+class CppPd final : public ctl::Controller {
+ public:
+  explicit CppPd(const ctl::ExternalParams& p) : p_(p), estimator_(p.fallback) {}
+  std::string_view name() const noexcept override { return "cpp_pd"; }
+  double period_s() const noexcept override { return p_.period_s; }
+  void reset(const ctl::ControlInput& in) noexcept override {
+    estimator_.reset(in);
+    held_ = in.applied_voltage;
+    pending_ = false;
+  }
+  ctl::ControlOutput update(const ctl::ControlInput& in) noexcept override {
+    if (pending_) apply();
+    follow(in);
+    const double u0 = p_.fallback.model.gravity / p_.fallback.model.input_gain * std::sin(in.reference_rad);
+    next_ = u0 - kKp * (in.pitch_rad - in.reference_rad) - kKd * estimator_.estimated_rate();
+    next_ = std::clamp(next_, -p_.voltage_limit, p_.voltage_limit);
+    pending_ = true;
+    return {held_, ctl::UpdateStatus::ok};
+  }
+  bool poll(const ctl::ControlInput& in, ctl::ControlOutput& out) noexcept override {
+    const bool changed = pending_;
+    if (pending_) apply();
+    follow(in);
+    out = {held_, ctl::UpdateStatus::ok};
+    return changed;
+  }
+
+ private:
+  void apply() {
+    held_ = next_;
+    pending_ = false;
+  }
+  void follow(const ctl::ControlInput& in) {
+    ctl::ControlInput t = in;
+    t.command_voltage = std::clamp(held_, -p_.voltage_limit, p_.voltage_limit);
+    estimator_.track(t);
+  }
+  ctl::ExternalParams p_;
+  ctl::LqiController estimator_;
+  double held_ = 0.0, next_ = 0.0;
+  bool pending_ = false;
+};
+
+struct LoopBench {
+  LoopBench(const config::SystemConfig& c, std::unique_ptr<ctl::Controller> ctrl) : config(c) {
+    controller = std::move(ctrl);
+    ptrs.push_back(controller.get());
+    backend = config::make_sim_backend(config);
+    backend->configure();
+    backend->activate();
+    loop = std::make_unique<rt::ControlLoop>(config.loop, *backend, ptrs, 0);
+  }
+  config::SystemConfig config;
+  std::unique_ptr<ctl::Controller> controller;
+  std::vector<ctl::Controller*> ptrs;
+  std::unique_ptr<hal::Backend> backend;
+  std::unique_ptr<rt::ControlLoop> loop;
+};
+
+double reference_at(std::uint64_t tick) {
+  const double t = static_cast<double>(tick) * 0.002;
+  return (t < 1.0 ? 0.0 : t < 4.0 ? 15.0 : -10.0) * kDeg;
+}
+
+}  // namespace
+
+TEST_CASE("external controller in lockstep: a Python PD reproduces the same PD in C++", "[external]") {
+  const auto dir = temp_folder();
+  const auto config = external_config(dir, "", 10.0);
+  REQUIRE(config.external.has_value());
+  auto ext = config::make_controller(config, "external");
+  ext->prepare(ctl::ExecutionMode::virtual_clock);
+  auto* ext_raw = dynamic_cast<ctl::ExternalController*>(ext.get());
+  REQUIRE(ext_raw != nullptr);
+  LoopBench python(config, std::move(ext));
+  LoopBench cpp(config, std::make_unique<CppPd>(*config.external));
+  python.loop->request_arm(true);
+  cpp.loop->request_arm(true);
+  double worst = 0.0;
+  double peak_error = 0.0;
+  const std::uint64_t ticks = 3500;  // 7 s: two set-point changes
+  for (std::uint64_t k = 0; k < ticks; ++k) {
+    python.loop->tick(k, reference_at(k));
+    cpp.loop->tick(k, reference_at(k));
+    worst = std::max(worst, std::abs(python.loop->last().voltage - cpp.loop->last().voltage));
+    if (k > ticks - 250) peak_error = std::max(peak_error, std::abs(python.loop->last().pitch_rad / kDeg + 10.0));
+  }
+  INFO("largest |u_python − u_cpp| = " << worst << " V");
+  CHECK(worst <= 1e-6);
+  CHECK(python.controller->fallback_count() == 0);
+  const auto c = ext_raw->counters();
+  CHECK(c.requests == ticks / 5);
+  CHECK(c.replies == c.requests);
+  CHECK(c.misses == 0);
+  // A PD has a steady-state error against the imbalance (0.1 / (200 · 0.0682) rad ≈ 0.42°).
+  CHECK(peak_error < 1.0);
+  std::filesystem::remove_all(dir);
+}
+
+namespace {
+
+struct RealClockRun {
+  std::uint64_t misses = 0, overruns = 0, ticks = 0, fallback_ticks = 0, updates = 0;
+  double control_p99_us = 0.0;
+  std::string condition;
+  double final_error_deg = 0.0;
+  ctl::ExternalController::Counters counters;
+};
+
+class CountingSink final : public rt::TickSink {
+ public:
+  void on_tick(const rt::TickRecord& r) noexcept override {
+    if (r.sample.update_status == ctl::UpdateStatus::fallback) ++fallback_ticks;
+    if (r.sample.controller_ran) ++updates;
+  }
+  std::uint64_t fallback_ticks = 0;
+  std::uint64_t updates = 0;
+};
+
+RealClockRun run_real_clock(const std::string& extra_args, double seconds, double period_ms) {
+  const auto dir = temp_folder();
+  const auto config = external_config(dir, extra_args, period_ms);
+  auto ext = config::make_controller(config, "external");
+  ext->prepare(ctl::ExecutionMode::real_time);
+  auto* raw = dynamic_cast<ctl::ExternalController*>(ext.get());
+  // The process connects before the run starts (in aero2d it may come later: the fallback runs meanwhile).
+  for (int i = 0; i < 500 && raw->counters().connects == 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  REQUIRE(raw->counters().connects == 1);
+  LoopBench b(config, std::move(ext));
+  rt::ReferencePlayer reference({}, config.loop.base_period_s, 10 * kDeg);
+  CountingSink sink;
+  rt::TickSink* sinks[] = {&sink};
+  rt::RealtimeParams params;
+  params.priority = 80;  // SCHED_FIFO where permitted (root, CI); otherwise degraded to SCHED_OTHER
+  params.lock_memory = false;
+  params.hold_dma_latency = false;
+  const auto stop_tick = static_cast<std::uint64_t>(seconds / 0.002) - 1;
+  rt::RealtimeRunner runner(*b.loop, reference, params, sinks, stop_tick);
+  b.loop->request_arm(true);
+  runner.start();
+  (void)runner.join();
+  RealClockRun out;
+  out.misses = b.controller->fallback_count();
+  out.overruns = runner.stats().overruns.load();
+  out.ticks = runner.stats().ticks.load();
+  out.fallback_ticks = sink.fallback_ticks;
+  out.updates = sink.updates;
+  out.control_p99_us = runner.stats().control.summary().p99_us;
+  out.condition = std::string(b.controller->condition());
+  out.final_error_deg = b.loop->last().pitch_rad / kDeg - 10.0;
+  out.counters = raw->counters();
+  std::filesystem::remove_all(dir);
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("external controller, real clock: a process late every 10th period gives exactly those fallbacks",
+          "[external][realtime]") {
+  // 100-ms period, deadline 50 ms; the process sleeps 75 ms before every 10th reply: that reply misses its
+  // deadline, the next state (sent 100 ms after) is answered in time. 6 s = 60 periods → 6 misses. The
+  // 50-ms margins on both sides absorb this VM's host stalls (10–100 ms, rarely above 50).
+  const auto r = run_real_clock(", --sleep-every, '10', --sleep-s, '0.075'", 6.0, 100.0);
+  INFO("misses " << r.misses << ", late " << r.counters.late << ", requests " << r.counters.requests
+                 << ", overruns " << r.overruns << " of " << r.ticks << " ticks, control p99 "
+                 << r.control_p99_us << " µs");
+  CHECK(r.counters.requests >= 59);
+  CHECK(r.counters.requests == r.updates);
+  CHECK(r.misses == r.counters.requests / 10);
+  CHECK(r.counters.late == r.misses);  // each missed reply did arrive, after its deadline
+  CHECK(r.fallback_ticks == r.misses);  // one fallback tick per miss (then the LQI holds, counted once)
+  // The RT side never waits on the socket: its update costs what an LQI step does.
+  CHECK(r.control_p99_us < 200.0);
+  CHECK(std::abs(r.final_error_deg) < 3.0);
+}
+
+TEST_CASE("external controller, real clock: a process that dies is named and replaced by the fallback",
+          "[external][realtime]") {
+  // The process exits after 40 replies (0.4 s at 10 ms); the LQI fallback takes over at the next deadline
+  // and holds the beam at the reference until the end of the run.
+  const auto r = run_real_clock(", --exit-after, '40'", 3.0, 10.0);
+  INFO("condition '" << r.condition << "', misses " << r.misses << ", requests " << r.counters.requests);
+  CHECK(r.condition.find("disconnected") != std::string::npos);
+  CHECK(r.counters.replies >= 39);
+  CHECK(r.counters.replies <= 41);
+  // Every period after the death is a miss (counted once each; the last update's deadline may fall after
+  // the stop tick), and the LQI brought the beam to 10°.
+  CHECK(r.misses + r.counters.replies >= r.updates - 1);
+  CHECK(r.misses + r.counters.replies <= r.updates);
+  CHECK(std::abs(r.final_error_deg) < 1.0);
+}
+
+TEST_CASE("controllers.external: bad keys name file, line and key", "[external][config]") {
+  const auto dir = temp_folder();
+  CHECK_THROWS_WITH(
+      config::load_system_config_string("controllers:\n  external: {socket: s.sock, deadline_fraction: 2}\n",
+                                        dir / "x.yaml"),
+      Catch::Contains("x.yaml:2") && Catch::Contains("deadline_fraction"));
+  CHECK_THROWS_WITH(
+      config::load_system_config_string("controllers:\n  external: {socket: s.sock, period_ms: 3}\n",
+                                        dir / "x.yaml"),
+      Catch::Contains("period_ms") && Catch::Contains("multiple"));
+  CHECK_THROWS_WITH(config::load_system_config_string("controller: external\n", dir / "x.yaml"),
+                    Catch::Contains("controllers.external"));
+  std::filesystem::remove_all(dir);
+}
