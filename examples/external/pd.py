@@ -17,8 +17,17 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python"))
-from aero2.external import serve  # noqa: E402
+try:
+    from aero2.external import serve  # the installed module, or PYTHONPATH=build/python
+except ImportError:  # a source tree without a build: the client is one standard-library file
+    import importlib.util
+
+    _spec = importlib.util.spec_from_file_location(
+        "aero2_external", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python",
+                                       "aero2", "external.py"))
+    _mod = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(_mod)
+    serve = _mod.serve
 
 
 def main() -> int:
