@@ -26,6 +26,7 @@ except ImportError:  # a source tree without a build: the client is one standard
         "aero2_external", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python",
                                        "aero2", "external.py"))
     _mod = importlib.util.module_from_spec(_spec)
+    sys.modules["aero2_external"] = _mod  # dataclasses look their module up
     _spec.loader.exec_module(_mod)
     serve = _mod.serve
 
