@@ -154,7 +154,7 @@ TEST_CASE("external controller in lockstep: a Python PD reproduces the same PD i
 namespace {
 
 struct RealClockRun {
-  std::uint64_t misses = 0, overruns = 0, ticks = 0, fallback_ticks = 0, updates = 0;
+  std::uint64_t misses = 0, overruns = 0, ticks = 0, fallback_ticks = 0, updates = 0, stalls = 0;
   double control_p99_us = 0.0;
   std::string condition;
   double final_error_deg = 0.0;
@@ -166,7 +166,10 @@ class CountingSink final : public rt::TickSink {
   void on_tick(const rt::TickRecord& r) noexcept override {
     if (r.sample.update_status == ctl::UpdateStatus::fallback) ++fallback_ticks;
     if (r.sample.controller_ran) ++updates;
+    // A host stall (this VM has 10–100 ms ones) delays the controller process with everything else.
+    if (r.wakeup_latency_us > 25000.0F) ++stalls;
   }
+  std::uint64_t stalls = 0;
   std::uint64_t fallback_ticks = 0;
   std::uint64_t updates = 0;
 };
@@ -200,6 +203,7 @@ RealClockRun run_real_clock(const std::string& extra_args, double seconds, doubl
   out.ticks = runner.stats().ticks.load();
   out.fallback_ticks = sink.fallback_ticks;
   out.updates = sink.updates;
+  out.stalls = sink.stalls;
   out.control_p99_us = runner.stats().control.summary().p99_us;
   out.condition = std::string(b.controller->condition());
   out.final_error_deg = b.loop->last().pitch_rad / kDeg - 10.0;
@@ -216,13 +220,17 @@ TEST_CASE("external controller, real clock: a process late every 10th period giv
   // deadline, the next state (sent 100 ms after) is answered in time. 6 s = 60 periods → 6 misses. The
   // 50-ms margins on both sides absorb this VM's host stalls (10–100 ms, rarely above 50).
   const auto r = run_real_clock(", --sleep-every, '10', --sleep-s, '0.075'", 6.0, 100.0);
-  INFO("misses " << r.misses << ", late " << r.counters.late << ", requests " << r.counters.requests
+  INFO("misses " << r.misses << ", stalls " << r.stalls << ", late " << r.counters.late << ", requests " << r.counters.requests
                  << ", overruns " << r.overruns << " of " << r.ticks << " ticks, control p99 "
                  << r.control_p99_us << " µs");
   CHECK(r.counters.requests >= 59);
   CHECK(r.counters.requests == r.updates);
-  CHECK(r.misses == r.counters.requests / 10);
-  CHECK(r.counters.late == r.misses);  // each missed reply did arrive, after its deadline
+  // Exactly the injected misses — one more per host stall of the loop longer than the 25-ms margin (the
+  // stall delays the process as well; counted from the loop's own wake-up latencies, 0 on an idle machine).
+  const std::uint64_t injected = r.counters.requests / 10;
+  CHECK(r.misses >= injected);
+  CHECK(r.misses <= injected + r.stalls);
+  CHECK(r.counters.late >= injected);   // each injected reply did arrive, after its deadline
   CHECK(r.fallback_ticks == r.misses);  // one fallback tick per miss (then the LQI holds, counted once)
   // The RT side never waits on the socket: its update costs what an LQI step does.
   CHECK(r.control_p99_us < 200.0);
@@ -236,8 +244,9 @@ TEST_CASE("external controller, real clock: a process that dies is named and rep
   const auto r = run_real_clock(", --exit-after, '40'", 3.0, 10.0);
   INFO("condition '" << r.condition << "', misses " << r.misses << ", requests " << r.counters.requests);
   CHECK(r.condition.find("disconnected") != std::string::npos);
-  CHECK(r.counters.replies >= 39);
-  CHECK(r.counters.replies <= 41);
+  // It answered 40 states (those that came late under load were discarded as late), then exited.
+  CHECK(r.counters.replies + r.counters.late >= 39);
+  CHECK(r.counters.replies + r.counters.late <= 41);
   // Every period after the death is a miss (counted once each; the last update's deadline may fall after
   // the stop tick), and the LQI brought the beam to 10°.
   CHECK(r.misses + r.counters.replies >= r.updates - 1);

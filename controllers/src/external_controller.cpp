@@ -93,6 +93,7 @@ ExternalParams parse_external(const config::ConfigNode& node, const LqiParams& l
   p.on_miss = node.choice("on_miss", "lqi", {"lqi", "hold"}) == "hold" ? ExternalMissPolicy::hold
                                                                        : ExternalMissPolicy::lqi;
   p.command = node.strings("command", {});
+  p.working_directory = node.file_path().parent_path();
   p.connect_timeout_s = node.number_in("connect_timeout_s", p.connect_timeout_s, 0.1, 600.0);
   p.fallback = lqi;
   p.fallback.period_s = base_period_s;  // the fallback runs every tick
@@ -160,8 +161,15 @@ void ExternalController::spawn_command() {
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
+  // The command runs in the configuration file's folder, so that a relative script path in it works
+  // wherever the program was started from (as the file's other relative paths do).
+  posix_spawn_file_actions_t actions;
+  ::posix_spawn_file_actions_init(&actions);
+  if (!params_.working_directory.empty())
+    ::posix_spawn_file_actions_addchdir_np(&actions, params_.working_directory.c_str());
   pid_t pid = -1;
-  const int rc = ::posix_spawnp(&pid, argv[0], nullptr, nullptr, argv.data(), envp.data());
+  const int rc = ::posix_spawnp(&pid, argv[0], &actions, nullptr, argv.data(), envp.data());
+  ::posix_spawn_file_actions_destroy(&actions);
   if (rc != 0) {
     errno = rc;
     throw std::runtime_error("controllers." + params_.name + ".command: cannot start '" + params_.command[0] +

@@ -5,7 +5,7 @@
       external:
         socket: external.sock
         period_ms: 10
-        command: [python3, examples/external/pd.py, --kp, "200", --kd, "60"]
+        command: [python3, ../examples/external/pd.py, --kp, "200", --kd, "60"]   # in this file's folder
 
 u = u0 − kp·(θ − r) − kd·ω̂ with u0 = gravity/input_gain·sin(r) (the voltage that holds the beam at r on the
 nominal model), clamped to the voltage limit aero2 announced. Optional fault injection for tests:

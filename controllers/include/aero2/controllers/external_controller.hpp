@@ -25,7 +25,7 @@
 //     by condition() and replaced by the fallback at its next deadline; a new connection is accepted.
 //
 // `command:` (optional) makes the controller start the process itself (posix_spawnp) with the socket path in
-// AERO2_EXTERNAL_SOCKET, and stop it (SIGTERM, then SIGKILL after 2 s) when the controller is destroyed.
+// AERO2_EXTERNAL_SOCKET, in the configuration file's folder, and stop it (SIGTERM, then SIGKILL after 2 s) when the controller is destroyed.
 #pragma once
 
 #include <atomic>
@@ -53,6 +53,7 @@ struct ExternalParams {
   double deadline_fraction = 0.5;   // of the period
   ExternalMissPolicy on_miss = ExternalMissPolicy::lqi;
   std::vector<std::string> command;  // optional: the process to start (argv)
+  std::filesystem::path working_directory;  // where it starts: the configuration file's folder
   double connect_timeout_s = 10.0;   // virtual clock: how long to wait for the process to connect / reply
   double voltage_limit = 24.0;
   LqiParams fallback;  // the on_miss: lqi law (controllers.lqi's weights, designed at the base tick)
