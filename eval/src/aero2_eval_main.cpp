@@ -1,6 +1,7 @@
 // aero2-eval: the paper's evaluation protocol on the simulated plant, headless (docs/evaluation.md).
 //
-// Exit codes: 0 done, 1 a run faulted or an I/O error, 2 a usage or configuration error.
+// Exit codes: 0 done, 1 a run faulted or an I/O error, 2 a usage or configuration error, 3 a regression
+// against --baseline beyond its tolerances.
 #include <chrono>
 #include <cstdio>
 #include <exception>
@@ -11,8 +12,14 @@
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/config/system_config.hpp"
+#include "aero2/eval/baseline.hpp"
 #include "aero2/eval/evaluation.hpp"
+#include "aero2/eval/parallel_runs.hpp"
+#include "aero2/eval/plant_variants.hpp"
 #include "aero2/eval/report.hpp"
+#include "aero2/eval/result_bounds.hpp"
+#include "aero2/eval/robustness.hpp"
+#include "eval_modes.hpp"
 
 int main(int argc, char** argv) {
   std::string config_path;
@@ -21,6 +28,7 @@ int main(int argc, char** argv) {
   aero2::eval::ReportOptions report;
   aero2::eval::EvaluationOptions options;
   bool quiet = false;
+  aero2::eval::ModeOptions modes;
 
   CLI::App app{
       "Runs the paper's protocol (80-s profile and eight step tests) on the simulated plant and writes\n"
@@ -43,7 +51,9 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0U, 256U).description(""))
       ->capture_default_str();
   app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  aero2::eval::add_mode_options(app, modes);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+  if (!modes.worker.empty()) return aero2::eval::run_worker(config_path, modes);
   if (!quiet) {
     options.progress = [](const aero2::eval::RunProgress& p) {
       std::fprintf(stderr, "aero2-eval: [%2zu/%zu] %s %s %.1f s%s\n", p.done, p.total, p.controller.c_str(),
@@ -67,18 +77,26 @@ int main(int argc, char** argv) {
       names.push_back(controller);
     }
     for (const auto& n : names) (void)aero2::config::make_controller(config, n);  // fail fast on a bad name
+    const std::vector<std::string> selected =
+        controller == "all" ? std::vector<std::string>{} : std::vector<std::string>{controller};
+    if (!modes.compare.empty()) return aero2::eval::compare_only(modes, selected, out_dir);
+    if (modes.robustness)
+      return aero2::eval::run_robustness(config, config_path, names, modes, options, out_dir);
+    const auto& variant = aero2::eval::plant_variant(modes.plant_variant);
+    const auto config_run = aero2::eval::with_plant_variant(config, variant);
+    aero2::eval::use_runs_in(modes, config_path, variant, options);
     const auto start = std::chrono::steady_clock::now();
-    const auto results = aero2::eval::evaluate(config, names, options);
+    const auto results = aero2::eval::evaluate(config_run, names, options);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    aero2::eval::write_report(results, config, out_dir, report);
-    std::cout << aero2::eval::table_markdown(results);
+    aero2::eval::write_report(results, config_run, out_dir, report);
+    std::cout << aero2::eval::table_markdown(results, aero2::eval::result_bounds(config_run));
     std::printf("\nprotocol wall time %.2f s for %zu controller(s); results in %s\n", wall, names.size(),
                 out_dir.c_str());
-    int rc = 0;
+    int rc = modes.baseline.empty() ? 0 : aero2::eval::gate(modes, selected, out_dir);
     for (const auto& r : results) {
       if (r.faulted) {
         std::fprintf(stderr, "aero2-eval: %s faulted: %s\n", r.controller.c_str(), r.fault.c_str());
-        rc = 1;
+        rc = rc == 0 ? 1 : rc;
       }
     }
     return rc;

@@ -1,11 +1,13 @@
 #include "aero2/eval/evaluation.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <exception>
 #include <mutex>
 #include <numbers>
+#include <stdexcept>
 #include <thread>
 
 namespace aero2::eval {
@@ -19,6 +21,24 @@ std::string step_name(double target_deg) {
   return buf;
 }
 }  // namespace
+
+std::size_t protocol_run_count() {
+  return 1 + rt::paper_step_targets_deg().size();
+}
+
+std::string protocol_run_name(std::size_t run) {
+  return run == 0 ? "profile80" : step_name(protocol_run_target_deg(run));
+}
+
+double protocol_run_target_deg(std::size_t run) {
+  if (run >= protocol_run_count()) throw std::out_of_range("protocol run " + std::to_string(run));
+  return run == 0 ? 0.0 : rt::paper_step_targets_deg()[run - 1];
+}
+
+rt::ReferenceProfile protocol_run_profile(std::size_t run) {
+  const double target = protocol_run_target_deg(run);
+  return run == 0 ? rt::ReferenceProfile::paper_80s() : rt::ReferenceProfile::step(target / kRadToDeg);
+}
 
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
                                           const rt::ReferenceProfile& profile) {
@@ -39,7 +59,11 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
                                            const std::vector<std::string>& names,
                                            const EvaluationOptions& options) {
   const auto& targets = rt::paper_step_targets_deg();
-  const std::size_t runs_per = 1 + targets.size();
+  const std::size_t runs_per = protocol_run_count();
+  const RunFunction runner =
+      options.runner ? options.runner : [&config](const std::string& c, std::size_t r) {
+        return run_protocol_segment(config, c, protocol_run_profile(r));
+      };
   std::vector<ControllerEvaluation> out(names.size());
   for (std::size_t c = 0; c < names.size(); ++c) {
     out[c].controller = names[c];
@@ -47,19 +71,26 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   }
   std::vector<double> wall(names.size() * runs_per, 0.0);
 
-  // Work items: (controller, runs [first, last)). Each run builds its own plant and controller. A controller
-  // whose solver is serialised process-wide (MPC: one Ipopt/MUMPS at a time, mpc_solver.cpp) gets one item
-  // for all its runs, so that its compute-time figures measure solving, not waiting for another run's lock.
+  // Work items: (controller, runs [first, last)). Each run builds its own plant and controller. In one
+  // process, a controller whose solver is serialised process-wide (MPC: one Ipopt/MUMPS at a time,
+  // mpc_solver.cpp) gets one item for all its runs, so that its compute-time figures measure solving, not
+  // waiting for another run's lock. With a run per process every run is an item, and the serialised (the
+  // costliest) controllers' runs go first so that no long run is left alone at the end.
   struct Item {
     std::size_t controller, first, last;
   };
   std::vector<Item> items;
   for (std::size_t c = 0; c < names.size(); ++c) {
-    if (config::controller_solver_serialised(names[c])) {
+    if (config::controller_solver_serialised(names[c]) && !options.runner_isolates_runs) {
       items.push_back({c, 0, runs_per});
     } else {
       for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
     }
+  }
+  if (options.runner_isolates_runs) {
+    std::stable_partition(items.begin(), items.end(), [&](const Item& i) {
+      return config::controller_solver_serialised(names[i.controller]);
+    });
   }
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;
@@ -68,20 +99,13 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   std::size_t finished = 0;  // guarded by progress_mutex
   auto run_one = [&](std::size_t c, std::size_t r) {
     const auto start = std::chrono::steady_clock::now();
-    if (r == 0) {
-      out[c].profile.name = "profile80";
-      out[c].profile.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::paper_80s());
-    } else {
-      const double target = targets[r - 1];
-      auto& rec = out[c].steps[r - 1];
-      rec.name = step_name(target);
-      rec.target_deg = target;
-      rec.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::step(target / kRadToDeg));
-    }
+    RunRecord& rec = r == 0 ? out[c].profile : out[c].steps[r - 1];
+    rec.name = protocol_run_name(r);
+    rec.target_deg = protocol_run_target_deg(r);
+    rec.result = runner(names[c], r);
     const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     wall[c * runs_per + r] = w;
     if (options.progress) {
-      const RunRecord& rec = r == 0 ? out[c].profile : out[c].steps[r - 1];
       const std::lock_guard<std::mutex> lock(progress_mutex);
       options.progress({names[c], rec.name, ++finished, names.size() * runs_per, w, rec.result.faulted});
     }

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <numbers>
@@ -10,6 +11,7 @@
 #include <stdexcept>
 
 #include "aero2/eval/plot.hpp"
+#include "aero2/eval/result_bounds.hpp"
 
 namespace aero2::eval {
 
@@ -209,22 +211,42 @@ const PaperColumn* paper_column(const std::string& controller) {
 
 std::string summary_json(const std::vector<ControllerEvaluation>& results,
                          const config::SystemConfig& config) {
+  return summary_json(results, config, result_bounds(config));
+}
+
+std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,
+                         const ResultBounds& bounds) {
   nlohmann::json root;
   root["config"] = config.file.string();
   root["protocol"] = {{"profile", "paper 80-s run: 0,5,-5,20,-20,40,-40,0 deg, 10 s each"},
                       {"steps", "10 s at 0 deg, then 60 s at the target; y_inf = mean of the last 5 s"},
                       {"base_period_s", config.loop.base_period_s}};
+  // The physical limit for this plant and voltage clamp (docs/limit.md), and each result as a multiple of it.
+  if (bounds.valid) {
+    root["limit"] = {{"method", "time-optimal bang-bang transitions on the nonlinear model (docs/limit.md)"},
+                     {"voltage_limit", bounds.voltage_limit},
+                     {"profile_mean_abs_error_deg", bounds.profile_mean_abs_error_deg},
+                     {"step_rise_time_s", bounds.step_rise_time_s},
+                     {"mean_rise_time_s", bounds.mean_step_rise_time_s}};
+  } else {
+    root["limit"] = {{"error", bounds.error}};
+  }
+  const auto ratio = [&](double value, double bound) { return json_number(limit_ratio(value, bound)); };
   nlohmann::json controllers = nlohmann::json::object();
   for (const auto& ev : results) {
     nlohmann::json c;
-    c["profile"] = {{"mean_abs_error_deg", ev.profile_mean_abs_error_deg}};
+    c["profile"] = {{"mean_abs_error_deg", ev.profile_mean_abs_error_deg},
+                    {"limit_ratio", ratio(ev.profile_mean_abs_error_deg, bounds.profile_mean_abs_error_deg)}};
     nlohmann::json steps = nlohmann::json::array();
     std::vector<double> e, mp, tr;
-    for (const auto& m : ev.step_metrics) {
+    for (std::size_t k = 0; k < ev.step_metrics.size(); ++k) {
+      const auto& m = ev.step_metrics[k];
+      const double bound_tr = bounds.valid ? bounds.step_rise_time_s[k] : 0.0;
       steps.push_back({{"target_deg", m.target},
                        {"steady_state_error_deg", m.steady_state_error},
                        {"overshoot_pct", m.overshoot_pct},
                        {"rise_time_s", json_number(m.rise_time_s)},
+                       {"rise_time_limit_ratio", ratio(m.rise_time_s, bound_tr)},
                        {"steady_voltage_std", m.steady_voltage_std}});
       e.push_back(m.steady_state_error);
       mp.push_back(m.overshoot_pct);
@@ -234,6 +256,7 @@ std::string summary_json(const std::vector<ControllerEvaluation>& results,
     c["mean_abs_steady_state_error_deg"] = mean_abs(e);
     c["mean_overshoot_pct"] = mean_abs(mp);
     c["mean_rise_time_s"] = json_number(mean_abs(tr));
+    c["mean_rise_time_limit_ratio"] = ratio(mean_abs(tr), bounds.mean_step_rise_time_s);
     c["compute_time_us"] = {{"p50", ev.compute_us.p50},
                             {"p99", ev.compute_us.p99},
                             {"max", ev.compute_us.max},
@@ -250,77 +273,108 @@ std::string summary_json(const std::vector<ControllerEvaluation>& results,
 }
 
 std::string table_markdown(const std::vector<ControllerEvaluation>& results) {
+  ResultBounds none;
+  none.error = "not computed";
+  return table_markdown(results, none);
+}
+
+std::string table_markdown(const std::vector<ControllerEvaluation>& results, const ResultBounds& bounds) {
   std::ostringstream t;
-  t << "| metric | r |";
+  // "× of the limit" after a value: how far it is from what the motors allow (docs/limit.md).
+  const auto times_limit = [&](double value, double bound) {
+    const double r = limit_ratio(value, bound);
+    return std::isfinite(r) ? fmt(Unit{2, "×"}, r) : std::string("n/a");
+  };
+  t << "| metric | r | limit |";
   // A faulted controller's numbers come from runs that ended in the safe state: marked in its header and
   // explained under the table.
   for (const auto& ev : results)
     t << " " << ev.controller << (ev.faulted ? " (sim, FAULTED)" : " (sim)") << " | paper (bench) |";
-  t << "\n|---|---|";
+  t << "\n|---|---|---|";
   for (std::size_t i = 0; i < results.size(); ++i) t << "---|---|";
   t << "\n";
   const auto& targets = rt::paper_step_targets_deg();
-  auto block = [&](const char* metric, const Unit& unit_fmt, auto ours, auto paper) {
+  // bound_of(k): the limit for step k (NaN: none for this metric); the mean row's bound is mean_bound.
+  auto block = [&](const char* metric, const Unit& unit_fmt, auto ours, auto paper, auto bound_of) {
     for (std::size_t k = 0; k < targets.size(); ++k) {
-      t << "| " << (k == 0 ? metric : "") << " | " << fmt(kTarget, targets[k]) << " |";
+      const double bound = bound_of(k);
+      t << "| " << (k == 0 ? metric : "") << " | " << fmt(kTarget, targets[k]) << " | "
+        << (std::isfinite(bound) ? fmt(unit_fmt, bound) : "–") << " |";
       for (const auto& ev : results) {
         const PaperColumn* p = paper_column(ev.controller);
-        t << " " << fmt(unit_fmt, ours(ev.step_metrics[k])) << " | "
-          << (p ? fmt(unit_fmt, paper(*p, k)) : "–") << " |";
+        const double v = ours(ev.step_metrics[k]);
+        t << " " << fmt(unit_fmt, v);
+        if (std::isfinite(bound)) t << " (" << times_limit(v, bound) << ")";
+        t << " | " << (p ? fmt(unit_fmt, paper(*p, k)) : "–") << " |";
       }
       t << "\n";
     }
   };
-  auto mean_row = [&](const char* label, const Unit& unit_fmt, auto ours, auto paper_vec) {
-    t << "| " << label << " | |";
+  auto mean_row = [&](const char* label, const Unit& unit_fmt, auto ours, auto paper_vec, double bound) {
+    t << "| " << label << " | | " << (std::isfinite(bound) ? "**" + fmt(unit_fmt, bound) + "**" : "–")
+      << " |";
     for (const auto& ev : results) {
       std::vector<double> v;
       for (const auto& m : ev.step_metrics) v.push_back(ours(m));
       const PaperColumn* p = paper_column(ev.controller);
-      t << " **" << fmt(unit_fmt, mean_abs(v)) << "** | "
-        << (p ? fmt(unit_fmt, mean_abs(paper_vec(*p))) : "–") << " |";
+      t << " **" << fmt(unit_fmt, mean_abs(v)) << "**";
+      if (std::isfinite(bound)) t << " (" << times_limit(mean_abs(v), bound) << ")";
+      t << " | " << (p ? fmt(unit_fmt, mean_abs(paper_vec(*p))) : "–") << " |";
     }
     t << "\n";
   };
+  constexpr double kNone = std::numeric_limits<double>::quiet_NaN();
+  const auto no_bound = [](std::size_t) { return kNone; };
+  const auto rise_bound = [&](std::size_t k) { return bounds.valid ? bounds.step_rise_time_s[k] : kNone; };
   block(
       "e∞", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
-      [](const PaperColumn& p, std::size_t k) { return p.steady_state_error_deg[k]; });
+      [](const PaperColumn& p, std::size_t k) { return p.steady_state_error_deg[k]; }, no_bound);
   mean_row(
       "mean \\|e∞\\|", kDegrees, [](const StepMetrics& m) { return m.steady_state_error; },
-      [](const PaperColumn& p) { return p.steady_state_error_deg; });
+      [](const PaperColumn& p) { return p.steady_state_error_deg; }, kNone);
   block(
       "Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
-      [](const PaperColumn& p, std::size_t k) { return p.overshoot_pct[k]; });
+      [](const PaperColumn& p, std::size_t k) { return p.overshoot_pct[k]; }, no_bound);
   mean_row(
       "mean Mp", kPercent, [](const StepMetrics& m) { return m.overshoot_pct; },
-      [](const PaperColumn& p) { return p.overshoot_pct; });
+      [](const PaperColumn& p) { return p.overshoot_pct; }, kNone);
   block(
       "t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
-      [](const PaperColumn& p, std::size_t k) { return p.rise_time_s[k]; });
+      [](const PaperColumn& p, std::size_t k) { return p.rise_time_s[k]; }, rise_bound);
   mean_row(
       "mean t_r", kSeconds, [](const StepMetrics& m) { return m.rise_time_s; },
-      [](const PaperColumn& p) { return p.rise_time_s; });
-  t << "| mean \\|Δ\\|, 80-s run | |";
+      [](const PaperColumn& p) { return p.rise_time_s; },
+      bounds.valid ? bounds.mean_step_rise_time_s : kNone);
+  t << "| mean \\|Δ\\|, 80-s run | | "
+    << (bounds.valid ? "**" + fmt(kDegrees, bounds.profile_mean_abs_error_deg) + "**" : "–") << " |";
   for (const auto& ev : results) {
     const PaperColumn* p = paper_column(ev.controller);
-    t << " **" << fmt(kDegrees, ev.profile_mean_abs_error_deg) << "** | "
-      << (p ? fmt(kDegrees, p->mean_abs_profile_error_deg) : "–") << " |";
+    t << " **" << fmt(kDegrees, ev.profile_mean_abs_error_deg) << "**";
+    if (bounds.valid)
+      t << " (" << times_limit(ev.profile_mean_abs_error_deg, bounds.profile_mean_abs_error_deg) << ")";
+    t << " | " << (p ? fmt(kDegrees, p->mean_abs_profile_error_deg) : "–") << " |";
   }
-  t << "\n| steady-state u std (max over steps) | |";
+  t << "\n| steady-state u std (max over steps) | | – |";
   for (const auto& ev : results) {
     double mx = 0.0;
     for (const auto& m : ev.step_metrics) mx = std::max(mx, m.steady_voltage_std);
     t << " " << fmt(Unit{2, " V"}, mx) << " | – |";
   }
-  t << "\n| compute per update p50 / p99 / max | |";
+  t << "\n| compute per update p50 / p99 / max | | – |";
   for (const auto& ev : results) {
     const PaperColumn* p = paper_column(ev.controller);
     t << " " << fmt(Unit{2, ""}, ev.compute_us.p50) << " / " << fmt(Unit{2, ""}, ev.compute_us.p99) << " / "
       << fmt(Unit{1, " µs"}, ev.compute_us.max) << " | " << (p ? p->effort : "–") << " |";
   }
-  t << "\n| solver fallbacks | |";
+  t << "\n| solver fallbacks | | – |";
   for (const auto& ev : results) t << " " << ev.fallbacks << " | – |";
   t << "\n";
+  if (bounds.valid) {
+    t << "\nlimit: what the motors allow at ±" << fmt(Unit{0, " V"}, bounds.voltage_limit)
+      << " on this plant (time-optimal transitions, no preview; docs/limit.md); (N×) = N times the limit.\n";
+  } else {
+    t << "\nlimit: not available (" << bounds.error << ").\n";
+  }
   for (const auto& ev : results)
     if (ev.faulted) t << "\n**" << ev.controller << " faulted**: " << ev.fault << "\n";
   return t.str();
@@ -331,8 +385,9 @@ void write_report(const std::vector<ControllerEvaluation>& results, const config
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw std::runtime_error(dir.string() + ": cannot create output folder: " + ec.message());
-  write_text(dir / "summary.json", summary_json(results, config));
-  write_text(dir / "table.md", table_markdown(results));
+  const ResultBounds bounds = result_bounds(config);
+  write_text(dir / "summary.json", summary_json(results, config, bounds));
+  write_text(dir / "table.md", table_markdown(results, bounds));
   if (options.csv) {
     for (const auto& ev : results) {
       write_csv(dir / (ev.controller + "_" + ev.profile.name + ".csv"), ev.profile.result);

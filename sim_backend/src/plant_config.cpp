@@ -20,6 +20,9 @@ PlantParams parse_plant(const config::ConfigNode& node, const PitchModel& design
   PlantParams p;
   p.model = design_model;
   if (auto m = node.optional_child("model")) p.model = parse_pitch_model(*m);
+  // A robustness study's beam heavier or lighter than the one identified; the controllers keep designing on
+  // the top-level model.
+  p.model = scale_inertia(p.model, node.number_in("inertia_scale", 1.0, 0.25, 4.0));
   p.voltage_limit = node.number_in("voltage_limit", p.voltage_limit, 0.1, 48.0);
   p.encoder_counts_per_rev =
       static_cast<int>(node.integer_in("encoder_counts_per_rev", p.encoder_counts_per_rev, 16, 1 << 24));

@@ -41,10 +41,26 @@ struct RunProgress {
   bool faulted = false;
 };
 
+// The protocol's runs of one controller, numbered: 0 the 80-s profile, 1 … 8 the step tests in the order of
+// rt::paper_step_targets_deg().
+std::size_t protocol_run_count();
+std::string protocol_run_name(std::size_t run);   // "profile80", "step_+5", ...
+double protocol_run_target_deg(std::size_t run);  // the step's target, 0 for the profile
+rt::ReferenceProfile protocol_run_profile(std::size_t run);
+
+// Runs run number `run` of `controller` (a fresh plant and controller) and returns its record.
+using RunFunction = std::function<rt::VirtualRunResult(const std::string& controller, std::size_t run)>;
+
 struct EvaluationOptions {
   unsigned threads = 0;  // 0: one per core
   // Called from the worker threads, one call at a time, after each run; empty: no reports.
   std::function<void(const RunProgress&)> progress;
+  // How a run is made; empty: in this process (run_protocol_segment on `config`). Called from the worker
+  // threads concurrently.
+  RunFunction runner;
+  // The runner puts every run in its own process (parallel_runs.hpp): a solver that is serialised
+  // process-wide (MPC) then needs no single thread for all its runs.
+  bool runner_isolates_runs = false;
 };
 
 // Runs the protocol for each named controller. Runs are independent and spread over threads.

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "aero2/eval/evaluation.hpp"
+#include "aero2/eval/result_bounds.hpp"
 
 namespace aero2::eval {
 
@@ -26,9 +27,14 @@ struct PaperColumn {
 // nullptr when the paper has no column for that controller name.
 const PaperColumn* paper_column(const std::string& controller);
 
+// Every result beside the physical limit (result_bounds.hpp) as "× of the limit"; the overloads without
+// bounds compute them from the configuration (summary_json) or show none (table_markdown).
 std::string summary_json(const std::vector<ControllerEvaluation>& results,
                          const config::SystemConfig& config);
+std::string summary_json(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,
+                         const ResultBounds& bounds);
 std::string table_markdown(const std::vector<ControllerEvaluation>& results);
+std::string table_markdown(const std::vector<ControllerEvaluation>& results, const ResultBounds& bounds);
 
 // Writes everything to dir (created if needed). Throws std::runtime_error naming the file on I/O failure.
 void write_report(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,

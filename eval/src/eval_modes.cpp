@@ -1,0 +1,151 @@
+#include "eval_modes.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include "aero2/eval/baseline.hpp"
+#include "aero2/eval/parallel_runs.hpp"
+#include "aero2/eval/result_bounds.hpp"
+#include "aero2/eval/robustness.hpp"
+
+namespace aero2::eval {
+
+namespace {
+
+std::vector<std::string> variant_names() {
+  std::vector<std::string> names;
+  for (const auto& v : robustness_variants()) names.push_back(v.name);
+  return names;
+}
+
+std::filesystem::path tolerance_path(const ModeOptions& modes) {
+  if (!modes.tolerance.empty()) return modes.tolerance;
+  return std::filesystem::path(modes.baseline).parent_path() / "tolerance.json";
+}
+
+int gate_summary(const ModeOptions& modes, const std::filesystem::path& summary,
+                 const std::vector<std::string>& only, const std::string& out_dir) {
+  const Tolerances tolerances(read_json_file(tolerance_path(modes)));
+  const auto comparison =
+      compare_with_baseline(read_json_file(modes.baseline), read_json_file(summary), tolerances, only);
+  const std::string md = baseline_markdown(comparison, modes.baseline);
+  std::cout << "\n" << md;
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  const auto path = std::filesystem::path(out_dir) / "baseline.md";
+  std::ofstream out(path, std::ios::binary);
+  out << md;
+  if (!out) throw std::runtime_error(path.string() + ": write failed");
+  if (!comparison.regression()) return 0;
+  for (const auto& d : comparison.deltas) {
+    if (d.regression)
+      std::fprintf(stderr, "aero2-eval: regression: %s %s (baseline %g, now %g, tolerance %g)%s%s\n",
+                   d.controller.c_str(), d.metric.c_str(), d.baseline, d.now, d.tolerance,
+                   d.note.empty() ? "" : ": ", d.note.c_str());
+  }
+  return 3;
+}
+
+}  // namespace
+
+void add_mode_options(CLI::App& app, ModeOptions& modes) {
+  app.add_option("--runs-in", modes.runs_in,
+                 "process: each run in its own process (MPC's solves side by side); thread: all in this one")
+      ->type_name("HOW")
+      ->check(CLI::IsMember({"process", "thread"}).description(""))
+      ->capture_default_str();
+  app.add_option("--plant-variant", modes.plant_variant, "Run on a perturbed plant (--robustness lists them)")
+      ->type_name("NAME")
+      ->check(CLI::IsMember(variant_names()).description(""))
+      ->capture_default_str();
+  app.add_flag("--robustness", modes.robustness,
+               "Run on every perturbed plant; writes robustness.md, .csv, .json");
+  app.add_option("--baseline", modes.baseline, "Gate on this summary.json: exit 3 on a regression")
+      ->type_name("FILE");
+  app.add_option("--tolerance", modes.tolerance,
+                 "Tolerances for --baseline (default: tolerance.json beside it)")
+      ->type_name("FILE");
+  app.add_option("--compare", modes.compare, "Gate this stored summary.json instead of running")
+      ->type_name("FILE");
+  // Internal: what the parent starts for each run under --runs-in process.
+  app.add_option("--worker", modes.worker, "")->group("");
+}
+
+int run_worker(const std::string& config_path, const ModeOptions& modes) {
+  try {
+    const auto [controller, run] = parse_worker_spec(modes.worker);
+    const auto config =
+        with_plant_variant(config::load_system_config(config_path), plant_variant(modes.plant_variant));
+    const auto result = run_protocol_segment(config, controller, protocol_run_profile(run));
+    if (!write_run_record(stdout, result)) {
+      std::fprintf(stderr, "aero2-eval --worker: cannot write the record\n");
+      return 1;
+    }
+    return 0;
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "aero2-eval --worker: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "aero2-eval --worker %s: %s\n", modes.worker.c_str(), e.what());
+    return 1;
+  }
+}
+
+void use_runs_in(const ModeOptions& modes, const std::string& config_path, const PlantVariant& variant,
+                 EvaluationOptions& options) {
+  if (modes.runs_in != "process") {
+    options.runner = {};
+    options.runner_isolates_runs = false;
+    return;
+  }
+  options.runner =
+      process_runner(current_executable(), {"--config", config_path, "--plant-variant", variant.name});
+  options.runner_isolates_runs = true;
+}
+
+int run_robustness(const config::SystemConfig& config, const std::string& config_path,
+                   const std::vector<std::string>& names, const ModeOptions& modes, EvaluationOptions options,
+                   const std::string& out_dir) {
+  RobustnessReport report;
+  report.nominal = result_bounds(config);
+  const auto progress = options.progress;
+  for (const auto& variant : robustness_variants()) {
+    const auto config_v = with_plant_variant(config, variant);
+    use_runs_in(modes, config_path, variant, options);
+    if (progress) {
+      options.progress = [&](const RunProgress& p) {
+        std::fprintf(stderr, "aero2-eval: %s: ", variant.name.c_str());
+        progress(p);
+      };
+    }
+    const auto start = std::chrono::steady_clock::now();
+    auto results = evaluate(config_v, names, options);
+    drop_samples(results);
+    std::fprintf(stderr, "aero2-eval: %s done in %.1f s\n", variant.name.c_str(),
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    report.variants.push_back({variant, result_bounds(config_v), std::move(results)});
+  }
+  write_robustness(report, out_dir);
+  std::cout << robustness_markdown(report);
+  std::printf("\nrobustness: %zu plant(s) × %zu controller(s); results in %s/robustness.{md,csv,json}\n",
+              report.variants.size(), names.size(), out_dir.c_str());
+  return 0;
+}
+
+int gate(const ModeOptions& modes, const std::vector<std::string>& only, const std::string& out_dir) {
+  return gate_summary(modes, std::filesystem::path(out_dir) / "summary.json", only, out_dir);
+}
+
+int compare_only(const ModeOptions& modes, const std::vector<std::string>& only, const std::string& out_dir) {
+  if (modes.baseline.empty()) {
+    std::fprintf(stderr, "aero2-eval: --compare needs --baseline FILE\n");
+    return 2;
+  }
+  return gate_summary(modes, modes.compare, only, out_dir);
+}
+
+}  // namespace aero2::eval
