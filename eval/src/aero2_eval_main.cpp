@@ -46,7 +46,7 @@ int main(int argc, char** argv) {
       "--no-csv", [&](std::int64_t) { report.csv = false; }, "Do not write the per-run CSVs");
   app.add_flag(
       "--no-figures", [&](std::int64_t) { report.figures = false; }, "Do not write the figures");
-  app.add_option("--threads", options.threads, "Worker threads (0: one per core)")
+  app.add_option("--threads", options.threads, "Runs at a time (0: one per core)")
       ->type_name("N")
       ->check(CLI::Range(0U, 256U).description(""))
       ->capture_default_str();

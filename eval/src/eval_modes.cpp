@@ -9,6 +9,7 @@
 
 #include "aero2/eval/baseline.hpp"
 #include "aero2/eval/parallel_runs.hpp"
+#include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
 
@@ -36,10 +37,7 @@ int gate_summary(const ModeOptions& modes, const std::filesystem::path& summary,
   std::cout << "\n" << md;
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
-  const auto path = std::filesystem::path(out_dir) / "baseline.md";
-  std::ofstream out(path, std::ios::binary);
-  out << md;
-  if (!out) throw std::runtime_error(path.string() + ": write failed");
+  write_text(std::filesystem::path(out_dir) / "baseline.md", md);
   if (!comparison.regression()) return 0;
   for (const auto& d : comparison.deltas) {
     if (d.regression)
@@ -54,11 +52,13 @@ int gate_summary(const ModeOptions& modes, const std::filesystem::path& summary,
 
 void add_mode_options(CLI::App& app, ModeOptions& modes) {
   app.add_option("--runs-in", modes.runs_in,
-                 "process: each run in its own process (MPC's solves side by side); thread: all in this one")
+                 "process: a process per run (MPC's solves side by side); thread: all in one")
       ->type_name("HOW")
       ->check(CLI::IsMember({"process", "thread"}).description(""))
       ->capture_default_str();
-  app.add_option("--plant-variant", modes.plant_variant, "Run on a perturbed plant (--robustness lists them)")
+  app.add_option("--plant-variant", modes.plant_variant,
+                 "Perturbed plant: nominal, inertia+20%, inertia-20%, imbalance+0.3, imbalance-0.3, "
+                 "noise0.1, deadzone1V")
       ->type_name("NAME")
       ->check(CLI::IsMember(variant_names()).description(""))
       ->capture_default_str();

@@ -90,10 +90,9 @@ std::pair<std::string, std::size_t> parse_worker_spec(const std::string& spec) {
 }
 
 std::filesystem::path current_executable() {
-  std::error_code ec;
-  auto p = std::filesystem::read_symlink("/proc/self/exe", ec);
-  if (ec) throw std::runtime_error("/proc/self/exe: " + ec.message());
-  return p;
+  // The link itself, not where it points: execve resolves it in the spawning process, so the workers run
+  // this very binary even when the file was rebuilt or removed meanwhile (its path would then be stale).
+  return "/proc/self/exe";
 }
 
 RunFunction process_runner(std::filesystem::path executable, std::vector<std::string> worker_args) {

@@ -4,6 +4,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "aero2/sim/plant_config.hpp"
+
 namespace aero2::eval {
 
 const std::vector<PlantVariant>& robustness_variants() {

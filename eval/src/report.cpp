@@ -44,10 +44,6 @@ const std::map<std::string, PaperColumn>& paper_table() {
   return table;
 }
 
-double json_number(double v) {
-  return std::isfinite(v) ? v : -1.0;
-}
-
 double mean_abs(const std::vector<double>& v) {
   double s = 0.0;
   for (double x : v) s += std::abs(x);
@@ -70,13 +66,6 @@ std::string fmt(const Unit& unit, double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, unit.sign ? "%+.*f%s" : "%.*f%s", unit.decimals, v, unit.suffix);
   return buf;
-}
-
-void write_text(const std::filesystem::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
-  out << text;
-  if (!out) throw std::runtime_error(path.string() + ": write failed");
 }
 
 void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& run) {
@@ -202,6 +191,17 @@ void write_figures(const std::vector<ControllerEvaluation>& results, const std::
 }
 
 }  // namespace
+
+double json_number(double v) {
+  return std::isfinite(v) ? v : -1.0;
+}
+
+void write_text(const std::filesystem::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
+  out << text;
+  if (!out) throw std::runtime_error(path.string() + ": write failed");
+}
 
 const PaperColumn* paper_column(const std::string& controller) {
   const auto& t = paper_table();

@@ -7,6 +7,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "aero2/eval/report.hpp"
+
 namespace aero2::eval {
 
 namespace {
@@ -53,22 +55,11 @@ std::string fixed(double v, int decimals, const char* suffix = "") {
   return buf;
 }
 
-double json_number(double v) {
-  return std::isfinite(v) ? v : -1.0;
-}
-
 // A CSV field: quoted, inner quotes doubled (fault causes may hold commas).
 std::string csv_field(const std::string& s) {
   std::string out = "\"";
   for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
   return out + "\"";
-}
-
-void write_text(const std::filesystem::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
-  out << text;
-  if (!out) throw std::runtime_error(path.string() + ": write failed");
 }
 
 }  // namespace

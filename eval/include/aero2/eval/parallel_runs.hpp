@@ -33,7 +33,7 @@ rt::VirtualRunResult read_run_record(std::string_view bytes);
 // "lqi:3" → {"lqi", 3}. Throws std::invalid_argument on a malformed spec or a run number out of range.
 std::pair<std::string, std::size_t> parse_worker_spec(const std::string& spec);
 
-// This process's executable (/proc/self/exe).
+// This process's executable for process_runner: /proc/self/exe (this very binary, even once rebuilt).
 std::filesystem::path current_executable();
 
 }  // namespace aero2::eval

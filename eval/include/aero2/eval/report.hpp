@@ -36,6 +36,11 @@ std::string summary_json(const std::vector<ControllerEvaluation>& results, const
 std::string table_markdown(const std::vector<ControllerEvaluation>& results);
 std::string table_markdown(const std::vector<ControllerEvaluation>& results, const ResultBounds& bounds);
 
+// summary.json's number: NaN (a rise never reached, no limit) is written as −1.
+double json_number(double v);
+// Writes a whole text file. Throws std::runtime_error naming the file on failure.
+void write_text(const std::filesystem::path& path, const std::string& text);
+
 // Writes everything to dir (created if needed). Throws std::runtime_error naming the file on I/O failure.
 void write_report(const std::vector<ControllerEvaluation>& results, const config::SystemConfig& config,
                   const std::filesystem::path& dir, const ReportOptions& options = {});

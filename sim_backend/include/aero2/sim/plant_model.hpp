@@ -25,13 +25,6 @@ struct PitchModel {
   double input_gain = 0.0682;  // 2·k_u [rad/(s²·V)]
 };
 
-// The same beam with its moment of inertia J_p scaled by `scale` (> 0): the three coefficients that are
-// divided by J_p (gravity = d_S·m·g/J_p, damping = k_d/J_p, input_gain = 2·k_u/J_p in the identified model)
-// are divided by `scale`; torques and masses stay. A heavier beam (scale > 1) is slower and swings slower.
-inline PitchModel scale_inertia(const PitchModel& m, double scale) {
-  return {m.gravity / scale, m.damping / scale, m.input_gain / scale};
-}
-
 struct PlantParams {
   PitchModel model;
   double voltage_limit = 24.0;        // |u| saturation at the amplifier [V]
