@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "aero2/eval/baseline.hpp"
+#include "nlohmann/json.hpp"
 #include "test_eval_harness.hpp"
 
 using namespace aero2;
@@ -77,23 +78,41 @@ TEST_CASE("The GitHub and GitLab CI files run make test, make run and one gate, 
   CHECK(gitlab_keeps);
 }
 
-TEST_CASE("The CI gate passes on the unchanged tree: make run's command, then the gate command",
-          "[baseline][ci]") {
-  // The full protocol with every controller, as `make run` runs it (Makefile, run:), then the gate exactly
-  // as both CI files write it, from a folder laid out like the repository root.
+TEST_CASE("The CI gate command passes on the baseline's numbers and fails on a worse MPC", "[baseline][ci]") {
+  // The gate exactly as both CI files write it, run from a folder laid out like the repository root, on a
+  // results/summary.json that is the committed baseline (exit 0), then on one whose MPC 80-s error is 0.5°
+  // worse (exit 3, the metric named). That the unchanged tree reproduces the baseline is the next test's
+  // (LQI) and CI's own job: the whole protocol is too slow for the test suite on a loaded machine.
   const auto gate =
       gate_command(github_commands(YAML::LoadFile((kSource / ".github/workflows/ci.yml").string())));
   REQUIRE_FALSE(gate.empty());
   test::EvalScratch s("gate");
-  const auto run =
-      s.run("build/bin/aero2-eval --config configs/sim.yaml --controller all --out results --quiet");
-  INFO(run.out);
-  REQUIRE(run.status == 0);
-  const auto g = s.run(gate);
-  INFO(g.out);
-  CHECK(g.status == 0);
-  CHECK(g.out.find("**No regression**") != std::string::npos);
-  CHECK(test::read_text(s.dir() / "results/baseline.md").find("No regression") != std::string::npos);
+  std::filesystem::create_directory(s.dir() / "results");
+  auto summary = nlohmann::json::parse(test::read_text(kSource / "tests/data/baseline/summary.json"));
+  const auto write_summary = [&] {
+    std::ofstream out(s.dir() / "results/summary.json");
+    out << summary.dump(2);
+  };
+  write_summary();
+  const auto same = s.run(gate);
+  INFO(same.out);
+  CHECK(same.status == 0);
+  CHECK(same.out.find("**No regression**") != std::string::npos);
+  CHECK(test::read_text(s.dir() / "results/baseline.md").find("Nothing moved.") != std::string::npos);
+
+  summary["controllers"]["mpc"]["profile"]["mean_abs_error_deg"] =
+      summary["controllers"]["mpc"]["profile"]["mean_abs_error_deg"].get<double>() + 0.5;
+  write_summary();
+  const auto worse = s.run(gate);
+  INFO(worse.out);
+  CHECK(worse.status == 3);
+  CHECK(worse.out.find("| ❌ worse | mpc | profile.mean_abs_error_deg |") != std::string::npos);
+
+  summary["controllers"].erase("ppo");
+  write_summary();
+  const auto missing = s.run(gate);
+  CHECK(missing.status == 3);
+  CHECK(missing.out.find("| ❌ worse | ppo | (controller) (missing in the run) |") != std::string::npos);
 }
 
 TEST_CASE("--baseline passes for the unchanged LQI and fails naming the metric for a worse LQI weight",

@@ -123,8 +123,9 @@ TEST_CASE("table.md and summary.json give every result as a multiple of the limi
 
 TEST_CASE("aero2-eval --robustness reports every plant for a controller in one table", "[robustness]") {
   test::EvalScratch s("robust");
-  const auto r =
-      s.run("build/bin/aero2-eval --config configs/sim.yaml --controller lqi --robustness --quiet --out out");
+  const auto r = s.run(
+      "build/bin/aero2-eval --config configs/sim.yaml --controller lqi --robustness --runs-in thread --quiet "
+      "--out out");
   INFO(r.out);
   REQUIRE(r.status == 0);
   for (const auto& v : eval::robustness_variants())
