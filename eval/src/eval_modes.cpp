@@ -1,0 +1,152 @@
+#include "eval_modes.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include <spdlog/spdlog.h>
+
+#include "aero2/eval/baseline.hpp"
+#include "aero2/eval/parallel_runs.hpp"
+#include "aero2/eval/report.hpp"
+#include "aero2/eval/result_bounds.hpp"
+#include "aero2/eval/robustness.hpp"
+
+namespace aero2::eval {
+
+namespace {
+
+std::vector<std::string> variant_names() {
+  std::vector<std::string> names;
+  for (const auto& v : robustness_variants()) names.push_back(v.name);
+  return names;
+}
+
+std::filesystem::path tolerance_path(const ModeOptions& modes) {
+  if (!modes.tolerance.empty()) return modes.tolerance;
+  return std::filesystem::path(modes.baseline).parent_path() / "tolerance.json";
+}
+
+int gate_summary(const ModeOptions& modes, const std::filesystem::path& summary,
+                 const std::vector<std::string>& only, const std::string& out_dir) {
+  const Tolerances tolerances(read_json_file(tolerance_path(modes)));
+  const auto comparison =
+      compare_with_baseline(read_json_file(modes.baseline), read_json_file(summary), tolerances, only);
+  const std::string md = baseline_markdown(comparison, modes.baseline);
+  std::cout << "\n" << md;
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  write_text(std::filesystem::path(out_dir) / "baseline.md", md);
+  if (!comparison.regression()) return 0;
+  for (const auto& d : comparison.deltas) {
+    if (d.regression)
+      spdlog::error("regression: {} {} (baseline {}, now {}, tolerance {}){}{}", d.controller, d.metric,
+                    d.baseline, d.now, d.tolerance, d.note.empty() ? "" : ": ", d.note);
+  }
+  return 3;
+}
+
+}  // namespace
+
+void add_mode_options(CLI::App& app, ModeOptions& modes) {
+  app.add_option("--runs-in", modes.runs_in,
+                 "process: a process per run (MPC's solves side by side); thread: all in one")
+      ->type_name("HOW")
+      ->check(CLI::IsMember({"process", "thread"}).description(""))
+      ->capture_default_str();
+  app.add_option("--plant-variant", modes.plant_variant,
+                 "Perturbed plant: nominal, inertia+20%, inertia-20%, imbalance+0.3, imbalance-0.3, "
+                 "noise0.1, deadzone1V")
+      ->type_name("NAME")
+      ->check(CLI::IsMember(variant_names()).description(""))
+      ->capture_default_str();
+  app.add_flag("--robustness", modes.robustness,
+               "Run on every perturbed plant; writes robustness.md, .csv, .json");
+  app.add_option("--baseline", modes.baseline, "Gate on this summary.json: exit 3 on a regression")
+      ->type_name("FILE");
+  app.add_option("--tolerance", modes.tolerance,
+                 "Tolerances for --baseline (default: tolerance.json beside it)")
+      ->type_name("FILE");
+  app.add_option("--compare", modes.compare, "Gate this stored summary.json instead of running")
+      ->type_name("FILE");
+  // Internal: what the parent starts for each run under --runs-in process.
+  app.add_option("--worker", modes.worker, "")->group("");
+}
+
+int run_worker(const std::string& config_path, const ModeOptions& modes) {
+  try {
+    const auto [controller, run] = parse_worker_spec(modes.worker);
+    const auto config =
+        with_plant_variant(config::load_system_config(config_path), plant_variant(modes.plant_variant));
+    const auto result = run_protocol_segment(config, controller, protocol_run_profile(run));
+    if (!write_run_record(stdout, result)) {
+      spdlog::error("--worker: cannot write the record");
+      return 1;
+    }
+    return 0;
+  } catch (const config::ConfigError& e) {
+    spdlog::error("--worker: {}", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    spdlog::error("--worker {}: {}", modes.worker, e.what());
+    return 1;
+  }
+}
+
+void use_runs_in(const ModeOptions& modes, const std::string& config_path, const PlantVariant& variant,
+                 EvaluationOptions& options) {
+  if (modes.runs_in != "process") {
+    options.runner = {};
+    options.runner_isolates_runs = false;
+    return;
+  }
+  options.runner =
+      process_runner(current_executable(), {"--config", config_path, "--plant-variant", variant.name});
+  options.runner_isolates_runs = true;
+}
+
+int run_robustness(const config::SystemConfig& config, const std::string& config_path,
+                   const std::vector<std::string>& names, const ModeOptions& modes, EvaluationOptions options,
+                   const std::string& out_dir) {
+  RobustnessReport report;
+  report.nominal = result_bounds(config);
+  const auto progress = options.progress;
+  for (const auto& variant : robustness_variants()) {
+    const auto config_v = with_plant_variant(config, variant);
+    use_runs_in(modes, config_path, variant, options);
+    if (progress) {
+      options.progress = [&](const RunProgress& p) {
+        const std::string run = variant.name + ": " + p.run;
+        progress(RunProgress{p.controller, run, p.done, p.total, p.wall_s, p.faulted});
+      };
+    }
+    const auto start = std::chrono::steady_clock::now();
+    auto results = evaluate(config_v, names, options);
+    drop_samples(results);
+    spdlog::info("{} done in {:.1f} s", variant.name,
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    report.variants.push_back({variant, result_bounds(config_v), std::move(results)});
+  }
+  write_robustness(report, out_dir);
+  std::cout << robustness_markdown(report);
+  std::printf("\nrobustness: %zu plant(s) × %zu controller(s); results in %s/robustness.{md,csv,json}\n",
+              report.variants.size(), names.size(), out_dir.c_str());
+  return 0;
+}
+
+int gate(const ModeOptions& modes, const std::vector<std::string>& only, const std::string& out_dir) {
+  return gate_summary(modes, std::filesystem::path(out_dir) / "summary.json", only, out_dir);
+}
+
+int compare_only(const ModeOptions& modes, const std::vector<std::string>& only, const std::string& out_dir) {
+  if (modes.baseline.empty()) {
+    spdlog::error("--compare needs --baseline FILE");
+    return 2;
+  }
+  return gate_summary(modes, modes.compare, only, out_dir);
+}
+
+}  // namespace aero2::eval
