@@ -7,8 +7,11 @@
 #include <catch2/catch.hpp>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <string>
 #include <thread>
@@ -16,6 +19,7 @@
 
 #include "aero2/system/system_config.hpp"
 #include "aero2/controllers/external_controller.hpp"
+#include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/realtime_runner.hpp"
 
@@ -266,5 +270,53 @@ TEST_CASE("controllers.external: bad keys name file, line and key", "[external][
       Catch::Contains("period_ms") && Catch::Contains("multiple"));
   CHECK_THROWS_WITH(config::load_system_config_string("controller: external\n", dir / "x.yaml"),
                     Catch::Contains("controllers.external"));
+  std::filesystem::remove_all(dir);
+}
+
+TEST_CASE("examples/external/sb3_policy.py: an SB3 zip run with PyTorch gives the converted policy's actions",
+          "[external][sb3]") {
+  // The example evaluates the zip's actor with torch (float32); the same zip converted by
+  // scripts/aero2-import-sb3 and loaded by the C++ PPO runtime (double) must give the same action for every
+  // observation the example saw in a 2-s lockstep run (1e-5, the converter's own tolerance against torch).
+  if (std::system("/usr/bin/python3 -c 'import torch' 2>/dev/null") != 0) {
+    FAIL("PyTorch is not importable by /usr/bin/python3 (scripts/install-deps.sh installs python3-torch)");
+  }
+  const auto dir = temp_folder();
+  const std::string zip = AERO2_SOURCE_DIR "/tests/data/sb3/tanh_64_64.zip";
+  const auto log = dir / "actions.jsonl";
+  const std::string yaml = "controllers:\n  external:\n    socket: " + (dir / "ext.sock").string() +
+                           "\n    period_ms: 100\n    command: [/usr/bin/python3, " AERO2_SOURCE_DIR
+                           "/examples/external/sb3_policy.py, --zip, " +
+                           zip + ", --log, " + log.string() + "]\n";
+  const auto config = config::load_system_config_string(yaml, dir / "sb3.yaml");
+  {
+    auto ext = config::make_controller(config, "external");
+    ext->prepare(ctl::ExecutionMode::virtual_clock);
+    LoopBench b(config, std::move(ext));
+    b.loop->request_arm(true);
+    for (std::uint64_t k = 0; k < 1000; ++k) b.loop->tick(k, 5.0 * kDeg);
+    CHECK(b.controller->fallback_count() == 0);
+  }  // the process is stopped here: its log is complete
+  const auto converted = dir / "tanh_64_64.safetensors";
+  const std::string cmd = "/usr/bin/python3 " AERO2_SOURCE_DIR "/scripts/aero2-import-sb3 " + zip + " " +
+                          converted.string() + " > /dev/null";
+  REQUIRE(std::system(cmd.c_str()) == 0);
+  const auto policy = ctl::PpoPolicy::load(converted);
+  std::vector<double> workspace(policy.workspace_size());
+  std::ifstream in(log);
+  std::string line;
+  std::size_t lines = 0;
+  double worst = 0.0;
+  while (std::getline(in, line)) {
+    const auto j = nlohmann::json::parse(line);
+    const std::vector<double> obs = j["obs"].get<std::vector<double>>();
+    REQUIRE(obs.size() == policy.observation_size());
+    const double cpp = std::clamp(policy.mean_action(obs, workspace), -1.0, 1.0);
+    worst = std::max(worst, std::abs(cpp - j["action"].get<double>()));
+    ++lines;
+  }
+  INFO("largest |action_torch − action_c++| = " << worst << " over " << lines << " periods");
+  CHECK(lines == 20);
+  CHECK(worst <= 1e-5);
   std::filesystem::remove_all(dir);
 }
