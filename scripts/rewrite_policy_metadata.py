@@ -2,6 +2,7 @@
 """Rewrites machine-specific paths in a policy's safetensors metadata; the tensors stay bit for bit.
 
     scripts/rewrite_policy_metadata.py policies/*.safetensors
+    scripts/rewrite_policy_metadata.py --activation tanh tests/data/ppo_sb3_reference.safetensors
 
 The `command` and `train_config` entries written by older aero2-train builds carry absolute paths of the
 machine a policy was trained on. This applies the rule aero2-train now follows (train::repository_path): a
@@ -9,6 +10,10 @@ path inside the repository is written relative to it (everything from its train/
 other absolute path keeps its file name only. Only the JSON header changes: the tensor entries (dtype, shape,
 data_offsets, which are relative to the buffer) and the buffer bytes are checked to be identical afterwards,
 and the file is replaced atomically. Prints what changed; a file without absolute paths is left untouched.
+
+`--activation NAME` also adds the `activation` entry (tanh or relu) to a file that has none: the loader
+refuses such files since issue 14 instead of assuming tanh. An existing, different activation is an error
+(the tensors were trained with it; this script does not relabel a policy).
 """
 import json
 import os
@@ -40,20 +45,32 @@ def read(path):
     return header, data[8 + n :]
 
 
-def main(paths):
-    for path in paths:
+def main(args):
+    activation = None
+    if len(args) >= 2 and args[0] == "--activation":
+        activation, args = args[1], args[2:]
+        if activation not in ("tanh", "relu"):
+            sys.exit(f"rewrite_policy_metadata: --activation {activation!r}: expected tanh or relu")
+    for path in args:
         header, buffer = read(path)
         meta = header.get("__metadata__", {})
         new = dict(meta)
+        if activation is not None:
+            if "activation" not in new:
+                new["activation"] = activation
+            elif new["activation"] != activation:
+                sys.exit(f"{path}: activation is {new['activation']!r}, not {activation!r}: refusing to relabel")
         if "command" in new:
             new["command"] = rewrite_command(new["command"])
         if "train_config" in new:
             new["train_config"] = relative(new["train_config"])
         if new == meta:
-            print(f"{path}: no absolute paths")
+            print(f"{path}: nothing to change")
             continue
         for key in new:
-            if new[key] != meta[key]:
+            if key not in meta:
+                print(f"{path}: {key}: added {new[key]!r}")
+            elif new[key] != meta[key]:
                 print(f"{path}: {key}: {meta[key]!r} -> {new[key]!r}")
         header["__metadata__"] = new
         text = json.dumps(header, separators=(",", ":")).encode("utf-8")

@@ -29,7 +29,8 @@ std::map<std::string, std::string> paper_metadata() {
           {"period_s", "0.1"},
           {"action_low", "-1"},
           {"action_high", "1"},
-          {"action_scale_v", "24"}};
+          {"action_scale_v", "24"},
+          {"activation", "tanh"}};
 }
 
 // An SB3-shaped actor with small, distinct weights (obs → hidden → hidden → 1).
@@ -156,11 +157,44 @@ TEST_CASE("policy loading refuses wrong shapes, NaN weights, strange tensors and
     m["observation"] = "delta_rad,pitch_rad,integral_rad_s";
     require_policy_refused(good, m, "integral_limit_rad_s");
   }
-  SECTION("another activation") {
+  SECTION("an unknown activation") {
     auto m = paper_metadata();
-    m["activation"] = "relu";
-    require_policy_refused(good, m, "not supported");
+    m["activation"] = "elu";
+    require_policy_refused(good, m, "activation \"elu\" is not supported");
   }
+}
+
+TEST_CASE("a policy file without an activation is refused, not assumed to be tanh", "[ppo]") {
+  // Issue 14: a ReLU policy exported with safetensors.torch.save_file and no activation entry used to load
+  // silently and run as tanh.
+  auto m = paper_metadata();
+  m.erase("activation");
+  require_policy_refused(actor_tensors(3, 8), m, "missing \"activation\"");
+}
+
+TEST_CASE("a ReLU policy computes ReLU hidden layers", "[ppo]") {
+  // obs → 2 hidden (ReLU) → 1: hand-computed. W0 = [[1, −1], [0.5, 2]], b0 = [0, −1]; head w = [2, −3], b =
+  // 0.25.
+  const std::vector<TensorToWrite> t{{"log_std", {1}, {0.0F}},
+                                     {"mlp_extractor.policy_net.0.weight", {2, 2}, {1.0F, -1.0F, 0.5F, 2.0F}},
+                                     {"mlp_extractor.policy_net.0.bias", {2}, {0.0F, -1.0F}},
+                                     {"action_net.weight", {1, 2}, {2.0F, -3.0F}},
+                                     {"action_net.bias", {1}, {0.25F}}};
+  auto m = paper_metadata();
+  m["observation"] = "delta_rad,pitch_rad";
+  m["activation"] = "relu";
+  const PpoPolicy p = policy_from(t, m);
+  CHECK(p.metadata().activation == aero2::ctl::Activation::relu);
+  std::vector<double> ws(p.workspace_size());
+  // x = (0.3, 0.1): z = (0.2, −0.65) → relu (0.2, 0) → 2·0.2 + 0.25 = 0.65 (tanh would give 0.877…).
+  const std::vector<double> a{0.3, 0.1};
+  CHECK(p.mean_action(a, ws) == Approx(0.65).margin(1e-12));
+  // x = (−0.2, 0.8): z = (−1, 0.5) → (0, 0.5) → −1.5 + 0.25 = −1.25, clipped to −1 → −24 V.
+  const std::vector<double> b{-0.2, 0.8};
+  CHECK(p.mean_action(b, ws) == Approx(-1.25).margin(1e-12));
+  CHECK(p.voltage(b, ws) == Approx(-24.0).margin(1e-12));
+  // The entry written for it keeps the activation.
+  CHECK(aero2::ctl::policy_metadata_entries(p.metadata(), {}).at("activation") == "relu");
 }
 
 TEST_CASE("policy loading refuses a non-float dtype and names the file", "[ppo]") {
@@ -169,7 +203,7 @@ TEST_CASE("policy loading refuses a non-float dtype and names the file", "[ppo]"
       R"("action_net.bias":{"dtype":"F32","shape":[1],"data_offsets":[4,8]},)"
       R"("log_std":{"dtype":"I32","shape":[1],"data_offsets":[8,12]},)"
       R"("__metadata__":{"format":"aero2-ppo-policy-1","observation":"delta_rad","period_s":"0.1",)"
-      R"("action_low":"-1","action_high":"1","action_scale_v":"24"}})";
+      R"("action_low":"-1","action_high":"1","action_scale_v":"24","activation":"tanh"}})";
   std::vector<std::uint8_t> b(8 + h.size() + 12, 0);
   b[0] = static_cast<std::uint8_t>(h.size() & 0xFF);
   b[1] = static_cast<std::uint8_t>(h.size() >> 8);

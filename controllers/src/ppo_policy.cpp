@@ -50,7 +50,7 @@ std::vector<double> tensor(const SafetensorsFile& f, const std::string& name,
   return v;
 }
 
-// An MLP (hidden tanh layers, then a 1-output head) under `prefix`.{0,2,4..} and `head`.
+// An MLP (hidden layers, then a 1-output head) under `prefix`.{0,2,4..} and `head`.
 std::vector<DenseLayer> read_mlp(const SafetensorsFile& f, const std::string& prefix, const std::string& head,
                                  std::size_t in, std::set<std::string>& used, DenseLayer& head_out) {
   std::vector<DenseLayer> layers;
@@ -81,6 +81,10 @@ std::vector<DenseLayer> read_mlp(const SafetensorsFile& f, const std::string& pr
 }
 
 }  // namespace
+
+const char* to_string(Activation a) noexcept {
+  return a == Activation::relu ? "relu" : "tanh";
+}
 
 PolicyMetadata parse_policy_metadata(const std::map<std::string, std::string>& entries) {
   PolicyMetadata m;
@@ -115,8 +119,18 @@ PolicyMetadata parse_policy_metadata(const std::map<std::string, std::string>& e
     if (!(m.integral_limit_rad_s > 0.0)) fail("metadata: integral_limit_rad_s must be > 0");
   }
   const auto act = entries.find("activation");
-  if (act != entries.end() && act->second != "tanh") {
-    fail("metadata: activation \"" + act->second + "\" is not supported (SB3's default tanh only)");
+  if (act == entries.end()) {
+    fail(
+        "metadata: missing \"activation\" (\"tanh\" or \"relu\", SB3's policy_kwargs.activation_fn; it is "
+        "not "
+        "in the state dict, so it is not assumed)");
+  }
+  if (act->second == "tanh") {
+    m.activation = Activation::tanh;
+  } else if (act->second == "relu") {
+    m.activation = Activation::relu;
+  } else {
+    fail("metadata: activation \"" + act->second + "\" is not supported (tanh or relu)");
   }
   return m;
 }
@@ -135,7 +149,7 @@ std::map<std::string, std::string> policy_metadata_entries(const PolicyMetadata&
   e["action_low"] = num(m.action_low);
   e["action_high"] = num(m.action_high);
   e["action_scale_v"] = num(m.action_scale_v);
-  e["activation"] = "tanh";
+  e["activation"] = to_string(m.activation);
   if (m.integral_limit_rad_s > 0.0) e["integral_limit_rad_s"] = num(m.integral_limit_rad_s);
   return e;
 }
@@ -179,12 +193,13 @@ double PpoPolicy::mean_action(std::span<const double> obs, std::span<double> ws)
   const double* x = obs.data();
   double* a = ws.data();
   double* b = ws.data() + max_width_;
+  const bool relu = metadata_.activation == Activation::relu;
   for (const auto& l : hidden_) {
     for (std::size_t j = 0; j < l.out; ++j) {
       const double* w = l.weight.data() + j * l.in;
       double s = l.bias[j];
       for (std::size_t i = 0; i < l.in; ++i) s += w[i] * x[i];
-      a[j] = std::tanh(s);
+      a[j] = relu ? std::max(0.0, s) : std::tanh(s);
     }
     x = a;
     std::swap(a, b);

@@ -100,6 +100,7 @@ def main():
         "action_low": str(ACTION_LOW),
         "action_high": str(ACTION_HIGH),
         "action_scale_v": str(SCALE_V),
+        "activation": "tanh",
         "trained_on": "nothing: fixed pseudo-random weights written by tests/data/ppo_sb3_reference.py",
     }
     write_safetensors(out / "ppo_sb3_reference.safetensors", sd, metadata)

@@ -1,4 +1,4 @@
-// A frozen PPO policy: Stable-Baselines3's actor (MLP with tanh hidden layers, linear action head,
+// A frozen PPO policy: Stable-Baselines3's actor (MLP with tanh or ReLU hidden layers, linear action head,
 // state-independent log std) loaded from a safetensors file whose tensors are named as SB3's
 // `policy.state_dict()` (Stable-Baselines3's ActorCriticPolicy; names in docs/ppo.md), so an SB3 policy is
 // exported with
@@ -6,7 +6,9 @@
 //   safetensors.torch.save_file(model.policy.state_dict(), "p.safetensors", metadata={
 //       "format": "aero2-ppo-policy-1", "observation": "delta_rad,pitch_step_rad,pitch_rad",
 //       "period_s": "0.1", "action_low": "-1", "action_high": "1", "action_scale_v": "24",
-//       "trained_on": "..."})
+//       "activation": "tanh", "trained_on": "..."})
+//
+// or, from an SB3 .zip, with scripts/aero2-import-sb3 (docs/ppo.md), which reads all of that from the zip.
 //
 // Tensors: log_std [1]; mlp_extractor.policy_net.{0,2,4..}.weight [h, in] / .bias [h]; action_net.weight
 // [1, h] / .bias [1]; optionally the critic (mlp_extractor.value_net.*, value_net.*), validated but unused.
@@ -15,13 +17,15 @@
 //
 // Metadata (strings): format = aero2-ppo-policy-1; observation = comma-separated terms (ppo_observation.hpp);
 // period_s; action_low < action_high (the policy's action bounds); action_scale_v (volts per action unit);
-// integral_limit_rad_s (required with the integral term); activation (optional, must be "tanh"); every other
-// entry (trained_on, command, seed, ...) is kept as information.
+// integral_limit_rad_s (required with the integral term); activation (required: "tanh" or "relu", SB3's
+// policy_kwargs.activation_fn — it is not in the state dict, so a file without it is refused rather than
+// assumed); every other entry (trained_on, command, seed, ...) is kept as information.
 //
 // Loading is not real-time safe; mean_action()/voltage() with a caller-provided workspace are.
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <span>
@@ -41,6 +45,10 @@ class PolicyError : public std::runtime_error {
 
 inline constexpr const char* kPolicyFormat = "aero2-ppo-policy-1";
 
+// The hidden layers' activation (torch.nn.Tanh / torch.nn.ReLU).
+enum class Activation : std::uint8_t { tanh, relu };
+const char* to_string(Activation a) noexcept;
+
 struct PolicyMetadata {
   std::vector<ObservationTerm> observation;
   double period_s = 0.1;
@@ -48,6 +56,7 @@ struct PolicyMetadata {
   double action_high = 1.0;
   double action_scale_v = 24.0;
   double integral_limit_rad_s = 0.0;           // 0 without the integral term
+  Activation activation = Activation::tanh;    // what aero2-train trains; files must say it
   std::map<std::string, std::string> entries;  // the whole __metadata__ as read (or to be written)
 };
 
