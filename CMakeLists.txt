@@ -51,6 +51,7 @@ add_subdirectory(eval)
 add_subdirectory(train)
 add_subdirectory(daemon)
 add_subdirectory(systemd)
+add_subdirectory(python)  # the `aero2` Python module (docs/python.md)
 
 if(AERO2_BUILD_TESTS)
   enable_testing()

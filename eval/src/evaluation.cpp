@@ -22,10 +22,15 @@ std::string step_name(double target_deg) {
 
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
                                           const rt::ReferenceProfile& profile) {
-  auto backend = config::make_sim_backend(config);
   auto ctrl = config::make_controller(config, controller);
-  ctrl->prepare(ctl::ExecutionMode::virtual_clock);
-  ctl::Controller* slots[] = {ctrl.get()};
+  return run_protocol_segment(config, *ctrl, profile);
+}
+
+rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,
+                                          const rt::ReferenceProfile& profile) {
+  auto backend = config::make_sim_backend(config);
+  controller.prepare(ctl::ExecutionMode::virtual_clock);
+  ctl::Controller* slots[] = {&controller};
   rt::ControlLoop loop(config.loop, *backend, slots, 0);
   backend->configure();
   backend->activate();
@@ -38,6 +43,19 @@ rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, co
 std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
                                            const std::vector<std::string>& names,
                                            const EvaluationOptions& options) {
+  std::vector<ControllerSource> sources;
+  for (const auto& n : names) {
+    sources.push_back({n, [&config, n] { return config::make_controller(config, n); },
+                       config::controller_solver_serialised(n)});
+  }
+  return evaluate_controllers(config, sources, options);
+}
+
+std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfig& config,
+                                                       const std::vector<ControllerSource>& controllers,
+                                                       const EvaluationOptions& options) {
+  std::vector<std::string> names;
+  for (const auto& c : controllers) names.push_back(c.name);
   const auto& targets = rt::paper_step_targets_deg();
   const std::size_t runs_per = 1 + targets.size();
   std::vector<ControllerEvaluation> out(names.size());
@@ -55,7 +73,7 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   };
   std::vector<Item> items;
   for (std::size_t c = 0; c < names.size(); ++c) {
-    if (config::controller_solver_serialised(names[c])) {
+    if (controllers[c].serialised) {
       items.push_back({c, 0, runs_per});
     } else {
       for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
@@ -70,13 +88,15 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
     const auto start = std::chrono::steady_clock::now();
     if (r == 0) {
       out[c].profile.name = "profile80";
-      out[c].profile.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::paper_80s());
+      out[c].profile.result =
+          run_protocol_segment(config, *controllers[c].make(), rt::ReferenceProfile::paper_80s());
     } else {
       const double target = targets[r - 1];
       auto& rec = out[c].steps[r - 1];
       rec.name = step_name(target);
       rec.target_deg = target;
-      rec.result = run_protocol_segment(config, names[c], rt::ReferenceProfile::step(target / kRadToDeg));
+      rec.result = run_protocol_segment(config, *controllers[c].make(),
+                                        rt::ReferenceProfile::step(target / kRadToDeg));
     }
     const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     wall[c * runs_per + r] = w;

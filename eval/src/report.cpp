@@ -82,7 +82,9 @@ void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& ru
   if (f == nullptr) throw std::runtime_error(path.string() + ": cannot open for writing");
   std::fputs("t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v\n", f);
   for (const auto& s : run.samples) {
-    std::fprintf(f, "%.3f,%.4f,%.4f,%.5f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg,
+    // Pitch to 1e-10° (≈ 2e-12 rad) so that a run can be compared with another implementation to 1e-9 rad
+    // from this file alone (tests/python/test_env.py compares the Python environment with it).
+    std::fprintf(f, "%.3f,%.4f,%.10f,%.10f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg,
                  s.pitch_rad * kRadToDeg, s.truth_pitch_rad * kRadToDeg, s.voltage);
   }
   if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");

@@ -12,7 +12,8 @@ PitchEnv::PitchEnv(const EnvOptions& options, std::uint64_t seed)
       rng_(seed),
       plant_(options.plant),
       observation_(options.observation, options.period_s, options.integral_limit_rad_s),
-      scratch_(options.observation.size(), 0.0),
+      obs_f64_(options.observation.size(), 0.0),
+      terminal_f64_(options.observation.size(), 0.0),
       base_seed_(seed) {
   if (options_.episode_steps == 0) throw std::invalid_argument("environment: episode_steps must be > 0");
   if (!(options_.action_low < options_.action_high))
@@ -61,16 +62,16 @@ void PitchEnv::start_episode() {
   step_direction_ = 0.0;
 }
 
-void PitchEnv::observe(std::span<float> out) {
-  observation_.observe(pitch_, reference_at(step_), scratch_);
-  for (std::size_t i = 0; i < scratch_.size(); ++i) out[i] = static_cast<float>(scratch_[i]);
+void PitchEnv::observe(std::span<float> out, std::vector<double>& out_f64) {
+  observation_.observe(pitch_, reference_at(step_), out_f64);
+  for (std::size_t i = 0; i < out_f64.size(); ++i) out[i] = static_cast<float>(out_f64[i]);
 }
 
 void PitchEnv::reset(std::span<float> obs) {
   start_episode();
   pitch_ = measured_pitch();
   observation_.reset(pitch_);
-  observe(obs);
+  observe(obs, obs_f64_);
 }
 
 StepResult PitchEnv::step(double action, std::span<float> obs, std::span<float> terminal_obs) {
@@ -84,16 +85,20 @@ StepResult PitchEnv::step(double action, std::span<float> obs, std::span<float> 
   const auto& w = options_.reward;
   StepResult res;
   res.abs_error_rad = std::abs(err);
+  res.reference_rad = r_new;
+  res.pitch_rad = pitch_;
+  res.true_pitch_rad = plant_.state().pitch_rad;
+  res.true_rate_rad_s = plant_.state().rate_rad_s;
   res.reward = -w.abs_error * std::abs(err);
   if (w.overshoot != 0.0) res.reward -= w.overshoot * std::max(0.0, step_direction_ * err);
   if (w.action_change != 0.0) res.reward -= w.action_change * std::abs(action - last_action_);
   last_action_ = action;
   if (step_ >= options_.episode_steps) {
     res.done = true;
-    observe(terminal_obs);
+    observe(terminal_obs, terminal_f64_);
     reset(obs);
   } else {
-    observe(obs);
+    observe(obs, obs_f64_);
   }
   return res;
 }

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -52,8 +53,22 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
                                            const std::vector<std::string>& names,
                                            const EvaluationOptions& options = {});
 
+// A controller to evaluate that is not (only) a configured name: each run gets a fresh one from make().
+// serialised: all its runs on one thread, one after the other (a process-wide solver such as MPC's, or a
+// controller that calls into the Python interpreter, python/src/python_controller.hpp).
+struct ControllerSource {
+  std::string name;
+  std::function<std::unique_ptr<ctl::Controller>()> make;
+  bool serialised = false;
+};
+std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfig& config,
+                                                       const std::vector<ControllerSource>& controllers,
+                                                       const EvaluationOptions& options = {});
+
 // One run of one controller on a fresh simulated plant (used by evaluate and by tests).
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
+                                          const rt::ReferenceProfile& profile);
+rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,
                                           const rt::ReferenceProfile& profile);
 
 }  // namespace aero2::eval

@@ -53,6 +53,11 @@ struct StepResult {
   double reward = 0.0;
   bool done = false;           // time limit reached (truncation); obs already holds the next episode's start
   double abs_error_rad = 0.0;  // |Δ_{t+1}|, for the paper's metric regardless of the reward weights
+  // The step's end (before an automatic reset), for callers that report it (the Python environment's info).
+  double reference_rad = 0.0;    // r_{t+1}
+  double pitch_rad = 0.0;        // measured θ_{t+1} (the encoder's)
+  double true_pitch_rad = 0.0;   // the plant's θ_{t+1}
+  double true_rate_rad_s = 0.0;  // the plant's ω_{t+1}
 };
 
 // Everything that evolves during an episode, for checkpoints (plain data).
@@ -88,11 +93,16 @@ class PitchEnv {
 
   double reference_at(std::uint64_t step) const;
 
+  // The observations of the last reset()/step() in double precision: the values `obs` and `terminal_obs`
+  // were rounded to float from, i.e. what the runtime ppo controller feeds its (double) policy.
+  std::span<const double> observation_f64() const { return obs_f64_; }
+  std::span<const double> terminal_observation_f64() const { return terminal_f64_; }
+
   EnvState state() const;
   void restore(const EnvState& s);
 
  private:
-  void observe(std::span<float> out);
+  void observe(std::span<float> out, std::vector<double>& out_f64);
   double measured_pitch();
   void start_episode();
 
@@ -101,7 +111,8 @@ class PitchEnv {
   Rng rng_;
   sim::SimPlant plant_;
   ctl::PpoObservation observation_;
-  std::vector<double> scratch_;
+  std::vector<double> obs_f64_;
+  std::vector<double> terminal_f64_;
   std::uint64_t base_seed_ = 0;
   std::uint64_t episode_ = 0;
   std::uint64_t step_ = 0;

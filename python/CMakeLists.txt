@@ -1,0 +1,52 @@
+# The Python module `aero2` (docs/python.md): pybind11 bindings of the product's C++ (aero2._core) plus the
+# pure-Python package. Built into build/python/aero2/ (PYTHONPATH=build/python), installed by cmake --install
+# into the Debian interpreter's dist-packages layout. Debian packages only: pybind11-dev, python3-dev,
+# python3-numpy (scripts/install-deps.sh).
+#
+# The interpreter is Debian's python3 (/usr/bin/python3) unless -DPython_EXECUTABLE=… says otherwise: a
+# python3 earlier on PATH (pyenv, a venv) would build a module Debian's python cannot import.
+if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python_EXECUTABLE /usr/bin/python3)
+endif()
+find_package(Python 3 REQUIRED COMPONENTS Interpreter Development.Module)
+set(PYBIND11_FINDPYTHON ON)
+find_package(pybind11 2.6 CONFIG REQUIRED)
+
+set(AERO2_PYTHON_DIR ${CMAKE_BINARY_DIR}/python)
+# NO_EXTRAS: no LTO of the static libraries it links (slow, and they are not built for it); hidden
+# visibility is set here instead.
+pybind11_add_module(aero2_python MODULE NO_EXTRAS src/module.cpp src/python_controller.cpp)
+set_target_properties(aero2_python PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_DIRECTORY ${AERO2_PYTHON_DIR}/aero2
+                                              CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+target_link_libraries(aero2_python PRIVATE aero2_eval aero2_train aero2_system aero2_warnings)
+
+# The pure-Python part, copied beside the extension so that build/python is an importable package.
+set(AERO2_PYTHON_SOURCES aero2/__init__.py aero2/env.py)
+foreach(f IN LISTS AERO2_PYTHON_SOURCES)
+  configure_file(${f} ${AERO2_PYTHON_DIR}/${f} COPYONLY)
+endforeach()
+
+# Debian's layout: /usr → lib/python3/dist-packages; any other prefix → lib/python3.X/dist-packages, which
+# Debian's python3 searches under /usr/local (and PYTHONPATH elsewhere).
+if(CMAKE_INSTALL_PREFIX STREQUAL "/usr")
+  set(AERO2_PYTHON_INSTALL_DIR_DEFAULT lib/python3/dist-packages)
+else()
+  set(AERO2_PYTHON_INSTALL_DIR_DEFAULT lib/python${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}/dist-packages)
+endif()
+set(AERO2_PYTHON_INSTALL_DIR ${AERO2_PYTHON_INSTALL_DIR_DEFAULT} CACHE STRING "Where `aero2` is installed")
+install(TARGETS aero2_python LIBRARY DESTINATION ${AERO2_PYTHON_INSTALL_DIR}/aero2)
+install(FILES ${AERO2_PYTHON_SOURCES} DESTINATION ${AERO2_PYTHON_INSTALL_DIR}/aero2)
+install(PROGRAMS ${PROJECT_SOURCE_DIR}/scripts/aero2-import-sb3 DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+if(AERO2_BUILD_TESTS)
+  # Python tests (tests/python/test_*.py, unittest, Debian's python3). They import aero2 from the build
+  # tree: a module that is missing or fails to import fails the test, it is never skipped.
+  file(GLOB AERO2_PYTHON_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/python/test_*.py)
+  foreach(t IN LISTS AERO2_PYTHON_TESTS)
+    get_filename_component(stem ${t} NAME_WE)
+    add_test(NAME python.${stem} COMMAND ${Python_EXECUTABLE} -m unittest -v ${stem}
+             WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}/tests/python)
+    set_tests_properties(python.${stem} PROPERTIES TIMEOUT 600
+      ENVIRONMENT "PYTHONPATH=${AERO2_PYTHON_DIR};AERO2_SOURCE_DIR=${PROJECT_SOURCE_DIR};AERO2_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};AERO2_PYTHON=${Python_EXECUTABLE}")
+  endforeach()
+endif()

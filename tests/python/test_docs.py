@@ -1,0 +1,75 @@
+"""The examples of docs/python.md and docs/ppo.md run as written.
+
+docs/python.md: every ```python block, in order, in one namespace (later blocks may use earlier names), from
+the repository's top folder. ```py blocks are illustrations that need software these machines lack (e.g.
+Stable-Baselines3) and are not run. docs/ppo.md: every ```sh block under its "Importing a Stable-Baselines3
+model" section, with bash, from the top folder, Debian's python3 first on PATH.
+"""
+import contextlib
+import io
+import os
+import re
+import subprocess
+import tempfile
+import unittest
+
+import aero2  # from the build tree; a missing module fails, never skips
+
+SRC = os.environ["AERO2_SOURCE_DIR"]
+PYTHON = os.environ.get("AERO2_PYTHON", "/usr/bin/python3")
+
+
+def blocks(path, language, section=None):
+    text = open(os.path.join(SRC, path)).read()
+    if section is not None:
+        start = text.index(section)
+        end = text.find("\n## ", start + len(section))
+        text = text[start:end if end >= 0 else len(text)]
+    return re.findall(r"^```" + language + r"\n(.*?)^```", text, flags=re.S | re.M)
+
+
+class Docs(unittest.TestCase):
+    def test_python_md_examples_run(self):
+        code = blocks("docs/python.md", "python")
+        self.assertGreaterEqual(len(code), 4)
+        namespace = {}
+        cwd = os.getcwd()
+        os.chdir(SRC)
+        try:
+            for i, block in enumerate(code):
+                out = io.StringIO()
+                with contextlib.redirect_stdout(out):
+                    exec(compile(block, f"docs/python.md block {i + 1}", "exec"), namespace)
+                print(f"\n--- docs/python.md block {i + 1}:\n{out.getvalue()}", end="")
+                self.assertTrue(out.getvalue().strip(), f"block {i + 1} printed nothing")
+        finally:
+            os.chdir(cwd)
+        self.assertFalse(namespace["pd"]["faulted"])
+
+    def test_ppo_md_import_example_runs(self):
+        code = blocks("docs/ppo.md", "sh", "## Importing a Stable-Baselines3 model")
+        self.assertGreaterEqual(len(code), 1)
+        env = dict(os.environ)
+        env["PATH"] = os.path.dirname(PYTHON) + os.pathsep + env["PATH"]
+        with tempfile.TemporaryDirectory() as tmp:
+            env["TMPDIR"] = tmp
+            for i, block in enumerate(code):
+                r = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=SRC, env=env,
+                                   capture_output=True, text=True)
+                print(f"\n--- docs/ppo.md sh block {i + 1}:\n{r.stdout}{r.stderr}", end="")
+                self.assertEqual(r.returncode, 0, r.stderr)
+
+    def test_python_md_shell_example_runs(self):
+        code = blocks("docs/python.md", "sh")
+        self.assertEqual(len(code), 1)
+        # The build command is the test's own precondition; the import line runs as written.
+        line = [l for l in code[0].splitlines() if l.startswith("PYTHONPATH=")][0]
+        build = os.path.dirname(os.path.dirname(aero2.__file__))  # build/python
+        line = line.replace("PYTHONPATH=build/python", f"PYTHONPATH={build}").replace("/usr/bin/python3", PYTHON)
+        r = subprocess.run(["bash", "-c", line], cwd=SRC, capture_output=True, text=True)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("lqi", r.stdout)
+
+
+if __name__ == "__main__":
+    unittest.main()
