@@ -20,7 +20,8 @@ PYTHON = os.environ.get("AERO2_PYTHON", "/usr/bin/python3")
 
 
 def blocks(path, language, section=None):
-    text = open(os.path.join(SRC, path)).read()
+    with open(os.path.join(SRC, path)) as f:
+        text = f.read()
     if section is not None:
         start = text.index(section)
         end = text.find("\n## ", start + len(section))
