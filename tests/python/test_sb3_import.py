@@ -2,7 +2,9 @@
 PyTorch): each convertible zip converts, loads in the C++ policy loader (aero2.Policy is PpoPolicy::load) and
 reproduces torch's actions to 1e-5; the others are refused by name, and so are zips doctored here (a pickle
 naming os.system, VecNormalize, image observations, gSDE, an unknown activation, a truncated file)."""
-import base64
+import contextlib
+import importlib.machinery
+import importlib.util
 import io
 import json
 import os
@@ -22,8 +24,28 @@ IMPORTER = os.path.join(SRC, "scripts/aero2-import-sb3")
 FIXTURES = os.path.join(SRC, "tests/data/sb3")
 
 
+def _load_importer():
+    # The script has no .py suffix: load it as a module, so most conversions run in this process (a fresh
+    # interpreter and numpy per conversion is slow on a loaded machine); test_command_line runs it as a program.
+    loader = importlib.machinery.SourceFileLoader("aero2_import_sb3", IMPORTER)
+    spec = importlib.util.spec_from_loader(loader.name, loader)
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
+
+
+IMPORT_SB3 = _load_importer()
+
+
 def convert(zip_path, out, *args):
-    return subprocess.run([PYTHON, IMPORTER, zip_path, out, *args], capture_output=True, text=True)
+    """Runs aero2-import-sb3's main() on the arguments; returns (returncode, stdout, stderr) like subprocess."""
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        try:
+            code = IMPORT_SB3.main([zip_path, out, *args])
+        except SystemExit as e:  # argparse's usage errors
+            code = e.code
+    return subprocess.CompletedProcess([IMPORTER, zip_path, out, *args], code, stdout.getvalue(), stderr.getvalue())
 
 
 def doctored(source, path, data_edit=None, members=None):
@@ -54,6 +76,16 @@ class ImportSb3(unittest.TestCase):
 
     def out(self, name):
         return os.path.join(self.tmp.name, name)
+
+    def converted(self, fixture, name):
+        """Converts tests/data/sb3/<fixture>.zip; returns the output path, its JSON header and its buffer."""
+        out = self.out(name)
+        r = convert(os.path.join(FIXTURES, fixture + ".zip"), out)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        with open(out, "rb") as f:
+            blob = f.read()
+        n = int.from_bytes(blob[:8], "little")
+        return out, json.loads(blob[8:8 + n]), blob[8 + n:]
 
     def refused(self, zip_path, *fragments):
         r = convert(zip_path, self.out("refused.safetensors"))
@@ -92,14 +124,23 @@ class ImportSb3(unittest.TestCase):
         relu = aero2.Policy(self.out("relu_64_64.safetensors"))
         self.assertEqual(relu.metadata["activation"], "relu")
 
+    def test_command_line(self):
+        out = self.out("cli.safetensors")
+        r = subprocess.run([PYTHON, IMPORTER, os.path.join(FIXTURES, "relu_64_64.zip"), out], capture_output=True,
+                           text=True)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("relu pi=64,64;vf=64,64", r.stdout)
+        r = subprocess.run([PYTHON, IMPORTER, os.path.join(FIXTURES, "sac_policy.zip"), out + "2"],
+                           capture_output=True, text=True)
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("SACPolicy", r.stderr)
+        r = subprocess.run([PYTHON, IMPORTER, os.path.join(FIXTURES, "relu_64_64.zip"), out, "--observation",
+                            "delta_rad,speed"], capture_output=True, text=True)
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("unknown term 'speed'", r.stderr)
+
     def test_tensors_are_copied_bit_for_bit(self):
-        out = self.out("bits.safetensors")
-        self.assertEqual(convert(os.path.join(FIXTURES, "tanh_64_64.zip"), out).returncode, 0)
-        with open(out, "rb") as f:
-            blob = f.read()
-        n = int.from_bytes(blob[:8], "little")
-        header = json.loads(blob[8:8 + n])
-        buffer = blob[8 + n:]
+        _, header, buffer = self.converted("tanh_64_64", "bits.safetensors")
         # The storage bytes torch wrote for action_net.weight, found in policy.pth's zip.
         with zipfile.ZipFile(os.path.join(FIXTURES, "tanh_64_64.zip")) as z:
             pth = zipfile.ZipFile(io.BytesIO(z.read("policy.pth")))
@@ -190,17 +231,12 @@ class ImportSb3(unittest.TestCase):
 
     def test_policy_without_activation_is_refused_by_the_loader(self):
         # The one-line safetensors export (no activation entry) of a ReLU policy used to load as tanh.
-        out = self.out("noact.safetensors")
-        self.assertEqual(convert(os.path.join(FIXTURES, "relu_64_64.zip"), out).returncode, 0)
-        with open(out, "rb") as f:
-            blob = f.read()
-        n = int.from_bytes(blob[:8], "little")
-        header = json.loads(blob[8:8 + n])
+        out, header, buffer = self.converted("relu_64_64", "noact.safetensors")
         del header["__metadata__"]["activation"]
         text = json.dumps(header).encode()
         text += b" " * ((8 - (8 + len(text)) % 8) % 8)
         with open(out, "wb") as f:
-            f.write(len(text).to_bytes(8, "little") + text + blob[8 + n:])
+            f.write(len(text).to_bytes(8, "little") + text + buffer)
         with self.assertRaises(aero2.PolicyError) as ctx:
             aero2.Policy(out)
         self.assertIn('missing "activation"', str(ctx.exception))
