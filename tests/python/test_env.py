@@ -123,6 +123,34 @@ class PaperEnvironment(unittest.TestCase):
         self.assertEqual(info["step"], 0)
         self.assertEqual(info["true_pitch_rad"], 0.0)
 
+    def test_spaces_are_gymnasium_boxes_when_gymnasium_imports(self):
+        # gymnasium is not a Debian package: without it the spaces are aero2.Box; with it (a stand-in module
+        # recording its arguments here) gymnasium.spaces.Box with the same bounds.
+        import sys
+        import types
+        self.assertNotIn("gymnasium", sys.modules)
+        env = aero2.PitchEnv()
+        self.assertIsInstance(env.observation_space, aero2.Box)
+        self.assertTrue(env.action_space.contains(np.array([0.5], dtype=np.float32)))
+        self.assertFalse(env.action_space.contains(np.array([1.5], dtype=np.float32)))
+
+        class FakeBox:
+            def __init__(self, low, high, shape, dtype):
+                self.low, self.high, self.shape, self.dtype = low, high, shape, dtype
+
+        gym = types.ModuleType("gymnasium")
+        gym.spaces = types.SimpleNamespace(Box=FakeBox)
+        sys.modules["gymnasium"] = gym
+        try:
+            env = aero2.PitchEnv()
+        finally:
+            del sys.modules["gymnasium"]
+        self.assertIsInstance(env.action_space, FakeBox)
+        self.assertEqual((env.action_space.low, env.action_space.high, env.action_space.shape), (-1.0, 1.0, (1,)))
+        self.assertIsInstance(env.observation_space, FakeBox)
+        self.assertEqual(env.observation_space.shape, (3,))
+        self.assertEqual(env.observation_space.dtype, np.float32)
+
     def test_reset_with_a_seed_is_reproducible_with_noise_and_imbalance(self):
         # The integral config draws a per-episode imbalance: same seed, same episodes; another seed differs.
         cfg = os.path.join(SRC, "train/configs/ppo_integral.yaml")
