@@ -62,6 +62,8 @@ if(AERO2_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+# The `aero2` Python module (docs/python.md); after enable_testing(), which its tests need.
+add_subdirectory(python)
 if(AERO2_BUILD_TESTS OR AERO2_FUZZ)
   add_subdirectory(fuzz)
 endif()

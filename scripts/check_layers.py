@@ -30,6 +30,7 @@ LAYERS = [
     ("process wiring", ["system"]),
     ("programs and their services", ["eval", "daemon", "plant"]),
     ("programs over services", ["train", "fuzz"]),
+    ("language bindings", ["python"]),
 ]
 
 # The folders whose code runs on the RT thread (or is called from it): they never log. They report through

@@ -42,10 +42,15 @@ rt::ReferenceProfile protocol_run_profile(std::size_t run) {
 
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
                                           const rt::ReferenceProfile& profile) {
-  auto backend = config::make_sim_backend(config);
   auto ctrl = config::make_controller(config, controller);
-  ctrl->prepare(ctl::ExecutionMode::virtual_clock);
-  ctl::Controller* slots[] = {ctrl.get()};
+  return run_protocol_segment(config, *ctrl, profile);
+}
+
+rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,
+                                          const rt::ReferenceProfile& profile) {
+  auto backend = config::make_sim_backend(config);
+  controller.prepare(ctl::ExecutionMode::virtual_clock);
+  ctl::Controller* slots[] = {&controller};
   rt::ControlLoop loop(config.loop, *backend, slots, 0);
   backend->configure();
   backend->activate();
@@ -58,12 +63,21 @@ rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, co
 std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
                                            const std::vector<std::string>& names,
                                            const EvaluationOptions& options) {
+  std::vector<ControllerSource> sources;
+  for (const auto& n : names) {
+    sources.push_back({n, [&config, n] { return config::make_controller(config, n); },
+                       config::controller_solver_serialised(n)});
+  }
+  return evaluate_controllers(config, sources, options);
+}
+
+std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfig& config,
+                                                       const std::vector<ControllerSource>& controllers,
+                                                       const EvaluationOptions& options) {
+  std::vector<std::string> names;
+  for (const auto& c : controllers) names.push_back(c.name);
   const auto& targets = rt::paper_step_targets_deg();
   const std::size_t runs_per = protocol_run_count();
-  const RunFunction runner =
-      options.runner ? options.runner : [&config](const std::string& c, std::size_t r) {
-        return run_protocol_segment(config, c, protocol_run_profile(r));
-      };
   std::vector<ControllerEvaluation> out(names.size());
   for (std::size_t c = 0; c < names.size(); ++c) {
     out[c].controller = names[c];
@@ -81,7 +95,7 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   };
   std::vector<Item> items;
   for (std::size_t c = 0; c < names.size(); ++c) {
-    if (config::controller_solver_serialised(names[c]) && !options.runner_isolates_runs) {
+    if (controllers[c].serialised && !options.runner_isolates_runs) {
       items.push_back({c, 0, runs_per});
     } else {
       for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
@@ -102,7 +116,10 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
     RunRecord& rec = r == 0 ? out[c].profile : out[c].steps[r - 1];
     rec.name = protocol_run_name(r);
     rec.target_deg = protocol_run_target_deg(r);
-    rec.result = runner(names[c], r);
+    // A runner (worker processes) runs configured controllers by name; a source built in this process (a
+    // Python callable) runs here.
+    rec.result = options.runner ? options.runner(names[c], r)
+                                : run_protocol_segment(config, *controllers[c].make(), protocol_run_profile(r));
     const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     wall[c * runs_per + r] = w;
     if (options.progress) {
