@@ -21,7 +21,7 @@ set_target_properties(aero2_python PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_D
 target_link_libraries(aero2_python PRIVATE aero2_eval aero2_train aero2_system aero2_warnings)
 
 # The pure-Python part, copied beside the extension so that build/python is an importable package.
-set(AERO2_PYTHON_SOURCES aero2/__init__.py aero2/env.py)
+set(AERO2_PYTHON_SOURCES aero2/__init__.py aero2/env.py aero2/external.py)
 foreach(f IN LISTS AERO2_PYTHON_SOURCES)
   configure_file(${f} ${AERO2_PYTHON_DIR}/${f} COPYONLY)
 endforeach()
