@@ -4,7 +4,7 @@ target_include_directories(aero2_config PUBLIC include)
 target_link_libraries(aero2_config PUBLIC yaml-cpp PRIVATE aero2_warnings)
 
 # ... and the wiring of a whole process from one file: SystemConfig and the backend/controller factories.
-add_library(aero2_system STATIC src/system_config.cpp)
+add_library(aero2_system STATIC src/system_config.cpp src/controller_registry.cpp)
 target_include_directories(aero2_system PUBLIC include)
 target_link_libraries(aero2_system PUBLIC aero2_config aero2_sim aero2_hal aero2_controllers aero2_rt aero2_daemon_config
                       PRIVATE aero2_warnings)

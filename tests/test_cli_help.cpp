@@ -19,12 +19,13 @@ struct Documented {
   const char* doc;  // relative to the source tree
 };
 
-// aero2d and aero2ctl join this list when their command lines move to aero2::cli.
 constexpr std::array kPrograms{
     Documented{"aero2-eval", "docs/evaluation.md"},
     Documented{"aero2-train", "docs/ppo.md"},
     Documented{"aero2-mpc-bench", "docs/mpc.md"},
     Documented{"aero2-plant", "docs/can.md"},
+    Documented{"aero2d", "docs/daemon.md"},
+    Documented{"aero2ctl", "docs/daemon.md"},
 };
 
 struct Output {

@@ -5,8 +5,6 @@
 #include <numbers>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/controllers/linear_design.hpp"
-#include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/hal/aero2_backend.hpp"
 #include "aero2/hal/can_backend.hpp"
 #include "aero2/hal/can_config.hpp"
@@ -105,19 +103,6 @@ SystemConfig load_system_config_string(std::string_view text, const std::filesys
   return c;
 }
 
-std::vector<std::string> controller_names() {
-  return {"lqi", "mpc", "ppo", "fast"};
-}
-
-bool controller_configured(const SystemConfig& config, std::string_view name) {
-  if (name == "ppo") return config.ppo.policy != nullptr;
-  return name == "lqi" || name == "mpc" || name == "fast";
-}
-
-bool controller_solver_serialised(std::string_view name) {
-  return name == "mpc";
-}
-
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config) {
   return std::make_unique<hal::SimBackend>(config.sim);
 }
@@ -129,23 +114,6 @@ std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config) {
     return std::make_unique<hal::CanBackend>(config.can, config.loop.base_period_s);
   throw ConfigError(config.file.string() + ": backend: '" + config.backend +
                     "' is not available in this build");
-}
-
-std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name) {
-  try {
-    if (name == "lqi") return std::make_unique<ctl::LqiController>(config.lqi);
-    if (name == "mpc") return std::make_unique<ctl::MpcController>(config.mpc);
-    if (name == "fast") return std::make_unique<ctl::FastTrackingController>(config.fast);
-    if (name == "ppo") {
-      if (!config.ppo.policy) {
-        throw ConfigError(config.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");
-      }
-      return std::make_unique<ctl::PpoController>(config.ppo);
-    }
-  } catch (const ctl::DesignError& e) {
-    throw ConfigError(config.file.string() + ": controllers." + std::string(name) + ": " + e.what());
-  }
-  throw ConfigError(config.file.string() + ": controller: unknown controller '" + std::string(name) + "'");
 }
 
 }  // namespace aero2::config

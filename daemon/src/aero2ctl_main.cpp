@@ -1,16 +1,19 @@
 // aero2ctl: the command-line client of aero2d's control socket, and a telemetry receiver (docs/daemon.md).
+// Its --help is quoted in docs/daemon.md (tests/test_cli_help.cpp compares them).
 //
-//   aero2ctl [--socket PATH] status | set-reference DEG | select NAME [--force] | run-profile NAME | arm |
-//            disarm | reset | commission [--yes] | stop | record FILE [csv|binary] | record-stop | send JSON
-//            | watch [--interval MS] [--count N]
-//   aero2ctl listen [HOST:]PORT [--duration S]
+// Output: readable "key: value" lines (reply_text.hpp), or with --json the daemon's reply as it came.
+// Exit codes: 0 ok, 1 an error reply (or a failed check), 2 usage, 3 no daemon or no reply.
 #include <arpa/inet.h>
 #include <netdb.h>
 #include <poll.h>
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/spdlog.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -21,8 +24,10 @@
 #include <thread>
 #include <vector>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/json_depth.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
+#include "aero2/daemon/reply_text.hpp"
 
 namespace {
 
@@ -31,27 +36,6 @@ constexpr int kExitErrorReply = 1;
 constexpr int kExitUsage = 2;
 constexpr int kExitNoDaemon = 3;
 constexpr std::size_t kMaxReplyBytes = 1 << 20;
-
-void usage(std::FILE* out) {
-  std::fprintf(out,
-               "usage: aero2ctl [--socket PATH] COMMAND\n"
-               "  status                 print the daemon's status (JSON)\n"
-               "  set-reference DEG      hold the pitch reference at DEG degrees\n"
-               "  run-profile NAME       play a reference profile (paper_80s, paper_steps, step_10, ...)\n"
-               "  select NAME [--force]  switch controller (a switch that is not bumpless needs --force\n"
-               "                         on a physical backend)\n"
-               "  arm | disarm           run the controller / hold 0 V\n"
-               "  reset                  clear a latched fault (physical backends); then `arm`\n"
-               "  commission [--yes]     walk through the bench checks (aero2 backend; docs/bench.md);\n"
-               "                         --yes: no prompts to confirm (the hand step still waits)\n"
-               "  stop                   stop the daemon (0 V, amplifiers off)\n"
-               "  record FILE [FORMAT]   record to FILE in the daemon's recording folder (csv|binary)\n"
-               "  record-stop            close the recording\n"
-               "  send JSON              send one raw request line\n"
-               "  watch [--interval MS] [--count N]   live values in the terminal\n"
-               "  listen [HOST:]PORT [--duration S]    receive telemetry, check seq gaps, print a summary\n"
-               "Default socket: /run/aero2/aero2d.sock (or $AERO2_SOCKET).\n");
-}
 
 class Connection {
  public:
@@ -124,9 +108,22 @@ class Connection {
   std::string buffer_;
 };
 
-int print_reply(const nlohmann::json& reply) {
-  std::printf("%s\n", reply.dump(2).c_str());
-  return reply.value("ok", false) ? kExitOk : kExitErrorReply;
+bool g_json = false;  // --json: print replies as they came
+
+// A reply, readable (errors on stderr) or raw. Returns the exit code it stands for.
+int print_reply(const nlohmann::json& reply, bool is_status = false) {
+  const bool ok = reply.is_object() && reply.value("ok", false);
+  if (g_json) {
+    std::printf("%s\n", reply.dump(2).c_str());
+  } else if (!ok) {
+    std::string text = aero2::daemon::reply_text(reply);
+    if (!text.empty() && text.back() == '\n') text.pop_back();
+    spdlog::error("{}", text);
+  } else {
+    const std::string text = is_status ? aero2::daemon::status_text(reply) : aero2::daemon::reply_text(reply);
+    std::fputs(text.c_str(), stdout);
+  }
+  return ok ? kExitOk : kExitErrorReply;
 }
 
 double num(const nlohmann::json& j, const char* key) {
@@ -236,14 +233,14 @@ int listen(const std::string& where, double duration_s) {
   hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
   addrinfo* found = nullptr;
   if (getaddrinfo(host.c_str(), port.c_str(), &hints, &found) != 0) {
-    std::fprintf(stderr, "aero2ctl: cannot resolve %s\n", where.c_str());
+    spdlog::error("cannot resolve {}", where);
     return kExitUsage;
   }
   const int fd = ::socket(found->ai_family, SOCK_DGRAM | SOCK_CLOEXEC, 0);
   const int rcvbuf = 8 << 20;
   setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
   if (fd < 0 || ::bind(fd, found->ai_addr, found->ai_addrlen) != 0) {
-    std::fprintf(stderr, "aero2ctl: cannot bind %s: %s\n", where.c_str(), std::strerror(errno));
+    spdlog::error("cannot bind {}: {}", where, std::strerror(errno));
     freeaddrinfo(found);
     return kExitUsage;
   }
@@ -294,103 +291,138 @@ int listen(const std::string& where, double duration_s) {
                          {"reordered", reordered},
                          {"closing_seen", closing_seen},
                          {"last", last}};
-  std::printf("%s\n", summary.dump().c_str());
+  if (g_json) {
+    std::printf("%s\n", summary.dump().c_str());
+  } else {
+    std::fputs(aero2::daemon::listen_text(summary).c_str(), stdout);
+  }
   return parse_errors == 0 && missing == 0 ? kExitOk : kExitErrorReply;
+}
+
+// A negative number is a value, not an option: "set-reference -5" means −5°. CLI11 2.1 would read "-5" as a
+// short option, so it moves to the end, after "--" (everything after "--" is positional).
+std::vector<std::string> with_negative_values(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (std::find(args.begin(), args.end(), "--") != args.end()) return args;
+  std::vector<std::string> values;
+  for (auto it = args.begin(); it != args.end();) {
+    const auto& a = *it;
+    const bool negative_number =
+        a.size() > 1 && a[0] == '-' && (std::isdigit(static_cast<unsigned char>(a[1])) != 0 || a[1] == '.');
+    if (negative_number) {
+      values.push_back(a);
+      it = args.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  if (!values.empty()) {
+    args.emplace_back("--");
+    args.insert(args.end(), values.begin(), values.end());
+  }
+  return args;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  spdlog::set_default_logger(spdlog::stderr_logger_mt("aero2ctl"));
+  spdlog::set_pattern("%n: %v");  // "aero2ctl: error: ..." comes from the text itself
   const char* socket_env = std::getenv("AERO2_SOCKET");
   std::string socket = socket_env != nullptr ? socket_env : "/run/aero2/aero2d.sock";
-  std::vector<std::string> args;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--socket" && i + 1 < argc) {
-      socket = argv[++i];
-    } else if (a == "--help" || a == "-h") {
-      usage(stdout);
-      return kExitOk;
-    } else {
-      args.push_back(a);
-    }
-  }
-  if (args.empty()) {
-    usage(stderr);
-    return kExitUsage;
-  }
-  const std::string& cmd = args[0];
-  auto need = [&](std::size_t n) {
-    if (args.size() < n + 1) {
-      std::fprintf(stderr, "aero2ctl: %s needs %zu argument(s)\n", cmd.c_str(), n);
-      std::exit(kExitUsage);
-    }
+
+  CLI::App app{
+      "The command-line client of aero2d's control socket (docs/protocol.md), and a telemetry receiver.",
+      "aero2ctl"};
+  aero2::cli::configure(app);
+  app.add_option("--socket", socket,
+                 "aero2d's control socket (default /run/aero2/aero2d.sock, or $AERO2_SOCKET)")
+      ->type_name("PATH");
+  app.add_flag("--json", g_json, "Print the daemon's reply as JSON instead of key: value lines");
+  app.require_subcommand(1, 1);
+  app.fallthrough();  // --socket and --json may also follow the command
+  app.footer("Exit codes: 0 ok, 1 error reply or failed check, 2 usage, 3 no daemon or no reply.");
+
+  nlohmann::json req;
+  std::string raw;
+  auto simple = [&](const char* name, const char* cmd, const char* what) {
+    app.add_subcommand(name, what)->callback([&req, cmd] { req = {{"cmd", cmd}}; });
   };
+  app.add_subcommand("status", "Print the daemon's status")->callback([&] { req = {{"cmd", "status"}}; });
+  double deg = 0.0;
+  app.add_subcommand("set-reference", "Hold the pitch reference at DEG degrees")
+      ->callback([&] {
+        req = {{"cmd", "set_reference"}, {"deg", deg}};
+      })
+      ->add_option("DEG", deg, "Degrees (within control_socket.max_reference_deg)")
+      ->required();
+  std::string name;
+  app.add_subcommand("run-profile",
+                     "Play a reference profile (the status lists them)")
+      ->callback([&] {
+        req = {{"cmd", "run_profile"}, {"name", name}};
+      })
+      ->add_option("NAME", name, "Profile name")
+      ->required();
+  bool force = false;
+  auto* select = app.add_subcommand("select", "Switch controller at the next tick");
+  select->add_option("NAME", name, "Controller name (see the status)")->required();
+  select->add_flag("--force", force, "Switch even when it is not bumpless (needed on a physical backend)");
+  select->callback([&] {
+    req = {{"cmd", "select"}, {"controller", name}};
+    if (force) req["force"] = true;
+  });
+  simple("arm", "arm", "Run the controller (a physical backend: enables the amplifiers)");
+  simple("disarm", "disarm", "Hold 0 V");
+  simple("reset", "reset", "Clear a latched fault (physical backends); then `arm`");
+  bool yes = false;
+  auto* commission_cmd =
+      app.add_subcommand("commission", "Walk through the bench checks (aero2 backend; docs/bench.md)");
+  commission_cmd->add_flag("--yes", yes, "No prompts to confirm (the hand step still waits)");
+  simple("stop", "stop", "Stop the daemon (0 V, amplifiers off)");
+  std::string file, format;
+  auto* record = app.add_subcommand("record", "Record every tick to FILE in the daemon's record.directory");
+  record->add_option("FILE", file, "A plain file name (letters, digits, . _ -)")->required();
+  record->add_option("FORMAT", format, "csv (default) or binary")->check(CLI::IsMember({"csv", "binary"}));
+  record->callback([&] {
+    req = {{"cmd", "record"}, {"file", file}};
+    if (!format.empty()) req["format"] = format;
+  });
+  simple("record-stop", "record_stop", "Close the recording");
+  app.add_subcommand("send", "Send one raw request line")->add_option("JSON", raw, "The request")->required();
+  int interval_ms = 200;
+  long count = 0;
+  auto* watch_cmd =
+      app.add_subcommand("watch", "Live values in the terminal (one line per update when piped)");
+  watch_cmd->add_option("--interval", interval_ms, "Milliseconds between updates")
+      ->type_name("MS")
+      ->check(CLI::Range(10, 3600000).description(""))
+      ->capture_default_str();
+  watch_cmd->add_option("--count", count, "Stop after N updates (0: never)")
+      ->type_name("N")
+      ->capture_default_str();
+  std::string where;
+  double duration = 0.0;
+  auto* listen_cmd = app.add_subcommand("listen", "Receive telemetry, check seq gaps, print a summary");
+  listen_cmd->add_option("WHERE", where, "[HOST:]PORT to bind")->required();
+  listen_cmd->add_option("--duration", duration, "Stop after S seconds (0: at the closing datagram)")
+      ->type_name("S")
+      ->check(CLI::NonNegativeNumber.description(""));
+
+  std::vector<std::string> args = with_negative_values(argc, argv);
+  std::vector<char*> argv2{argv[0]};
+  for (auto& a : args) argv2.push_back(a.data());
+  if (const auto code = aero2::cli::parse(app, static_cast<int>(argv2.size()), argv2.data())) return *code;
+
   try {
-    if (cmd == "listen") {
-      need(1);
-      double duration = 0.0;
-      for (std::size_t i = 2; i + 1 < args.size(); i += 2) {
-        if (args[i] == "--duration") duration = std::stod(args[i + 1]);
-      }
-      return listen(args[1], duration);
-    }
-    if (cmd == "commission") {
-      const bool yes = args.size() > 1 && args[1] == "--yes";
-      return commission(socket, yes);
-    }
-    if (cmd == "watch") {
-      int interval = 200;
-      long count = 0;
-      for (std::size_t i = 1; i + 1 < args.size(); i += 2) {
-        if (args[i] == "--interval") interval = std::max(10, std::stoi(args[i + 1]));
-        if (args[i] == "--count") count = std::stol(args[i + 1]);
-      }
-      return watch(socket, interval, count);
-    }
-    nlohmann::json req;
-    std::string raw;
-    if (cmd == "status") {
-      req = {{"cmd", "status"}};
-    } else if (cmd == "set-reference") {
-      need(1);
-      std::size_t used = 0;
-      const double deg = std::stod(args[1], &used);
-      if (used != args[1].size()) throw std::invalid_argument("not a number: " + args[1]);
-      req = {{"cmd", "set_reference"}, {"deg", deg}};
-    } else if (cmd == "select") {
-      need(1);
-      req = {{"cmd", "select"}, {"controller", args[1]}};
-      if (args.size() > 2) {
-        if (args[2] != "--force") throw std::invalid_argument("select NAME [--force], got " + args[2]);
-        req["force"] = true;
-      }
-    } else if (cmd == "run-profile") {
-      need(1);
-      req = {{"cmd", "run_profile"}, {"name", args[1]}};
-    } else if (cmd == "arm" || cmd == "disarm" || cmd == "stop" || cmd == "reset") {
-      req = {{"cmd", cmd}};
-    } else if (cmd == "record") {
-      need(1);
-      req = {{"cmd", "record"}, {"file", args[1]}};
-      if (args.size() > 2) req["format"] = args[2];
-    } else if (cmd == "record-stop") {
-      req = {{"cmd", "record_stop"}};
-    } else if (cmd == "send") {
-      need(1);
-      raw = args[1];
-    } else {
-      std::fprintf(stderr, "aero2ctl: unknown command '%s'\n", cmd.c_str());
-      usage(stderr);
-      return kExitUsage;
-    }
+    if (listen_cmd->parsed()) return listen(where, duration);
+    if (commission_cmd->parsed()) return commission(socket, yes);
+    if (watch_cmd->parsed()) return watch(socket, interval_ms, count);
     Connection c(socket);
-    return print_reply(c.request(raw.empty() ? req.dump() : raw));
-  } catch (const std::invalid_argument& e) {
-    std::fprintf(stderr, "aero2ctl: bad argument: %s\n", e.what());
-    return kExitUsage;
+    const bool is_status = !req.is_null() && req.value("cmd", "") == "status";
+    return print_reply(c.request(raw.empty() ? req.dump() : raw), is_status);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "aero2ctl: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return kExitNoDaemon;
   }
 }

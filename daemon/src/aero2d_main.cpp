@@ -1,34 +1,57 @@
 // aero2d: the real-time daemon that owns the plant (docs/daemon.md).
 //
-//   aero2d --config FILE [--control-socket PATH] [--telemetry HOST:PORT] [--duration SECONDS]
+// Exit codes: kExit* in plant_service.hpp (0 requested stop, 1 fault, 2 usage or configuration error,
+// 3 recording lost samples, 4 backend unavailable).
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/spdlog.h>
 #include <sys/signalfd.h>
 
+#include <cmath>
 #include <csignal>
-#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <string>
 
+#include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/daemon/plant_service.hpp"
 
-namespace {
-
-void usage(std::FILE* out) {
-  std::fprintf(
-      out,
-      "usage: aero2d --config FILE [--control-socket PATH] [--telemetry HOST:PORT] [--duration SECONDS]\n"
-      "Runs the configured controller on the configured backend in real time, streams telemetry over\n"
-      "UDP, serves the control socket. SIGTERM/SIGINT stop it with 0 V commanded and amplifiers off.\n"
-      "Exit codes: 0 requested stop, 1 fault, 2 usage or configuration error, 3 recording lost samples.\n");
-}
-
-}  // namespace
-
 int main(int argc, char** argv) {
   using aero2::daemon::kExitFault;
   using aero2::daemon::kExitUsage;
+  // One logger on stderr, "aero2d: LEVEL: message" (systemd's journal takes stderr).
+  spdlog::set_default_logger(spdlog::stderr_logger_mt("aero2d"));
+  spdlog::set_pattern("%n: %l: %v");
+
+  std::string config_file;
+  aero2::daemon::ServiceOptions options;
+  CLI::App app{
+      "Runs the configured controller on the configured backend in real time, streams telemetry over UDP,\n"
+      "serves the control socket. SIGTERM/SIGINT stop it with 0 V commanded and amplifiers off.",
+      "aero2d"};
+  aero2::cli::configure(app);
+  aero2::cli::add_config_option(app, config_file);
+  app.add_option("--control-socket", options.control_socket,
+                 "Control socket path (overrides control_socket.path)")
+      ->type_name("PATH");
+  app.add_option("--telemetry", options.telemetry, "Send telemetry to HOST:PORT (enables it)")
+      ->type_name("HOST:PORT");
+  app.add_option("--duration", options.duration_s, "Stop after this much loop time")
+      ->type_name("SECONDS")
+      ->check(CLI::Validator(
+          [](std::string& v) {
+            char* end = nullptr;
+            const double d = std::strtod(v.c_str(), &end);
+            const bool ok = end != v.c_str() && *end == '\0' && d > 0.0 && std::isfinite(d);
+            return ok ? std::string() : "expected a positive number of seconds, got '" + v + "'";
+          },
+          ""));
+  app.footer(
+      "Exit codes: 0 requested stop, 1 fault, 2 usage or configuration error, 3 recording lost samples,\n"
+      "4 backend unavailable (no SDK, device or interface).");
+  if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
+
   // Block the stop signals before any thread exists, so that every thread inherits the mask and they are
   // only ever delivered to the signalfd the main thread reads: no work in signal handlers.
   sigset_t stop_signals;
@@ -40,48 +63,8 @@ int main(int argc, char** argv) {
   std::signal(SIGPIPE, SIG_IGN);
   const int signal_fd = signalfd(-1, &stop_signals, SFD_CLOEXEC);
   if (signal_fd < 0) {
-    std::fprintf(stderr, "aero2d: signalfd: %s\n", std::strerror(errno));
+    spdlog::critical("signalfd: {}", std::strerror(errno));
     return kExitFault;
-  }
-
-  std::string config_file;
-  aero2::daemon::ServiceOptions options;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "aero2d: %s needs a value\n", arg.c_str());
-        std::exit(kExitUsage);
-      }
-      return argv[++i];
-    };
-    if (arg == "--config") {
-      config_file = value();
-    } else if (arg == "--control-socket") {
-      options.control_socket = value();
-    } else if (arg == "--telemetry") {
-      options.telemetry = value();
-    } else if (arg == "--duration") {
-      const std::string v = value();
-      char* end = nullptr;
-      const double d = std::strtod(v.c_str(), &end);
-      if (end == v.c_str() || *end != '\0') {
-        std::fprintf(stderr, "aero2d: --duration: expected seconds, got '%s'\n", v.c_str());
-        return kExitUsage;
-      }
-      options.duration_s = d;
-    } else if (arg == "--help" || arg == "-h") {
-      usage(stdout);
-      return 0;
-    } else {
-      std::fprintf(stderr, "aero2d: unknown argument '%s'\n", arg.c_str());
-      usage(stderr);
-      return kExitUsage;
-    }
-  }
-  if (config_file.empty()) {
-    usage(stderr);
-    return kExitUsage;
   }
 
   try {
@@ -89,15 +72,15 @@ int main(int argc, char** argv) {
     aero2::daemon::PlantService service(std::move(config), options);
     return service.run(signal_fd);
   } catch (const aero2::config::ConfigError& e) {
-    std::fprintf(stderr, "%s\n", e.what());
+    spdlog::error("{}", e.what());
     return kExitUsage;
   } catch (const std::invalid_argument& e) {
-    std::fprintf(stderr, "aero2d: %s\n", e.what());
+    spdlog::error("{}", e.what());
     return kExitUsage;
   } catch (const std::exception& e) {
     // Every object that touched the plant has been destroyed on the way here: the loop thread joined,
     // the backend guard has commanded 0 V and disabled the amplifiers.
-    std::fprintf(stderr, "aero2d: fault: %s\n", e.what());
+    spdlog::critical("fault: {}", e.what());
     return kExitFault;
   }
 }

@@ -5,11 +5,16 @@
 #include <cstdlib>
 #include <stdexcept>
 
+#include "aero2/rt/reference_profile.hpp"
+
 namespace aero2::daemon {
 
-const std::vector<std::string>& profile_names() {
-  static const std::vector<std::string> names{"paper_80s", "paper_steps", "step_5",   "step_10",  "step_20",
-                                              "step_40",   "step_-5",     "step_-10", "step_-20", "step_-40"};
+const std::vector<std::string>& profile_names() {  // rt::paper_profiles() builds them
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const auto& p : rt::paper_profiles()) n.push_back(p.name());
+    return n;
+  }();
   return names;
 }
 

@@ -53,20 +53,14 @@ int main(int argc, char** argv) {
 
   try {
     const auto config = aero2::config::load_system_config(config_path);
-    std::vector<std::string> names;
-    if (controller == "all") {
-      for (const auto& n : aero2::config::controller_names()) {
-        if (aero2::config::controller_configured(config, n)) {
-          names.push_back(n);
-        } else {
-          std::fprintf(stderr, "aero2-eval: %s not configured in %s, left out of 'all'\n", n.c_str(),
-                       config_path.c_str());
-        }
-      }
-    } else {
-      names.push_back(controller);
+    // Built once here to fail fast on a bad name or design; every run then builds its own.
+    const auto set = aero2::config::build_controller_set(
+        config, aero2::config::ControllerChoice::named(controller), aero2::ctl::ExecutionMode::virtual_clock);
+    for (const auto& left : set.left_out) {
+      std::fprintf(stderr, "aero2-eval: %s not configured in %s, left out of 'all'\n", left.name.c_str(),
+                   config_path.c_str());
     }
-    for (const auto& n : names) (void)aero2::config::make_controller(config, n);  // fail fast on a bad name
+    const std::vector<std::string>& names = set.names;
     const auto start = std::chrono::steady_clock::now();
     const auto results = aero2::eval::evaluate(config, names, options);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

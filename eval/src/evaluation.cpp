@@ -23,10 +23,9 @@ std::string step_name(double target_deg) {
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
                                           const rt::ReferenceProfile& profile) {
   auto backend = config::make_sim_backend(config);
-  auto ctrl = config::make_controller(config, controller);
-  ctrl->prepare(ctl::ExecutionMode::virtual_clock);
-  ctl::Controller* slots[] = {ctrl.get()};
-  rt::ControlLoop loop(config.loop, *backend, slots, 0);
+  const auto set = config::build_controller_set(config, config::ControllerChoice::named(controller),
+                                                ctl::ExecutionMode::virtual_clock);
+  rt::ControlLoop loop(config.loop, *backend, set.slots, 0);
   backend->configure();
   backend->activate();
   rt::VirtualRunResult result = rt::run_virtual(loop, profile);

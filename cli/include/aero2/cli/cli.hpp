@@ -33,6 +33,12 @@ inline void configure(CLI::App& app) {
   app.get_formatter()->column_width(34);
 }
 
+// The required --config FILE of the programs that run from one configuration file.
+inline CLI::Option* add_config_option(CLI::App& app, std::string& path,
+                                      const std::string& what = "System configuration (YAML)") {
+  return app.add_option("--config", path, what)->type_name("FILE")->required();
+}
+
 // Parses the command line. nullopt: go on; otherwise the program returns the code (0 after --help or
 // --version, kUsageError after a usage error, with the message already printed).
 inline std::optional<int> parse(CLI::App& app, int argc, char** argv) {

@@ -14,6 +14,13 @@
 // restarts the loop disarmed). A start after a run that did not stop cleanly (crash, kill, systemd
 // watchdog) is disarmed on every backend and shows that run's fault (RunStateStore).
 //
+// The service's concerns live in separate files: the control socket's command table and handlers
+// (control_commands.hpp, plant_commands.cpp), the status as a function of a snapshot (status_report.hpp),
+// the main thread's supervision decisions (loop_supervisor.hpp), the lifecycle transitions of a physical
+// backend — latch, reset, arm, commissioning — (plant_lifecycle.cpp), and the wiring here
+// (plant_service.cpp). The controllers come from the one controller-set builder aero2-eval uses too
+// (controller_registry.hpp).
+//
 // Not real-time safe (the RT work is inside rt::RealtimeRunner).
 #pragma once
 
@@ -33,6 +40,7 @@
 #include "aero2/daemon/run_state_store.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "aero2/daemon/service_notifier.hpp"
+#include "aero2/daemon/status_report.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
 #include "aero2/rt/realtime_runner.hpp"
 
@@ -69,11 +77,19 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
  private:
   void build_controllers();
   void build_profiles();
-  nlohmann::json status_json() const;
+  // Everything the status shows, copied; the caller holds lifecycle_mutex_ (or no other thread runs).
+  StatusSnapshot snapshot() const;
   nlohmann::json handle_checked(const nlohmann::json& request);
   void reply_when_applied(AppliedCheck applied);
-  std::string status_line() const;
   int shutdown(const std::string& cause, int code);
+
+  // The commands' handlers (plant_commands.cpp), after the table has checked the request's fields.
+  nlohmann::json set_reference(double deg);
+  nlohmann::json run_profile(const std::string& name);
+  nlohmann::json select(const std::string& name, bool forced);
+  nlohmann::json arm(bool arm);
+  nlohmann::json stop();
+  nlohmann::json record(const std::string& file, const std::string& format);
 
   // Physical backends (all three: the caller holds lifecycle_mutex_; the loop thread has ended or is
   // stopped here). latch_fault(): the loop ended faulted: remember and report the cause, keep serving.
@@ -82,6 +98,8 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   // ControlLoop when new_loop (a faulted loop stays faulted); arms it at its first tick when arm. Returns ""
   // or the reason it could not start.
   std::string restart_runner(bool new_loop, bool arm);
+  // Stops the loop thread for a restart (its stop tick commands 0 V) and waits for it.
+  void stop_runner_for_restart();
   nlohmann::json arm_physical();
   nlohmann::json reset_fault();
   // aero2ctl commission: {"cmd":"commission","step":"begin"|<step>|"finish"|"abort"} (commissioning.hpp).
@@ -96,11 +114,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::chrono::steady_clock::time_point started_;
   int stop_fd_ = -1;  // eventfd: the `stop` command wakes the main thread
 
-  std::vector<std::unique_ptr<ctl::Controller>> controllers_;
-  std::vector<ctl::Controller*> controller_ptrs_;
-  std::vector<std::string> controller_names_;
+  config::ControllerSet
+      controllers_;  // every configured controller that built; the selected one first to fail
   std::size_t selected_ = 0;
-  std::vector<std::string> skipped_controllers_;  // "name: reason"
 
   // Declaration order is destruction order in reverse: the server stops first, then the loop thread is
   // joined, then the consumers stop, and the guard puts the backend in its safe state last.

@@ -1,0 +1,196 @@
+// PlantService's side of the control socket: each command of the table (control_commands.hpp) and its
+// handler. Runs on the control socket's thread, under lifecycle_mutex_ (handle()).
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "aero2/daemon/control_commands.hpp"
+#include "aero2/daemon/plant_service.hpp"
+
+namespace aero2::daemon {
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+bool safe_file_name(const std::string& name) {
+  if (name.empty() || name.size() > 128 || name.front() == '.') return false;
+  for (const char c : name) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '.' ||
+                    c == '_' || c == '-';
+    if (!ok) return false;
+  }
+  return true;
+}
+
+std::string joined(const std::vector<std::string>& names) {
+  std::string list;
+  for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
+  return list;
+}
+
+}  // namespace
+
+nlohmann::json PlantService::handle(const nlohmann::json& request, AppliedCheck& applied) noexcept {
+  pending_check_ = nullptr;
+  try {
+    const std::lock_guard lock(lifecycle_mutex_);
+    nlohmann::json reply = handle_checked(request);
+    applied = std::move(pending_check_);
+    return reply;
+  } catch (const std::exception& e) {
+    return error_reply(std::string("internal error: ") + e.what());
+  }
+}
+
+// Requests take effect at the next tick. The reply waits for it without blocking the server thread: the
+// server asks `applied` again each round (≤ 1 ms apart, ≤ 100 ms) and then sends the reply with "applied",
+// so that a reply, and any status after it, shows the change.
+void PlantService::reply_when_applied(AppliedCheck applied) {
+  // The check runs later on the server thread, outside handle(): it reads runner_, which a `reset` or the
+  // first `arm` on a physical backend replaces under lifecycle_mutex_. Take the lock without waiting; when
+  // the main thread holds it (a loop restart), the request is simply not applied yet and asked again.
+  pending_check_ = [this, check = std::move(applied)] {
+    const std::unique_lock lock(lifecycle_mutex_, std::try_to_lock);
+    return lock.owns_lock() && check();
+  };
+}
+
+nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
+  std::string error;
+  const CommandSpec* spec = check_command(request, error);
+  if (spec == nullptr) return error_reply(error);
+  if (spec->command == Command::status) return status_json(snapshot());
+  if (!spec->after_stop && stop_requested_.load()) return error_reply("stopping: command refused");
+  if (!spec->during_commission && commissioning_) {
+    return error_reply("commissioning in progress: `" + std::string(spec->name) +
+                       "` refused until it finishes or is aborted");
+  }
+  error = check_fields(*spec, request);
+  if (!error.empty()) return error_reply(error);
+  switch (spec->command) {
+    case Command::status:
+      break;  // answered above
+    case Command::set_reference:
+      return set_reference(request.at("deg").get<double>());
+    case Command::run_profile:
+      return run_profile(request.at("name").get<std::string>());
+    case Command::select:
+      return select(request.at("controller").get<std::string>(), request.value("force", false));
+    case Command::commission:
+      return commission(request.at("step").get<std::string>());
+    case Command::reset:
+      return reset_fault();
+    case Command::arm:
+    case Command::disarm:
+      return arm(spec->command == Command::arm);
+    case Command::stop:
+      return stop();
+    case Command::record:
+      return record(request.at("file").get<std::string>(), request.value("format", std::string("csv")));
+    case Command::record_stop: {
+      recorder_->end();
+      const auto r = recorder_->status();
+      return {{"ok", true}, {"path", r.path}, {"written", r.written}, {"lost", r.lost}};
+    }
+  }
+  return error_reply("unknown command '" + std::string(spec->name) + "'");
+}
+
+nlohmann::json PlantService::set_reference(double deg) {
+  const double limit = params_.control_socket.max_reference_deg;
+  if (!std::isfinite(deg) || std::abs(deg) > limit) {
+    return error_reply("reference must be within ±" + std::to_string(limit) + " deg");
+  }
+  if (!reference_->request_constant(deg * kDeg)) return error_reply("busy: too many pending requests");
+  reply_when_applied([this, deg] { return runner_->latest().sample.reference_rad == deg * kDeg; });
+  return {{"ok", true}, {"reference_deg", deg}, {"applied", false}};
+}
+
+nlohmann::json PlantService::run_profile(const std::string& name) {
+  const auto index = reference_->find(name);
+  if (!index) {
+    std::vector<std::string> names;
+    for (const auto& p : reference_->profiles()) names.push_back(p.name());
+    return error_reply("unknown profile '" + name + "' (profiles: " + joined(names) + ")");
+  }
+  if (!reference_->request_profile(*index)) return error_reply("busy: too many pending requests");
+  const int wanted = static_cast<int>(*index);
+  reply_when_applied([this, wanted] { return reference_->status().profile == wanted; });
+  return {{"ok", true},
+          {"profile", reference_->profiles()[*index].name()},
+          {"duration_s", reference_->profiles()[*index].duration_s()},
+          {"applied", false}};
+}
+
+nlohmann::json PlantService::select(const std::string& name, bool forced) {
+  const auto slot = controllers_.slot_of(name);
+  if (!slot)
+    return error_reply("unknown controller '" + name + "' (available: " + joined(controllers_.names) + ")");
+  const ctl::Controller& c = *controllers_.slots[*slot];
+  // A switch that is not bumpless moves the voltage at once (a mechanical shock on a real motor): on a
+  // physical backend it happens only when the request says so. The slew limit applies either way.
+  if (backend_->physical() && !c.bumpless() && !forced && runner_->latest().sample.controller_slot != *slot) {
+    return error_reply("select " + name +
+                       ": the switch is not bumpless (the voltage would jump); refused on a physical "
+                       "backend unless the request has \"force\": true");
+  }
+  loop_->request_select(*slot);
+  // The switch happens at the next tick; the reply says whether it took effect.
+  reply_when_applied([this, s = *slot] { return runner_->latest().sample.controller_slot == s; });
+  return {{"ok", true}, {"controller", name}, {"bumpless", c.bumpless()}, {"applied", false}};
+}
+
+nlohmann::json PlantService::arm(bool arm) {
+  if (latched_) {
+    return error_reply(
+        "faulted (" + latched_fault_.value("code", std::string("?")) + ": " +
+        latched_fault_.value("message", std::string()) +
+        "): the fault is latched; check the bench, then `aero2ctl reset`, then `aero2ctl arm`");
+  }
+  if (runner_->latest().sample.state == rt::LoopState::faulted)
+    return error_reply("faulted: the loop cannot be armed");
+  // A physical backend starts with the amplifiers off: the first `arm` enables them (activate()).
+  if (arm && physical_ && !backend_->amplifiers_enabled()) return arm_physical();
+  loop_->request_arm(arm);
+  return {{"ok", true}, {"state_requested", arm ? "armed" : "disarmed"}};
+}
+
+nlohmann::json PlantService::stop() {
+  stop_requested_.store(true);
+  // The loop's stop tick (0 V) is the next one: asked here directly, not via the main thread's wake-up.
+  runner_->request_stop();
+  const std::uint64_t one = 1;
+  (void)!::write(stop_fd_, &one, sizeof one);
+  // The last tick the loop had published when the stop was taken: its stop tick follows it.
+  return {{"ok", true}, {"stopping", true}, {"tick", runner_->latest().sample.tick}};
+}
+
+nlohmann::json PlantService::record(const std::string& file, const std::string& format) {
+  const auto& directory = recorder_->params().directory;
+  if (!safe_file_name(file)) {
+    return error_reply("record needs \"file\": a plain file name (letters, digits, . _ -) in " +
+                       directory.string());
+  }
+  // The folder is the configuration's record.directory: a client names only the file. When it cannot be
+  // made or written (a user's daemon and the packaged default /var/lib/aero2/recordings), say which key
+  // moves it.
+  const auto hint = [&] {
+    return " (the recording folder is record.directory in " + config_.file.string() + ": " +
+           directory.string() + "; make it writable for the daemon or set record.directory)";
+  };
+  std::error_code ec;
+  std::filesystem::create_directories(directory, ec);
+  if (ec) return error_reply("cannot create the folder " + directory.string() + ": " + ec.message() + hint());
+  const auto path = directory / file;
+  try {
+    recorder_->begin(path, format == "binary" ? RecordFormat::binary : RecordFormat::csv);
+  } catch (const std::exception& e) {
+    return error_reply(e.what() + hint());
+  }
+  return {{"ok", true}, {"path", path.string()}};
+}
+
+}  // namespace aero2::daemon

@@ -1,0 +1,139 @@
+#include "aero2/daemon/status_report.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+
+namespace aero2::daemon {
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+double round3(double v) {
+  return std::round(v * 1e3) / 1e3;
+}  // ns resolution is all the clock gives
+
+nlohmann::json timing_json(const rt::TimingSummary& s) {
+  return {{"p50", round3(s.p50_us)},   {"p99", round3(s.p99_us)}, {"max", round3(s.max_us)},
+          {"mean", round3(s.mean_us)}, {"count", s.count},        {"overflow", s.overflow}};
+}
+
+const std::string& controller_at(const StatusSnapshot& s, std::size_t slot) {
+  static const std::string unknown = "?";
+  return slot < s.controllers.size() ? s.controllers[slot] : unknown;
+}
+
+}  // namespace
+
+nlohmann::json status_json(const StatusSnapshot& st) {
+  const rt::Sample& s = st.latest.sample;
+  nlohmann::json j;
+  j["ok"] = true;
+  j["pitch_deg"] = s.pitch_rad / kDeg;
+  j["reference_deg"] = s.reference_rad / kDeg;
+  j["voltage"] = s.voltage;
+  j["controller_voltage"] = s.controller_voltage;
+  if (std::isfinite(s.truth_pitch_rad)) j["truth_pitch_deg"] = s.truth_pitch_rad / kDeg;
+  j["controller"] = controller_at(st, s.controller_slot);
+  j["controllers"] = st.controllers;
+  // Updates that applied a fallback law (MPC: solver late, failed or over budget), per controller.
+  nlohmann::json fallbacks = nlohmann::json::object();
+  for (std::size_t i = 0; i < st.controllers.size() && i < st.fallbacks.size(); ++i)
+    fallbacks[st.controllers[i]] = st.fallbacks[i];
+  j["fallbacks"] = fallbacks;
+  j["state"] = rt::to_string(s.state);
+  j["backend"] = st.backend;
+  j["amplifiers"] = st.amplifiers;
+  j["time_s"] = s.time_s;
+  j["tick"] = s.tick;
+  j["uptime_s"] = st.uptime_s;
+  j["stopping"] = st.stopping;
+  if (st.latched) {
+    j["fault"] = st.latched_fault;
+  } else if (st.loop_finished && s.state == rt::LoopState::faulted) {
+    j["fault"] = {{"code", st.loop_fault_code}, {"message", st.loop_fault_message}};
+  } else if (s.fault != hal::FaultCode::none) {
+    j["fault"] = {{"code", hal::to_string(s.fault)}};
+  } else {
+    j["fault"] = nullptr;
+  }
+  // Physical backends latch a fault: the loop stays in the safe state until `reset` then `arm`.
+  j["physical"] = st.physical;
+  j["latched"] = st.latched;
+  j["previous_run"] = st.previous_run;
+  if (st.commissioning) {
+    nlohmann::json checks = nlohmann::json::array();
+    for (const auto& c : st.commissioning->checks) checks.push_back(to_json(c));
+    j["commissioning"] = {{"active", true},
+                          {"checks", checks},
+                          {"max_abs_voltage", st.commissioning->max_abs_voltage},
+                          {"max_abs_pitch_deg", st.commissioning->max_abs_pitch_deg}};
+  } else {
+    j["commissioning"] = {{"active", false}, {"report", st.commissioning_report}};
+  }
+  if (!st.state_store_problem.empty()) j["state_store_problem"] = st.state_store_problem;
+  if (st.profile) {
+    j["profile"] = {{"name", st.profile->name},
+                    {"elapsed_s", st.profile->elapsed_s},
+                    {"duration_s", st.profile->duration_s},
+                    {"finished", st.profile->finished}};
+  } else {
+    j["profile"] = nullptr;
+  }
+  nlohmann::json loop;
+  loop["period_us"] = st.period_s * 1e6;
+  loop["ticks"] = st.ticks;
+  loop["wakeup_latency_us"] = timing_json(st.wakeup);
+  loop["overruns"] = st.overruns;
+  loop["skipped_periods"] = st.skipped_periods;
+  loop["compute_us"] = {{"read", timing_json(st.read)},
+                        {"controller", timing_json(st.control)},
+                        {"write", timing_json(st.write)},
+                        {"tick", timing_json(st.tick)}};
+  j["loop"] = loop;
+  const auto& setup = st.setup;
+  j["rt"] = {{"degraded", setup.degraded()},
+             {"problems", setup.problems},
+             {"sched_fifo", setup.sched_fifo},
+             {"priority", setup.priority},
+             {"memory_locked", setup.memory_locked},
+             {"cpu", setup.affinity ? nlohmann::json(setup.cpu) : nlohmann::json(nullptr)},
+             {"dma_latency_held", setup.dma_latency_held},
+             {"require", st.rt_required}};
+  if (st.telemetry) {
+    const auto& t = *st.telemetry;
+    j["telemetry"] = {{"enabled", true},
+                      {"destination", t.destination},
+                      {"source", t.source},
+                      {"decimation", t.decimation},
+                      {"offered", t.counters.offered},
+                      {"sent", t.counters.sent},
+                      {"queue_drops", t.counters.queue_drops},
+                      {"send_drops", t.counters.send_drops},
+                      {"send_errors", t.counters.send_errors}};
+  } else {
+    j["telemetry"] = {{"enabled", false}};
+  }
+  const auto& r = st.record;
+  j["record"] = {{"active", r.active},   {"path", r.path}, {"format", r.format},
+                 {"written", r.written}, {"lost", r.lost}, {"queue_drops", r.queue_drops},
+                 {"error", r.error}};
+  j["control_socket"] = {{"path", st.control_socket}, {"clients", st.clients}};
+  if (!st.unavailable_controllers.empty()) j["unavailable_controllers"] = st.unavailable_controllers;
+  j["profiles"] = st.profiles;
+  return j;
+}
+
+std::string status_line(const StatusSnapshot& st) {
+  const rt::Sample& s = st.latest.sample;
+  char text[256];
+  std::snprintf(text, sizeof text,
+                "%s %s pitch %.2f deg ref %.2f deg u %.2f V | p99 %.0f us max %.0f us overruns %llu%s",
+                rt::to_string(s.state), controller_at(st, s.controller_slot).c_str(), s.pitch_rad / kDeg,
+                s.reference_rad / kDeg, s.voltage, st.wakeup.p99_us, st.wakeup.max_us,
+                static_cast<unsigned long long>(st.overruns), st.setup.degraded() ? " | RT DEGRADED" : "");
+  return text;
+}
+
+}  // namespace aero2::daemon

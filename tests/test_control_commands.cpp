@@ -1,0 +1,125 @@
+// The control socket's command table (daemon/include/aero2/daemon/control_commands.hpp): the checks every
+// request goes through before a handler runs, the doc's command list against the table, and the `record`
+// error that names record.directory when the folder cannot be used (issue 13, item 8).
+#include <catch2/catch.hpp>
+#include <cstdlib>
+#include <fstream>
+#include <regex>
+#include <set>
+#include <sstream>
+
+#include "aero2/daemon/control_commands.hpp"
+#include "test_daemon_harness.hpp"
+
+using namespace aero2;
+
+namespace {
+
+// Step 1 then step 2 as the daemon runs them (without its gates): "" when the request would reach its
+// handler, else the error reply's text.
+std::string checked(const std::string& line) {
+  const auto request = nlohmann::json::parse(line);
+  std::string error;
+  const auto* spec = daemon::check_command(request, error);
+  if (spec == nullptr) return error;
+  return daemon::check_fields(*spec, request);
+}
+
+}  // namespace
+
+TEST_CASE("the command table refuses unknown commands, unknown fields and wrong types with an error",
+          "[control_socket][commands]") {
+  CHECK(checked(R"({"deg":1})") == R"(missing "cmd" (a string))");
+  CHECK(checked(R"({"cmd":7})") == R"(missing "cmd" (a string))");
+  CHECK(checked(R"({"cmd":"launch"})") == "unknown command 'launch'");
+  CHECK(checked(R"({"cmd":"set-reference","deg":1})") == "unknown command 'set-reference'");
+
+  CHECK(checked(R"({"cmd":"arm","force":true})") == "unknown field 'force' for arm");
+  CHECK(checked(R"({"cmd":"set_reference","deg":1,"degrees":2})") ==
+        "unknown field 'degrees' for set_reference");
+  CHECK(checked(R"({"cmd":"status","id":42})").empty());  // "id" is echoed, never unknown
+
+  CHECK(checked(R"({"cmd":"set_reference"})") == R"(set_reference needs "deg" (a number))");
+  CHECK(checked(R"({"cmd":"set_reference","deg":"10"})") == R"(set_reference needs "deg" (a number))");
+  CHECK(checked(R"({"cmd":"set_reference","deg":10.5})").empty());
+  CHECK(checked(R"({"cmd":"select","controller":3})") == R"(select needs "controller" (a string))");
+  CHECK(checked(R"({"cmd":"select","controller":"mpc","force":1})") == R"("force" must be true or false)");
+  CHECK(checked(R"({"cmd":"select","controller":"mpc","force":true})").empty());
+  CHECK(checked(R"({"cmd":"run_profile","name":null})") == R"(run_profile needs "name" (a string))");
+  CHECK(checked(R"({"cmd":"commission"})") ==
+        R"(commission needs "step": begin, a step name, finish or abort)");
+  CHECK(checked(R"({"cmd":"record","file":"a.csv","format":"xml"})") ==
+        R"(format must be "csv" or "binary")");
+  CHECK(checked(R"({"cmd":"record","file":"a.csv","format":1})") == R"(format must be "csv" or "binary")");
+  CHECK(checked(R"({"cmd":"record","format":"csv"})").find(R"(record needs "file")") == 0);
+  CHECK(checked(R"({"cmd":"record","file":"a.bin","format":"binary"})").empty());
+}
+
+TEST_CASE("the table's gates: only status and record_stop after stop; commissioning refuses arm, reset, stop",
+          "[control_socket][commands]") {
+  std::set<std::string> after_stop, not_during_commission;
+  for (const auto& c : daemon::control_commands()) {
+    if (c.after_stop) after_stop.insert(std::string(c.name));
+    if (!c.during_commission) not_during_commission.insert(std::string(c.name));
+  }
+  CHECK(after_stop == std::set<std::string>{"status", "record_stop"});
+  CHECK(not_during_commission == std::set<std::string>{"arm", "disarm", "reset", "stop"});
+}
+
+TEST_CASE("docs/protocol.md lists exactly the table's commands with exactly their fields",
+          "[control_socket][commands][docs]") {
+  std::ifstream in(AERO2_SOURCE_DIR "/docs/protocol.md");
+  REQUIRE(in);
+  // The rows of the table under "### Commands": each request cell holds {"cmd":"NAME",...} literals.
+  std::map<std::string, std::set<std::string>> documented;
+  std::string line;
+  bool inside = false;
+  const std::regex request(R"(\{"cmd":"([a-z_]+)"([^
+}]*)\
+})");
+  const std::regex key(R"x("([a-z_]+)":)x");
+while (std::getline(in, line)) {
+  if (line.rfind("### ", 0) == 0) inside = line == "### Commands";
+  if (!inside || line.rfind("| `{", 0) != 0) continue;
+  const std::string cell = line.substr(0, line.find(" | ", 2));
+  for (std::sregex_iterator m(cell.begin(), cell.end(), request), end; m != end; ++m) {
+    auto& fields = documented[(*m)[1]];
+    const std::string rest = (*m)[2];
+    for (std::sregex_iterator k(rest.begin(), rest.end(), key); k != end; ++k) fields.insert((*k)[1]);
+  }
+}
+std::map<std::string, std::set<std::string>> table;
+for (const auto& c : daemon::control_commands()) {
+  auto& fields = table[std::string(c.name)];
+  for (const auto& f : c.fields) fields.insert(std::string(f.name));
+}
+CHECK(documented == table);
+}
+
+TEST_CASE("aero2ctl record into a folder the daemon cannot create names record.directory",
+          "[control_socket][daemon][commands]") {
+  using namespace aero2::test;
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  { std::ofstream(dir.path() / "blocker") << "a file, not a folder\n"; }
+  std::string yaml = daemon_yaml(dir, rx.port());
+  const std::string from = "record: {directory: " + dir.path().string();
+  yaml.replace(yaml.find(from), from.size(), from + "/blocker/recordings");
+  DaemonProcess d(dir, {yaml, {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  const auto out_file = dir.path() / "aero2ctl.out";
+  const int status = std::system((std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() +
+                                  " record run1.csv >" + out_file.string() + " 2>&1")
+                                     .c_str());
+  const std::string out = read_text(out_file);
+  INFO(out);
+  CHECK(WEXITSTATUS(status) == 1);
+  CHECK(out.rfind("aero2ctl: error: ", 0) == 0);
+  CHECK(out.find("record.directory") != std::string::npos);
+  CHECK(out.find("blocker/recordings") != std::string::npos);
+  ControlClient c(socket);
+  CHECK(c.request(R"({"cmd":"status"})").at("record").at("active") == false);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+}
