@@ -1,4 +1,4 @@
-add_library(aero2_rt STATIC src/control_loop.cpp src/reference_profile.cpp src/virtual_run.cpp
+add_library(aero2_rt STATIC src/control_loop.cpp src/reference_profile.cpp src/paper_profiles.cpp src/virtual_run.cpp
                             src/realtime_stats.cpp src/realtime_reference.cpp src/realtime_runner.cpp)
 target_include_directories(aero2_rt PUBLIC include)
 target_link_libraries(aero2_rt PUBLIC aero2_hal aero2_controllers Threads::Threads PRIVATE aero2_warnings)

@@ -75,7 +75,7 @@ TEST_CASE("docs/protocol.md lists exactly the table's commands with exactly thei
   std::string line;
   bool inside = false;
   const std::regex request(R"(\{"cmd":"([a-z_]+)"([^
-}]*)\
+}]*)
 })");
   const std::regex key(R"x("([a-z_]+)":)x");
 while (std::getline(in, line)) {

@@ -9,6 +9,7 @@
 
 #include "../examples/pid_controller.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/config/controller_registry.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 

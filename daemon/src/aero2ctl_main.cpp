@@ -357,8 +357,7 @@ int main(int argc, char** argv) {
       ->add_option("DEG", deg, "Degrees (within control_socket.max_reference_deg)")
       ->required();
   std::string name;
-  app.add_subcommand("run-profile",
-                     "Play a reference profile (the status lists them)")
+  app.add_subcommand("run-profile", "Play a reference profile (the status lists them)")
       ->callback([&] {
         req = {{"cmd", "run_profile"}, {"name", name}};
       })

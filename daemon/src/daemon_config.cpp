@@ -5,7 +5,7 @@
 #include <cstdlib>
 #include <stdexcept>
 
-#include "aero2/rt/reference_profile.hpp"
+#include "aero2/rt/paper_profiles.hpp"
 
 namespace aero2::daemon {
 

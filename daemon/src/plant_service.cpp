@@ -16,7 +16,7 @@
 #include <utility>
 
 #include "aero2/daemon/loop_supervisor.hpp"
-#include "aero2/rt/reference_profile.hpp"
+#include "aero2/rt/paper_profiles.hpp"
 
 namespace aero2::daemon {
 

@@ -10,6 +10,7 @@
 
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/config/controller_registry.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/report.hpp"

@@ -8,6 +8,8 @@
 #include <numbers>
 #include <thread>
 
+#include "aero2/config/controller_registry.hpp"
+
 namespace aero2::eval {
 
 namespace {

@@ -46,15 +46,8 @@ void register_controller(ControllerEntry entry);
 // Removes a controller registered at run time (a test that registered one); false when there was none.
 bool unregister_controller(std::string_view name);
 
-// Names of the registered controllers, in registry order.
-std::vector<std::string> controller_names();
-// Whether the file configures controller `name` (lqi, mpc and fast always: their defaults are the paper's;
-// ppo only with a policy file).
-bool controller_configured(const SystemConfig& config, std::string_view name);
-// Whether controller `name` solves through a process-wide serialised solver (ControllerEntry).
-bool controller_solver_serialised(std::string_view name);
-// One controller, not prepared. Throws ConfigError for an unknown name or a synthesis failure.
-std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name);
+// controller_names(), controller_configured(), controller_solver_serialised() and make_controller(), declared
+// in system_config.hpp, are defined over this registry (controller_registry.cpp).
 
 // Which controllers a set holds.
 struct ControllerChoice {

@@ -1,5 +1,5 @@
 // The whole configuration of one aero2 process (aero2-eval, aero2d, aero2-train), read and checked at once
-// at start-up, and the factory of the HAL backend (the controllers': controller_registry.hpp).
+// at start-up, and the factories that build the HAL backend and the controllers from it.
 //
 // Every section of the file is parsed here, also those the current process will not use, so an error
 // anywhere in the file is found before anything is powered. Not real-time safe.
@@ -10,7 +10,6 @@
 #include <string>
 #include <vector>
 
-#include "aero2/config/controller_registry.hpp"  // the controllers by name: make_controller, ...
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/fast_tracking_controller.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
@@ -48,8 +47,19 @@ SystemConfig load_system_config(const std::filesystem::path& file);
 // The same from text, for tests.
 SystemConfig load_system_config_string(std::string_view text, const std::filesystem::path& pretend_file);
 
+// Names of the controllers this build can make, in the order of the paper's table.
+std::vector<std::string> controller_names();
+// Whether the file configures controller `name`: lqi, mpc and fast always (their defaults are the paper's),
+// ppo only with a policy file. "all" in aero2-eval and the daemon's selectable set mean the configured ones.
+bool controller_configured(const SystemConfig& config, std::string_view name);
+// Whether controller `name` solves through a process-wide serialised solver (MPC: Ipopt with MUMPS, which
+// is not thread-safe, mpc_solver.cpp). Callers running many instances in parallel keep those on one thread.
+bool controller_solver_serialised(std::string_view name);
+
 std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config);
 // A simulated-plant backend regardless of `backend:` (evaluation and training always use the model).
 std::unique_ptr<hal::Backend> make_sim_backend(const SystemConfig& config);
+// Throws ConfigError for an unknown name or a synthesis failure.
+std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name);
 
 }  // namespace aero2::config

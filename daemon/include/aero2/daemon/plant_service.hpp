@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/config/controller_registry.hpp"
 #include "aero2/config/system_config.hpp"
 #include "aero2/daemon/commissioning.hpp"
 #include "aero2/daemon/control_socket_server.hpp"

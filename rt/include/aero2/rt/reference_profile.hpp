@@ -42,9 +42,4 @@ inline const std::vector<double>& paper_step_targets_deg() {
   return targets;
 }
 
-// The named profiles aero2d plays (`run_profile`, daemon.start_profile; docs/protocol.md): "paper_80s", the
-// eight step tests back to back as "paper_steps", and each step alone as "step_5" ... "step_-40". The one
-// list of their names: every other place asks this function. Not real-time safe.
-std::vector<ReferenceProfile> paper_profiles();
-
 }  // namespace aero2::rt
