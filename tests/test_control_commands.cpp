@@ -74,26 +74,24 @@ TEST_CASE("docs/protocol.md lists exactly the table's commands with exactly thei
   std::map<std::string, std::set<std::string>> documented;
   std::string line;
   bool inside = false;
-  const std::regex request(R"(\{"cmd":"([a-z_]+)"([^
-}]*)
-})");
+  const std::regex request(R"re(\{"cmd":"([a-z_]+)"([^}]*)\})re");
   const std::regex key(R"x("([a-z_]+)":)x");
-while (std::getline(in, line)) {
-  if (line.rfind("### ", 0) == 0) inside = line == "### Commands";
-  if (!inside || line.rfind("| `{", 0) != 0) continue;
-  const std::string cell = line.substr(0, line.find(" | ", 2));
-  for (std::sregex_iterator m(cell.begin(), cell.end(), request), end; m != end; ++m) {
-    auto& fields = documented[(*m)[1]];
-    const std::string rest = (*m)[2];
-    for (std::sregex_iterator k(rest.begin(), rest.end(), key); k != end; ++k) fields.insert((*k)[1]);
+  while (std::getline(in, line)) {
+    if (line.rfind("### ", 0) == 0) inside = line == "### Commands";
+    if (!inside || line.rfind("| `{", 0) != 0) continue;
+    const std::string cell = line.substr(0, line.find(" | ", 2));
+    for (std::sregex_iterator m(cell.begin(), cell.end(), request), end; m != end; ++m) {
+      auto& fields = documented[(*m)[1]];
+      const std::string rest = (*m)[2];
+      for (std::sregex_iterator k(rest.begin(), rest.end(), key); k != end; ++k) fields.insert((*k)[1]);
+    }
   }
-}
-std::map<std::string, std::set<std::string>> table;
-for (const auto& c : daemon::control_commands()) {
-  auto& fields = table[std::string(c.name)];
-  for (const auto& f : c.fields) fields.insert(std::string(f.name));
-}
-CHECK(documented == table);
+  std::map<std::string, std::set<std::string>> table;
+  for (const auto& c : daemon::control_commands()) {
+    auto& fields = table[std::string(c.name)];
+    for (const auto& f : c.fields) fields.insert(std::string(f.name));
+  }
+  CHECK(documented == table);
 }
 
 TEST_CASE("aero2ctl record into a folder the daemon cannot create names record.directory",
