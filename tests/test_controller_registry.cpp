@@ -24,11 +24,14 @@ struct ExampleRegistration {
   ExampleRegistration() {
     // The registration line of docs/controllers.md, "Adding a controller".
     config::register_controller(
-        {"pid", "PID with gravity feed-forward, poles placed on the model (examples/pid_controller.hpp)",
+        {"pid",
+         "PID with gravity feed-forward, poles placed on the model (examples/pid_controller.hpp)",
          [](const config::SystemConfig& c) -> std::unique_ptr<ctl::Controller> {
            return std::make_unique<examples::PidController>(
                examples::PidParams{c.model, c.loop.voltage_limit});
-         }});
+         },
+         {},  // configured: always (it needs only model: and loop:)
+         false});
   }
   ~ExampleRegistration() { config::unregister_controller("pid"); }
   ExampleRegistration(const ExampleRegistration&) = delete;
@@ -105,10 +108,13 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
                                                  ctl::ExecutionMode::virtual_clock),
                     Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast)"));
 
-  CHECK_THROWS_AS(
-      config::register_controller(
-          {"lqi", "again", [](const config::SystemConfig&) { return std::unique_ptr<ctl::Controller>(); }}),
-      std::invalid_argument);
+  CHECK_THROWS_AS(config::register_controller(
+                      {"lqi",
+                       "again",
+                       [](const config::SystemConfig&) { return std::unique_ptr<ctl::Controller>(); },
+                       {},
+                       false}),
+                  std::invalid_argument);
   CHECK_FALSE(config::unregister_controller("lqi"));  // built-in controllers stay
   CHECK(config::controller_names().size() == 4);
 }
