@@ -116,7 +116,7 @@ TEST_CASE("aero2ctl's readable status and replies: aligned key: value lines with
   CHECK_THAT(text, Catch::Contains("fault:           none\n"));
 
   CHECK(daemon::reply_text({{"ok", true}, {"reference_deg", 10}, {"applied", true}}) ==
-        "reference: 10 deg\napplied:   yes\n");
+        "applied:   yes\nreference: 10 deg\n");  // keys in JSON object order
   CHECK(daemon::reply_text(
             {{"ok", true}, {"profile", "paper_80s"}, {"duration_s", 80.0}, {"applied", false}}) ==
         "applied:  no\nduration: 80 s\nprofile:  paper_80s\n");
