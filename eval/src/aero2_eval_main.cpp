@@ -19,6 +19,7 @@
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
+#include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
 #include "eval_modes.hpp"
 
@@ -70,18 +71,15 @@ int main(int argc, char** argv) {
     const auto config = aero2::config::load_system_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     std::vector<std::string> names;
-    if (controller == "all") {
-      for (const auto& n : aero2::config::controller_names()) {
-        if (aero2::config::controller_configured(config, n)) {
-          names.push_back(n);
-        } else {
-          spdlog::info("{} not configured in {}, left out of 'all'", n, config_path);
-        }
-      }
-    } else {
-      names.push_back(controller);
+    {
+      // Built once here to fail fast on a bad name or design (and destroyed at once); every run then builds
+      // its own.
+      const auto set = aero2::config::build_controller_set(
+          config, aero2::config::ControllerChoice::named(controller), aero2::ctl::ExecutionMode::virtual_clock);
+      for (const auto& left : set.left_out)
+        spdlog::info("{} not configured in {}, left out of 'all'", left.name, config_path);
+      names = set.names;
     }
-    for (const auto& n : names) (void)aero2::config::make_controller(config, n);  // fail fast on a bad name
     const std::vector<std::string> selected =
         controller == "all" ? std::vector<std::string>{} : std::vector<std::string>{controller};
     if (!modes.compare.empty()) return aero2::eval::compare_only(modes, selected, out_dir);

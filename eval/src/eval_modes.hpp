@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plant_variants.hpp"
 

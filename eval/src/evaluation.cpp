@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "aero2/system/controller_registry.hpp"
+
 namespace aero2::eval {
 
 namespace {

@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/eval/evaluation.hpp"

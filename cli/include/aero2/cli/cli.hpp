@@ -45,6 +45,12 @@ inline CLI::Option* add_log_level(CLI::App& app, std::string& level) {
       ->check(CLI::IsMember(log::level_names()).description(""));
 }
 
+// The required --config FILE of the programs that run from one configuration file.
+inline CLI::Option* add_config_option(CLI::App& app, std::string& path,
+                                      const std::string& what = "System configuration (YAML)") {
+  return app.add_option("--config", path, what)->type_name("FILE")->required();
+}
+
 // Parses the command line. nullopt: go on; otherwise the program returns the code (0 after --help or
 // --version, kUsageError after a usage error, with the message already printed).
 inline std::optional<int> parse(CLI::App& app, int argc, char** argv) {

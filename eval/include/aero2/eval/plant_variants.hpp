@@ -10,7 +10,7 @@
 #include <string_view>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::eval {
 

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "aero2/config/system_config.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/sim/plant_model.hpp"
 
 namespace aero2::eval {
