@@ -6,7 +6,9 @@
 // acceptance run is AERO2_SWITCH_SEQUENCES=10000, see docs/protocol.md for its result).
 #include <algorithm>
 #include <catch2/catch.hpp>
+#include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
@@ -16,6 +18,7 @@
 #include <vector>
 
 #include "aero2/config/system_config.hpp"
+#include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/rt/control_loop.hpp"
 
 using namespace aero2;
@@ -151,66 +154,115 @@ loop:
 namespace {
 
 // One seeded sequence: 10 s of random requests at up to one per tick (select, set_reference, arm, disarm),
-// as the control socket would hand them to the loop. Returns the largest |true pitch| − max |r| seen.
-struct TortureResult {
-  double excess_deg = -1e9;
-  double peak_deg = 0.0;
-  double max_ref_deg = 0.0;
-  bool faulted = false;
-  int requests = 0;
+// as the control socket would hand them to the loop, after 0.5 s of settling at 0° on LQI. The requests do
+// not depend on the plant, so the same schedule can be replayed with one controller alone.
+struct Request {
+  enum class Kind : std::uint8_t { select, reference, arm, disarm };
+  int tick = 0;  // applied before this tick of the 5,000
+  Kind kind = Kind::select;
+  std::size_t slot = 0;
+  double reference_deg = 0.0;
 };
 
-TortureResult torture_sequence(SwitchBench& b, std::uint32_t seed, bool with_ppo, bool trace = false) {
+constexpr int kSettleTicks = 250;
+constexpr int kSequenceTicks = 5000;  // 10 s at 2 ms
+
+std::vector<Request> make_sequence(const SwitchBench& b, std::uint32_t seed, bool with_ppo) {
   std::mt19937 rng(seed);
-  TortureResult res;
+  std::vector<Request> out;
   // Rate: from one request per tick to one per 200 ms, per sequence.
   const double rates[] = {1.0, 0.5, 0.1, 0.01};
   const double p = rates[rng() % 4];
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   std::uniform_real_distribution<double> ref(-40.0, 40.0);
-  double r = 0.0;
   int rearm_at = -1;  // a disarm is a blip: re-armed 2–20 ms later (see below)
   std::uniform_int_distribution<int> blip(1, 10);
-  b.loop->request_arm(true);
-  b.loop->request_select(b.slot("lqi"));
-  // Settle at 0° first (the daemon starts there).
-  for (int i = 0; i < 250; ++i) b.tick(r);
-  for (int i = 0; i < 5000; ++i) {
-    if (i == rearm_at) b.loop->request_arm(true);
+  for (int i = 0; i < kSequenceTicks; ++i) {
+    if (i == rearm_at) out.push_back({i, Request::Kind::arm, 0, 0.0});
     if (unit(rng) < p) {
-      ++res.requests;
       const double kind = unit(rng);
       if (kind < 0.6) {
-        // The paper PPO policy is bang-bang (±24 V): included, it is one of the controllers switched to.
         std::size_t slot = rng() % b.ptrs.size();
-        // The strict run switches between the paper's LQI and MPC only; the paper PPO policy and `fast` (a
-        // bang-bang plan at up to 95 % of the voltage) leave the beam fast enough that the paper MPC's soft
-        // braking (R = 0.01) overshoots max|r| + 5° after a switch: the known open part (docs/protocol.md).
+        // The strict run switches between the paper's LQI and MPC only.
         if (!with_ppo && (slot == b.slot("ppo") || slot == b.slot("fast"))) slot = b.slot("lqi");
-        b.loop->request_select(slot);
+        out.push_back({i, Request::Kind::select, slot, 0.0});
       } else if (kind < 0.85) {
-        r = ref(rng);
+        out.push_back({i, Request::Kind::reference, 0, ref(rng)});
       } else if (kind < 0.93) {
-        b.loop->request_arm(true);
+        out.push_back({i, Request::Kind::arm, 0, 0.0});
       } else {
         // Disarmed, the beam swings freely (0 V, almost no damping): a disarm in mid-swing can carry it
         // anywhere its energy allows, which no controller produces. Re-armed shortly after, the controller
         // takes over the beam as it is — what the envelope is about.
-        b.loop->request_arm(false);
+        out.push_back({i, Request::Kind::disarm, 0, 0.0});
         rearm_at = i + blip(rng);
+      }
+    }
+  }
+  return out;
+}
+
+struct RunResult {
+  double peak_deg = 0.0;     // largest |true pitch| over the 10 s
+  double max_ref_deg = 0.0;  // largest |r| requested
+  bool faulted = false;
+  int requests = 0;
+  std::vector<bool> used;            // per slot: ran while armed at some tick
+  double mpc_disturbance_deg = 0.0;  // largest |d̂| of the MPC's observer (tracking or running)
+};
+
+constexpr std::size_t kSwitched = static_cast<std::size_t>(-1);
+
+// Plays the schedule. alone == kSwitched: as requested; otherwise slot `alone` runs the whole sequence (its
+// select requests are ignored; references, arms and disarms are the same), on the same plant seed.
+RunResult play(SwitchBench& b, const std::vector<Request>& seq, std::size_t alone = kSwitched,
+               bool trace = false) {
+  RunResult res;
+  res.used.assign(b.ptrs.size(), false);
+  const std::size_t first = alone == kSwitched ? b.slot("lqi") : alone;
+  b.loop->request_arm(true);
+  b.loop->request_select(first);
+  double r = 0.0;
+  const auto* mpc = dynamic_cast<const ctl::MpcController*>(b.ptrs[b.slot("mpc")]);
+  for (int i = 0; i < kSettleTicks; ++i) b.tick(r);  // the daemon starts at 0°
+  std::size_t next = 0;
+  for (int i = 0; i < kSequenceTicks; ++i) {
+    for (; next < seq.size() && seq[next].tick == i; ++next) {
+      const Request& q = seq[next];
+      ++res.requests;
+      switch (q.kind) {
+        case Request::Kind::select:
+          if (alone == kSwitched) b.loop->request_select(q.slot);
+          break;
+        case Request::Kind::reference:
+          r = q.reference_deg;
+          break;
+        case Request::Kind::arm:
+          b.loop->request_arm(true);
+          break;
+        case Request::Kind::disarm:
+          b.loop->request_arm(false);
+          break;
       }
     }
     res.max_ref_deg = std::max(res.max_ref_deg, std::abs(r));
     const double pitch = b.tick(r);
+    const auto& smp = b.loop->last();
+    if (smp.state == rt::LoopState::armed) res.used[smp.controller_slot] = true;
     if (trace) {
-      const auto& smp = b.loop->last();
       std::printf("%5d r %6.1f th %6.1f u %6.2f cu %6.2f %s %s%s\n", i, r, smp.truth_pitch_rad / kDeg,
                   smp.voltage, smp.controller_voltage,
                   std::string(b.ptrs[smp.controller_slot]->name()).c_str(), rt::to_string(smp.state),
                   smp.slew_limited ? " slew" : "");
+      if (mpc != nullptr) {
+        const auto& x = mpc->state_estimate();
+        std::printf("      mpc x_hat %.2f deg %.2f deg/s d %.2f deg\n", x(0) / kDeg, x(1) / kDeg,
+                    x(2) / kDeg);
+      }
     }
     res.peak_deg = std::max(res.peak_deg, pitch);
-    res.excess_deg = std::max(res.excess_deg, pitch - std::max(res.max_ref_deg, 0.0));
+    if (mpc != nullptr)
+      res.mpc_disturbance_deg = std::max(res.mpc_disturbance_deg, std::abs(mpc->state_estimate()(2)) / kDeg);
     if (b.loop->state() == rt::LoopState::faulted) {
       res.faulted = true;
       break;
@@ -219,73 +271,174 @@ TortureResult torture_sequence(SwitchBench& b, std::uint32_t seed, bool with_ppo
   return res;
 }
 
-// AERO2_SWITCH_TRACE=SEED prints that sequence tick by tick (diagnosis of a failing seed).
+// A switched sequence against its envelope: the peak each controller it used produces alone on the same
+// schedule (a fresh bench each: same plant seed, same start).
+struct TortureResult {
+  RunResult switched;
+  double envelope_deg = 0.0;  // max over the used controllers of their peak alone (0: not needed)
+  std::string envelope_by;    // the controller whose peak it is
+  bool envelope_run = false;  // the literal bound failed, so the envelope was measured
+  double bound_deg = 0.0;     // max(envelope, max|r|) + margin
+  bool alone_faulted = false;
+};
+
+constexpr double kMarginDeg = 5.0;
+
+TortureResult torture_sequence(std::uint32_t seed, bool with_ppo) {
+  TortureResult t;
+  std::vector<Request> seq;
+  {
+    SwitchBench b;
+    seq = make_sequence(b, seed, with_ppo);
+    t.switched = play(b, seq);
+  }
+  t.bound_deg = t.switched.max_ref_deg + kMarginDeg;
+  // Within max|r| + margin the envelope cannot matter (the bound is max(envelope, max|r|) + margin): the
+  // alone runs are only made when the literal bound is exceeded.
+  if (!t.switched.faulted && t.switched.peak_deg <= t.bound_deg) return t;
+  t.envelope_run = true;
+  for (std::size_t slot = 0; slot < t.switched.used.size(); ++slot) {
+    if (!t.switched.used[slot]) continue;
+    SwitchBench b;
+    const RunResult a = play(b, seq, slot);
+    t.alone_faulted = t.alone_faulted || a.faulted;
+    if (a.peak_deg > t.envelope_deg) {
+      t.envelope_deg = a.peak_deg;
+      t.envelope_by = std::string(b.ptrs[slot]->name());
+    }
+  }
+  t.bound_deg = std::max(t.envelope_deg, t.switched.max_ref_deg) + kMarginDeg;
+  return t;
+}
+
+// Regression tests of the switching defects found by tracing the torture's worst seeds (issue 10). Each
+// replays its seed with every controller among the targets (what the review's daemon allows).
+TEST_CASE("torture seed 1003: the MPC's tracked estimate stays on the beam across off-grid switches",
+          "[switching][mpc]") {
+  // Tracking restarted the MPC observer's 20-ms grid at the switch tick while its estimate was valid at
+  // another grid point (its last update's prediction when deselected, the last tracked grid point when
+  // selected again). On a moving beam each such misalignment is an innovation that the weakly observable
+  // split between pitch and output disturbance turns into degrees of d̂: 9.9° in this sequence, and the
+  // MPC aims its model at r − d̂. Allowed: the linear model's own error at the run's largest pitch
+  // (θ − sin θ) plus 2° (encoder quantisation: the MPC alone on a ±15° swing estimates up to 1.1°).
+  SwitchBench b;
+  const RunResult r = play(b, make_sequence(b, 1003, true));
+  const double peak = r.peak_deg * kDeg;
+  const double allowed = (peak - std::sin(peak)) / kDeg + 2.0;
+  std::printf("seed 1003: MPC |d| <= %.2f deg (allowed %.2f), peak %.2f deg\n", r.mpc_disturbance_deg,
+              allowed, r.peak_deg);
+  CHECK_FALSE(r.faulted);
+  CHECK(r.mpc_disturbance_deg <= allowed);
+}
+
+TEST_CASE("torture seeds 1009 and 1020: a takeover of a fast beam stays within max|r| + 5 deg",
+          "[switching]") {
+  // 1020: the paper PPO drives the beam at 60°/s towards r = 31.7°, LQI takes over at 14°. The slew limit
+  // after the switch held LQI's braking back for 240 ms (+24 V → −24 V at 200 V/s), and the integrator,
+  // back-calculated from the PPO's +16 V, weakened it: 38.7–40.5° against LQI's 32.2° alone. 1009: the MPC
+  // took over with a tracked disturbance of 5.3° and held the PPO's −24 V for its first period: 35.7–36.6°.
+  for (const std::uint32_t seed : {1009U, 1020U}) {
+    SwitchBench b;
+    const RunResult r = play(b, make_sequence(b, seed, true));
+    INFO("seed " << seed << ": peak " << r.peak_deg << " deg, max |r| " << r.max_ref_deg << " deg");
+    CHECK_FALSE(r.faulted);
+    CHECK(r.peak_deg <= r.max_ref_deg + kMarginDeg);
+  }
+}
+
+// AERO2_SWITCH_TRACE=SEED prints that sequence tick by tick (diagnosis of a failing seed);
+// AERO2_SWITCH_WITH_PPO=1 includes ppo and fast among the targets, AERO2_SWITCH_ALONE=NAME plays the same
+// schedule with that controller alone.
 TEST_CASE("switching torture: trace one seed", "[.switch_trace]") {
   const char* env = std::getenv("AERO2_SWITCH_TRACE");
   if (env == nullptr) return;
   SwitchBench b;
-  const char* ppo = std::getenv("AERO2_SWITCH_WITH_PPO");
-  const auto r = torture_sequence(b, static_cast<std::uint32_t>(std::atoi(env)), ppo != nullptr, true);
+  const bool with_ppo = std::getenv("AERO2_SWITCH_WITH_PPO") != nullptr;
+  const auto seq = make_sequence(b, static_cast<std::uint32_t>(std::atoi(env)), with_ppo);
+  const char* alone = std::getenv("AERO2_SWITCH_ALONE");
+  const auto r = play(b, seq, alone != nullptr ? b.slot(alone) : kSwitched, true);
   std::printf("peak %.2f deg, max |r| %.2f deg, faulted %d\n", r.peak_deg, r.max_ref_deg, r.faulted ? 1 : 0);
 }
 
-int torture_count() {
-  const char* env = std::getenv("AERO2_SWITCH_SEQUENCES");
-  if (env == nullptr || *env == '\0') return 50;
-  return std::max(1, std::atoi(env));
+int env_int(const char* name, int fallback) {
+  const char* env = std::getenv(name);
+  if (env == nullptr || *env == '\0') return fallback;
+  return std::atoi(env);
 }
 
+// AERO2_SWITCH_SEQUENCES (default 50) sequences from seed 1000 + AERO2_SWITCH_SEED_OFFSET (default 0), so
+// that a long run can be split over processes.
 void run_torture(bool with_ppo) {
-  const int n = torture_count();
-  double worst = -1e9;
+  const int n = std::max(1, env_int("AERO2_SWITCH_SEQUENCES", 50));
+  const int offset = std::max(0, env_int("AERO2_SWITCH_SEED_OFFSET", 0));
+  double worst = -1e9;  // largest switched peak − bound
   std::uint32_t worst_seed = 0;
+  double worst_literal = -1e9;  // largest switched peak − (max|r| + margin)
+  std::uint32_t worst_literal_seed = 0;
   int faults = 0;
   int beyond = 0;
+  int enveloped = 0;  // beyond max|r| + margin, within the envelope
   long requests = 0;
+  const auto started = std::chrono::steady_clock::now();
   for (int s = 0; s < n; ++s) {
-    // A fresh bench per sequence: every sequence is reproducible from its seed alone.
-    SwitchBench b;
-    const auto seed = static_cast<std::uint32_t>(1000 + s);
-    const TortureResult r = torture_sequence(b, seed, with_ppo);
-    requests += r.requests;
-    if (r.faulted) ++faults;
-    if (r.excess_deg > worst) {
-      worst = r.excess_deg;
+    const auto seed = static_cast<std::uint32_t>(1000 + offset + s);
+    const TortureResult t = torture_sequence(seed, with_ppo);
+    requests += t.switched.requests;
+    if (t.switched.faulted) ++faults;
+    const double literal = t.switched.peak_deg - (t.switched.max_ref_deg + kMarginDeg);
+    if (literal > worst_literal) {
+      worst_literal = literal;
+      worst_literal_seed = seed;
+    }
+    const double margin = t.switched.peak_deg - t.bound_deg;
+    if (margin > worst) {
+      worst = margin;
       worst_seed = seed;
     }
-    if ((s + 1) % 250 == 0) {
-      std::printf("  %d sequences: worst %.2f deg (seed %u), %d faults\n", s + 1, worst, worst_seed, faults);
+    if (t.envelope_run) {
+      std::printf("  seed %u: peak %.2f deg > max|r| %.2f + %.0f deg; alone: %s %.2f deg%s -> %s\n", seed,
+                  t.switched.peak_deg, t.switched.max_ref_deg, kMarginDeg, t.envelope_by.c_str(),
+                  t.envelope_deg, t.alone_faulted ? " (faulted alone)" : "",
+                  t.switched.faulted || margin > 0.0 ? "BEYOND" : "within its envelope");
       std::fflush(stdout);
     }
-    if (r.faulted || r.excess_deg > 5.0) {
+    if (t.switched.faulted || margin > 0.0) {
       ++beyond;
-      FAIL_CHECK("seed " << seed << ": peak " << r.peak_deg << " deg, max |r| " << r.max_ref_deg
-                         << " deg, faulted " << r.faulted);
+      FAIL_CHECK("seed " << seed << ": switched peak " << t.switched.peak_deg << " deg, max |r| "
+                         << t.switched.max_ref_deg << " deg, envelope (alone) " << t.envelope_deg << " deg ("
+                         << t.envelope_by << "), bound " << t.bound_deg << " deg, faulted "
+                         << t.switched.faulted);
+    } else if (t.envelope_run) {
+      ++enveloped;
+    }
+    if ((s + 1) % 25 == 0) {
+      const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+      std::printf(
+          "  %d sequences (seeds %d-%u): worst peak - bound %.2f deg (seed %u), worst peak - max|r| - %.0f = "
+          "%.2f deg (seed %u), %d beyond, %d faults, %.1f s wall per sequence\n",
+          s + 1, 1000 + offset, seed, worst, worst_seed, kMarginDeg, worst_literal, worst_literal_seed,
+          beyond, faults, wall / (s + 1));
+      std::fflush(stdout);
     }
   }
   std::printf(
-      "switching torture (%s): %d sequences of 10 s, %ld requests, worst |pitch| - max|r| = %.2f deg "
-      "(seed %u), %d beyond +5 deg, %d faults\n",
-      with_ppo ? "lqi, mpc, ppo, fast" : "lqi, mpc", n, requests, worst, worst_seed, beyond, faults);
+      "switching torture (%s): %d sequences of 10 s from seed %d, %ld requests; worst peak - "
+      "max(envelope, max|r|) - %.0f = %.2f deg (seed %u); worst peak - max|r| - %.0f = %.2f deg (seed %u); "
+      "%d beyond max|r| + %.0f but within their envelope, %d beyond the bound, %d faults\n",
+      with_ppo ? "lqi, mpc, ppo, fast" : "lqi, mpc", n, 1000 + offset, requests, kMarginDeg, worst,
+      worst_seed, kMarginDeg, worst_literal, worst_literal_seed, enveloped, kMarginDeg, beyond, faults);
   CHECK(faults == 0);
-  CHECK(worst <= 5.0);
+  CHECK(beyond == 0);
 }
 
 }  // namespace
 
-// Open (issue 10, docs/protocol.md *Switching*): the paper MPC's soft braking (R = 0.01) lets a beam that a
-// previous controller left moving fast overshoot max|r| + 5° after a switch, for some seeds (seed 1009:
-// 5.8°). The bound the issue states is not what the paper MPC alone does after large reference changes
-// either (Mp ≈ 10 %: an 80° change overshoots ≈ 8°); the right envelope is each controller's own on the same
-// references. Runs and reports every time; does not fail the suite until that comparison is built.
-TEST_CASE("switching torture: random select/set_reference/arm/disarm streams keep |pitch| <= max|r| + 5 deg",
-          "[switching][torture][!mayfail]") {
+TEST_CASE(
+    "switching torture: random select/set_reference/arm/disarm streams stay in the controllers' envelope",
+    "[switching][torture]") {
   run_torture(false);
 }
 
-// Known open defect (docs/protocol.md, Switching): with the paper PPO policy among the switch targets, a
-// switch out of its bang-bang state (beam at up to ≈ 130 deg/s) into MPC overshoots max|r| + 5 deg for some
-// seeds. Runs and reports every time; does not fail the suite until it is fixed.
-TEST_CASE("switching torture including the paper PPO policy and fast", "[switching][torture][!mayfail]") {
+TEST_CASE("switching torture including the paper PPO policy and fast", "[switching][torture]") {
   run_torture(true);
 }

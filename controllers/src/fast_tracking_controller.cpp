@@ -209,9 +209,12 @@ void FastTrackingController::track(const ControlInput& input) noexcept {
   disturbance_ = x_hat_(2);
   ref_ = {input.pitch_rad, x_hat_(1)};
   reference_ = input.pitch_rad;
-  // At ref_ = (θ, ω̂) the law is hold_voltage(θ) + k_i·∫e: back-calculate ∫e from the commanded voltage.
-  const double u = std::isfinite(input.command_voltage) ? input.command_voltage : input.applied_voltage;
-  integral_ = (u - hold_voltage(input.pitch_rad)) / -k_(2);
+  // The integrator is settled (∫e = 0: d̂ carries the offset in hold_voltage), as after a plan that ended
+  // here: a takeover plans from (θ, ω̂) exactly as `fast` alone would from that state, and the loop's slew
+  // limit makes the transition from the previous controller's voltage. (Back-calculating ∫e from the
+  // commanded voltage added the previous controller's transient voltage to the whole plan: the plan's
+  // braking was weakened or cancelled by it.)
+  integral_ = 0.0;
 }
 
 ControlOutput FastTrackingController::update(const ControlInput& input) noexcept {

@@ -134,8 +134,18 @@ void LqiController::track(const ControlInput& input) noexcept {
     }
   }
   track_time_ = input.time_s;
-  const double u = std::isfinite(input.command_voltage) ? input.command_voltage : input.applied_voltage;
-  integral_ = -(u + k_(0) * pitch + k_(1) * rate_estimate_) / k_(2);
+  // The integrator is preset to the value that holds the beam where it is: −K·[θ, 0, x_i] = the holding
+  // voltage at θ (the model's, with the observer's disturbance estimate). A takeover then is the LQI's own
+  // response from the tracked state (θ, ω̂) with a settled integrator — what the LQI alone does after a
+  // reference step from there. At rest this reproduces the applied voltage (bumpless); in motion the
+  // output differs from the previous controller's, and the loop's slew limit makes the transition.
+  // Back-calculating x_i from the commanded voltage instead (integrator tracking) put the previous
+  // controller's transient into the integrator: after a takeover from the paper PPO pushing at +16 V the
+  // LQI braked with −19 V instead of −24 V and overshot 8° beyond its own envelope (issue 10, seed 1020).
+  const double d = params_.estimator == RateEstimator::observer ? x_hat_(2) : 0.0;
+  const auto& m = params_.model;
+  const double hold = (m.gravity * std::sin(pitch) - d) / m.input_gain;
+  integral_ = -(hold + k_(0) * pitch) / k_(2);
 }
 
 ControlOutput LqiController::update(const ControlInput& input) noexcept {

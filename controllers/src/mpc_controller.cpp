@@ -53,6 +53,27 @@ void SolveTimeHistogram::merge_into(std::array<std::uint64_t, kBuckets + 1>& cou
 
 MpcController::MpcController(const MpcParams& params) : params_(params), design_(design_mpc(params)) {
   solver_ = std::make_unique<MpcSolver>(params_, design_);
+  Eigen::Matrix3d a_aug = Eigen::Matrix3d::Identity();
+  a_aug.topLeftCorner<2, 2>() = design_.a;
+  filter_gain_ = a_aug.inverse() * design_.observer_gain;
+}
+
+Eigen::Vector3d MpcController::predict_for(const Eigen::Vector3d& x, double u, double dt) const noexcept {
+  const auto& m = params_.model;
+  const bool linear = params_.prediction == MpcModel::linear;
+  const auto f = [&](double th, double om) {
+    return -m.damping * om - m.gravity * (linear ? th : std::sin(th)) + m.input_gain * u;
+  };
+  const double k1t = x(1);
+  const double k1w = f(x(0), x(1));
+  const double k2t = x(1) + 0.5 * dt * k1w;
+  const double k2w = f(x(0) + 0.5 * dt * k1t, k2t);
+  const double k3t = x(1) + 0.5 * dt * k2w;
+  const double k3w = f(x(0) + 0.5 * dt * k2t, k3t);
+  const double k4t = x(1) + dt * k3w;
+  const double k4w = f(x(0) + dt * k3t, k4t);
+  return {x(0) + dt / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t),
+          x(1) + dt / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w), x(2)};
 }
 
 MpcController::~MpcController() {
@@ -153,11 +174,27 @@ void MpcController::reset(const ControlInput& input) noexcept {
   const double since = input.time_s - track_time_;
   track_time_ = std::numeric_limits<double>::quiet_NaN();
   if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
-    // Tracked until the previous tick: x̂ (rate and disturbance included) follows the plant. The first update
-    // holds the applied voltage for one period while the first plan is solved from that estimate.
+    // Tracked until the previous tick: x̂ (rate and disturbance included) follows the plant, valid at the
+    // last grid point G of the tracking. The first update steps the observer from x̂ at this very tick, so
+    // bring it here: a whole period → the observer step; part of one → the filtered estimate at G
+    // predicted over the voltage applied since. (Taken as valid here while it is valid at G, the estimate
+    // is off by the motion since G, and the observer's weakly observable split between pitch and output
+    // disturbance turns that into a disturbance of several degrees after a few switches: issue 10, seed
+    // 1009.)
+    track_voltage_integral_ += u_applied * since;
+    const double dt = input.time_s - track_step_time_;
+    if (dt >= params_.period_s * (1.0 - 1e-6)) {
+      track_grid_step(input);
+    } else if (dt > 0.0) {
+      const double innovation = track_pitch_ - (x_hat_(0) + x_hat_(2));
+      x_hat_ = predict_for(x_hat_ + filter_gain_ * innovation, track_voltage_integral_ / dt, dt);
+    }
+    if (!x_hat_.allFinite()) x_hat_ << input.pitch_rad, 0.0, 0.0;
     target_ = steady_target(design_, params_, input.reference_rad, x_hat_(2));
+    tracked_start_ = true;
     return;
   }
+  tracked_start_ = false;
   // The model's equilibrium pitch for the voltage being applied; the disturbance explains the difference to
   // the measurement, so the observer starts at rest in equilibrium and the first target reproduces u_applied.
   double theta_eq = input.pitch_rad;
@@ -172,32 +209,47 @@ void MpcController::reset(const ControlInput& input) noexcept {
   has_estimate_ = true;
 }
 
+void MpcController::track_grid_step(const ControlInput& input) noexcept {
+  const double elapsed = input.time_s - track_step_time_;
+  if (!(elapsed >= params_.period_s * (1.0 - 1e-6))) return;
+  // The predictor observer of update(): x̂_{G+1|G} from y_G (measured at the grid point) and the voltage
+  // held over [G, G+1] — here the mean of what the loop applied, its zero-order-hold equivalent.
+  const double u_mean = track_voltage_integral_ / elapsed;
+  x_hat_ = observer_step(design_, params_.prediction, x_hat_, u_mean, track_pitch_);
+  // A late tick (an overrun) passed the grid point: predict the rest of the way to this tick.
+  if (elapsed > params_.period_s * (1.0 + 1e-6))
+    x_hat_ = predict_for(x_hat_, u_mean, elapsed - params_.period_s);
+  if (!x_hat_.allFinite()) x_hat_ << input.pitch_rad, 0.0, 0.0;
+  track_step_time_ = input.time_s;
+  track_pitch_ = input.pitch_rad;
+  track_voltage_integral_ = 0.0;
+}
+
 void MpcController::track(const ControlInput& input) noexcept {
   const double since = input.time_s - track_time_;
   const double u = std::isfinite(input.applied_voltage)
                        ? std::clamp(input.applied_voltage, -params_.input_limit, params_.input_limit)
                        : 0.0;
-  if (!(std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s)) {
-    // Start tracking: from the running estimate if it ran until now, else from the bumpless equilibrium.
-    if (!(std::isnan(track_time_) && has_estimate_)) reset(input);
+  if (std::isfinite(since) && since > 0.0 && since <= 2.0 * params_.period_s) {
+    // input.applied_voltage is what the loop held over the last tick.
+    track_voltage_integral_ += u * since;
+    track_grid_step(input);
+  } else if (std::isnan(track_time_) && has_estimate_ && input.time_s > time_prev_ &&
+             input.time_s - time_prev_ <= 2.0 * params_.period_s) {
+    // It ran until now. Its last update stepped the observer to the next grid point assuming its own voltage
+    // held until then; take that step again on the grid with the voltage the loop really applies: from
+    // x̂_{k|k−1} and y_k at t_k, its output held since t_k (what the loop applied in the previous tick).
+    x_hat_ = x_prev_;
+    track_step_time_ = time_prev_;
+    track_pitch_ = pitch_prev_;
+    track_voltage_integral_ = u * (input.time_s - time_prev_);
+    track_grid_step(input);
+  } else {
+    // Start tracking from the bumpless equilibrium (never ran, or too long ago).
+    reset(input);
     track_step_time_ = input.time_s;
     track_pitch_ = input.pitch_rad;
-    track_voltage_sum_ = 0.0;
-    track_voltage_count_ = 0;
-  } else {
-    track_voltage_sum_ += u;
-    ++track_voltage_count_;
-    if (input.time_s - track_step_time_ >= params_.period_s * (1.0 - 1e-6)) {
-      // The predictor observer of update(): x̂_{k+1|k} from y_k (measured at the last grid point) and the
-      // voltage held over [k, k+1] — here the mean of what the loop applied, its zero-order-hold equivalent.
-      x_hat_ = observer_step(design_, params_.prediction, x_hat_, track_voltage_sum_ / track_voltage_count_,
-                             track_pitch_);
-      if (!x_hat_.allFinite()) x_hat_ << input.pitch_rad, 0.0, 0.0;
-      track_step_time_ = input.time_s;
-      track_pitch_ = input.pitch_rad;
-      track_voltage_sum_ = 0.0;
-      track_voltage_count_ = 0;
-    }
+    track_voltage_integral_ = 0.0;
   }
   track_time_ = input.time_s;
 }
@@ -208,7 +260,10 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
   has_estimate_ = true;
   double u = 0.0;
   if (first_update_) {
-    u = startup_u_;  // no plan exists yet: hold what is applied (bumpless)
+    // No plan exists yet. From a tracked estimate: the MPC's own law without active bounds (the terminal
+    // LQR law, its fallback), which stops a beam that the previous controller left moving; from a bare
+    // reset (no estimate worth acting on): hold what is applied (bumpless).
+    u = tracked_start_ ? lqr_fallback(design_, params_, x_hat_.head<2>(), target_) : startup_u_;
     first_update_ = false;
   } else {
     Result r;
@@ -229,6 +284,9 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
   }
   u = std::clamp(u, -params_.input_limit, params_.input_limit);
 
+  x_prev_ = x_hat_;
+  pitch_prev_ = input.pitch_rad;
+  time_prev_ = input.time_s;
   x_hat_ = observer_step(design_, params_.prediction, x_hat_, u, input.pitch_rad);
   target_ = steady_target(design_, params_, input.reference_rad, x_hat_(2));
 

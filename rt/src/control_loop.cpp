@@ -72,10 +72,16 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
       static_cast<std::size_t>(select) != active_) {
     active_ = static_cast<std::size_t>(select);
     if (state_ == LoopState::armed) {
-      // Bumpless: the new controller starts from the voltage being applied now.
+      // The new controller continues from the state it tracked (controller.hpp).
       controllers_[active_]->reset(input);
       phase_tick_ = next_due_tick_ = tick;  // the new controller updates in this very tick
-      slewing_ = config_.switch_slew_v_per_s > 0.0;
+      // The slew limit stands in for the bumplessness a controller lacks (the paper PPO policy: its first
+      // output is whatever the policy says, at rest too). A bumpless controller reproduces the applied
+      // voltage at rest and in motion applies its own law for the tracked state; limiting that only delays
+      // what it would do alone, its braking included: issue 10 seed 1020, LQI taking over from the paper
+      // PPO at +24 V with the beam at 60°/s, needed 240 ms to reach −24 V and overshot its own envelope
+      // by 6.5°.
+      slewing_ = config_.switch_slew_v_per_s > 0.0 && !controllers_[active_]->bumpless();
     }
   }
   const int arm = arm_request_.exchange(-1, std::memory_order_acq_rel);

@@ -130,6 +130,11 @@ class MpcController final : public Controller {
   };
 
   static SolveRequest to_solve_request(const Request& r) noexcept;
+  // Open-loop prediction of [θ, ω, d] over dt (≤ one period) at the constant voltage u, on the continuous
+  // form of the prediction model (RK4: at dt = period it agrees with the ZOH step to rounding). RT-safe.
+  Eigen::Vector3d predict_for(const Eigen::Vector3d& x, double u, double dt) const noexcept;
+  // Tracking: one observer step on the grid when a period since the last grid point is complete.
+  void track_grid_step(const ControlInput& input) noexcept;
   void record(const SolveOutcome& outcome) noexcept;
   void worker_main();
 
@@ -143,15 +148,25 @@ class MpcController final : public Controller {
   SteadyTarget target_{Eigen::Vector2d::Zero(), 0.0};
   double startup_u_ = 0.0;
   bool first_update_ = true;
+  bool tracked_start_ = false;  // reset() continued from tracking (x̂ is current)
   bool cold_next_ = true;
   std::uint64_t seq_ = 0;  // sequence number of the last posted request
+  // The observer's input to its last step in update(): x̂_{k|k−1}, y_k and t_k. Tracking that starts after
+  // running continues the observer on that grid point (x̂_{k+1|k} assumed the voltage held until k+1; a
+  // switch changes it).
+  Eigen::Vector3d x_prev_ = Eigen::Vector3d::Zero();
+  double pitch_prev_ = 0.0;
+  double time_prev_ = 0.0;
   // Tracking (RT thread): loop time of the last track() call (NaN: running, or never tracked), the grid
-  // point of the last observer step, the pitch measured there, and the applied voltage summed since.
+  // point the estimate x_hat_ is valid at (x̂_{G|G−1}), the pitch measured there, and the integral of the
+  // applied voltage since then [V·s].
   double track_time_ = std::numeric_limits<double>::quiet_NaN();
   double track_step_time_ = 0.0;
   double track_pitch_ = 0.0;
-  double track_voltage_sum_ = 0.0;
-  int track_voltage_count_ = 0;
+  double track_voltage_integral_ = 0.0;
+  // The filtered estimate's gain, x̂_{k|k} = x̂_{k|k−1} + M (y_k − c̃'x̂_{k|k−1}), M = Ã⁻¹ L: what a takeover
+  // between two grid points starts from before it predicts to the takeover tick.
+  Eigen::Vector3d filter_gain_ = Eigen::Vector3d::Zero();
   bool has_estimate_ = false;  // x_hat_ came from an update or tracking (not the constructor's zero)
   Result inline_result_;       // virtual clock: the result waiting for the next update
   std::atomic<std::uint64_t> fallbacks_{0};
