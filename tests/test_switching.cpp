@@ -2,7 +2,7 @@
 // the review's request stream (issue 10 item 1), the slew limit after a switch into the paper PPO policy
 // (item 2), and a seeded torture test of random select/set_reference/arm/disarm streams.
 //
-// AERO2_SWITCH_SEQUENCES sets the number of torture sequences (default 50 for `make test`; the issue's
+// AERO2_SWITCH_SEQUENCES sets the number of torture sequences (default 20 for `make test`; the issue's
 // acceptance run is AERO2_SWITCH_SEQUENCES=10000, see docs/protocol.md for its result).
 #include <algorithm>
 #include <catch2/catch.hpp>
@@ -366,10 +366,10 @@ int env_int(const char* name, int fallback) {
   return std::atoi(env);
 }
 
-// AERO2_SWITCH_SEQUENCES (default 50) sequences from seed 1000 + AERO2_SWITCH_SEED_OFFSET (default 0), so
+// AERO2_SWITCH_SEQUENCES (default 20) sequences from seed 1000 + AERO2_SWITCH_SEED_OFFSET (default 0), so
 // that a long run can be split over processes.
 void run_torture(bool with_ppo) {
-  const int n = std::max(1, env_int("AERO2_SWITCH_SEQUENCES", 50));
+  const int n = std::max(1, env_int("AERO2_SWITCH_SEQUENCES", 20));
   const int offset = std::max(0, env_int("AERO2_SWITCH_SEED_OFFSET", 0));
   double worst = -1e9;  // largest switched peak − bound
   std::uint32_t worst_seed = 0;

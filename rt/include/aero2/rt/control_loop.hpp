@@ -21,8 +21,9 @@ struct LoopConfig {
   double base_period_s = 0.002;
   double voltage_limit = 24.0;      // safety clamp on |u| (≤ the amplifier's limit)
   double pitch_limit_rad = 1.0472;  // |θ| beyond this → 0 V and fault (soft limit, default 60°)
-  // After a controller switch the commanded voltage moves towards the new controller's output by at most
-  // this rate until it has caught up (then the limit is released). 0: no limit.
+  // After a switch into a controller that is not bumpless (Controller::bumpless()) the commanded voltage
+  // moves towards its output by at most this rate until it has caught up (then the limit is released).
+  // 0: no limit.
   double switch_slew_v_per_s = 200.0;
 };
 
