@@ -1,0 +1,16 @@
+# aero2-sweep: parameter studies over the evaluation (docs/sweeps.md). The library holds the sweep file's
+# expansion into variant configs, the task runner (aero2-eval as a subprocess), the Slurm script writer and the
+# merge (table + figures); the program is its command line.
+find_package(nlohmann_json 3 REQUIRED)
+pkg_check_modules(PLPLOT_CXX REQUIRED IMPORTED_TARGET plplot-c++)
+
+add_library(aero2_sweep STATIC src/plan.cpp src/runner.cpp src/slurm.cpp src/merge.cpp src/figures.cpp)
+target_include_directories(aero2_sweep PUBLIC include)
+target_link_libraries(aero2_sweep PUBLIC aero2_system PRIVATE aero2_warnings nlohmann_json::nlohmann_json
+                                                              PkgConfig::PLPLOT_CXX)
+
+add_executable(aero2-sweep src/aero2_sweep_main.cpp)
+target_link_libraries(aero2-sweep PRIVATE aero2_sweep aero2_cli aero2_warnings)
+# Every task runs aero2-eval, found beside aero2-sweep.
+add_dependencies(aero2-sweep aero2-eval)
+install(TARGETS aero2-sweep RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

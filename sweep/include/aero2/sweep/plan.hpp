@@ -1,0 +1,86 @@
+// A sweep: a base configuration and the values of some of its keys, expanded into one variant configuration
+// per task (docs/sweeps.md). The expansion is a pure function of the sweep file and the base file, so the
+// same sweep gives the same task indices on every machine (a laptop, a Slurm array, a Kubernetes Indexed
+// Job).
+//
+// The output folder (DIR) holds everything a task needs, so that `task`, `run` and `merge` read DIR alone:
+//   DIR/plan.json              the keys, the controllers and every task's values, by task index
+//   DIR/variants/task-NNNN.yaml  the base configuration with the task's values set
+//   DIR/tasks/task-NNNN/       the task's results (runner.hpp)
+//
+// Not real-time code (allocates, reads files).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace aero2::sweep {
+
+// A grid axis: a dotted configuration key (plant.imbalance, controllers.lqi.R, controllers.lqi.Q.2 for an
+// element of a list) and its values, as written in the sweep file (numbers keep their text: 0.10 stays 0.10).
+struct GridAxis {
+  std::string key;
+  std::vector<std::string> values;
+};
+
+// A random axis: each sample draws the key uniformly from [lo, hi], or log-uniformly when log is set.
+struct RandomAxis {
+  std::string key;
+  double lo = 0.0;
+  double hi = 0.0;
+  bool log = false;
+};
+
+struct SweepSpec {
+  std::filesystem::path file;  // the sweep file
+  std::filesystem::path base;  // the base configuration (absolute)
+  std::vector<std::string> controllers;
+  std::vector<std::pair<std::string, std::string>> set;  // fixed values for every variant
+  std::vector<GridAxis> grid;                            // the cartesian product, the last key fastest
+  std::size_t samples = 0;                               // random: the number of variants ...
+  std::uint64_t seed = 0;                                // ... drawn from this seed
+  std::vector<RandomAxis> random;
+};
+
+// Parses a sweep file strictly (unknown keys, a missing base, an empty grid are ConfigErrors naming file,
+// line and key).
+SweepSpec load_sweep(const std::filesystem::path& file);
+
+struct Task {
+  std::size_t index = 0;
+  std::vector<std::string> values;  // one per Plan::keys
+};
+
+struct Plan {
+  std::string kind;  // "grid" or "random"
+  std::vector<std::string> keys;
+  std::vector<std::string> controllers;
+  std::vector<Task> tasks;
+};
+
+Plan expand(const SweepSpec& spec);
+
+// The variant configuration of one task: the base with the fixed values and the task's values set, relative
+// file paths of the base made absolute (the variant lives in another folder). Throws ConfigError naming the
+// key when a dotted key cannot be set (it goes through a scalar, or indexes past a list's end).
+std::string variant_yaml(const SweepSpec& spec, const Plan& plan, const Task& task);
+
+// Writes plan.json and every variant, after checking each variant loads as a system configuration with its
+// controllers configured (a ConfigError names the variant and the key). A DIR that already holds the same
+// plan is reused (resuming); one that holds a different plan is refused (std::runtime_error).
+void write_plan(const SweepSpec& spec, const Plan& plan, const std::filesystem::path& dir);
+
+// Reads DIR/plan.json (std::runtime_error naming the file when missing or malformed).
+Plan read_plan(const std::filesystem::path& dir);
+std::string plan_json(const Plan& plan);
+
+std::string task_name(std::size_t index);  // "task-0003"
+std::filesystem::path variant_path(const std::filesystem::path& dir, std::size_t index);
+std::filesystem::path task_dir(const std::filesystem::path& dir, std::size_t index);
+
+// The text of a number that reads back as the same double (shortest round trip).
+std::string number_text(double v);
+
+}  // namespace aero2::sweep

@@ -1,0 +1,38 @@
+// The Slurm path of a sweep: an sbatch job-array script (one array task per variant, each running
+// `aero2-sweep task DIR` on the index Slurm gives it in SLURM_ARRAY_TASK_ID) and a merge job that runs after
+// every array task succeeded (--dependency=afterok). DIR must be on a file system every node sees at the
+// same path (the scripts use absolute paths).
+//
+// Not real-time code.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "aero2/sweep/plan.hpp"
+
+namespace aero2::sweep {
+
+struct SlurmOptions {
+  unsigned max_parallel = 0;              // %M of --array=0-K%M (0: no limit)
+  std::vector<std::string> sbatch_lines;  // extra "#SBATCH ..." options, e.g. "--partition=short"
+  std::string time_limit = "01:00:00";    // per array task
+  std::filesystem::path self;             // aero2-sweep (absolute)
+  std::filesystem::path eval_program;     // aero2-eval (absolute)
+};
+
+struct SlurmScripts {
+  std::filesystem::path array;   // DIR/slurm/array.sbatch
+  std::filesystem::path merge;   // DIR/slurm/merge.sbatch
+  std::filesystem::path submit;  // DIR/slurm/submit.sh: submits both, prints the two job ids
+};
+
+// The script texts (pure, for the tests) and writing them into DIR/slurm/.
+std::string array_script(const std::filesystem::path& dir, const Plan& plan, const SlurmOptions& options);
+std::string merge_script(const std::filesystem::path& dir, const SlurmOptions& options);
+std::string submit_script(const std::filesystem::path& dir);
+SlurmScripts write_slurm_scripts(const std::filesystem::path& dir, const Plan& plan,
+                                 const SlurmOptions& options);
+
+}  // namespace aero2::sweep

@@ -1,0 +1,194 @@
+#include "aero2/sweep/merge.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+#include <system_error>
+
+#include "aero2/config/json_depth.hpp"
+#include "aero2/sweep/figures.hpp"
+
+namespace aero2::sweep {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path.string() + ": cannot open");
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void write_text(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
+  out << text;
+  if (!out.flush()) throw std::runtime_error(path.string() + ": write failed");
+}
+
+std::string fixed(double v, int decimals) {
+  if (!std::isfinite(v)) return "n/a";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
+std::string rise(double v) {
+  return v < 0.0 ? "n/a" : fixed(v, 3);
+}
+
+// One line of text in a CSV field: quoted when it holds a comma, a quote or a line break.
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"') out += '"';
+    out += (c == '\n' || c == '\r') ? ' ' : c;
+  }
+  return out + "\"";
+}
+
+std::string md_cell(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '|') out += '\\';
+    out += (c == '\n' || c == '\r') ? ' ' : c;
+  }
+  return out;
+}
+
+double number_at(const nlohmann::json& j, const char* key, const fs::path& file) {
+  if (!j.contains(key) || !j[key].is_number())
+    throw std::runtime_error(file.string() + ": '" + key + "' is missing or not a number");
+  return j[key].get<double>();
+}
+
+void fill_row(Row& row, const fs::path& summary) {
+  const std::string text = read_text(summary);
+  if (config::json_nesting_depth(text) > 16) throw std::runtime_error(summary.string() + ": nested too deep");
+  const auto j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.contains("controllers") || !j["controllers"].is_object() ||
+      !j["controllers"].contains(row.controller) || !j["controllers"][row.controller].is_object())
+    throw std::runtime_error(summary.string() + ": no results for " + row.controller);
+  const auto& c = j["controllers"][row.controller];
+  if (!c.contains("profile") || !c["profile"].is_object() || !c.contains("steps") || !c["steps"].is_array())
+    throw std::runtime_error(summary.string() + ": malformed results for " + row.controller);
+  row.profile_error_deg = number_at(c["profile"], "mean_abs_error_deg", summary);
+  row.worst_steady_error_deg = 0.0;
+  for (const auto& s : c["steps"]) {
+    if (!s.is_object()) throw std::runtime_error(summary.string() + ": a step is not an object");
+    row.worst_steady_error_deg =
+        std::max(row.worst_steady_error_deg, std::abs(number_at(s, "steady_state_error_deg", summary)));
+  }
+  row.mean_steady_error_deg = number_at(c, "mean_abs_steady_state_error_deg", summary);
+  row.mean_overshoot_pct = number_at(c, "mean_overshoot_pct", summary);
+  row.mean_rise_time_s = number_at(c, "mean_rise_time_s", summary);
+  row.fallbacks = static_cast<std::uint64_t>(number_at(c, "fallbacks", summary));
+  const bool faulted = c.contains("faulted") && c["faulted"].is_boolean() && c["faulted"].get<bool>();
+  row.status = faulted ? "FAULTED" : "ok";
+  if (faulted && c.contains("fault") && c["fault"].is_string()) row.fault = c["fault"].get<std::string>();
+}
+
+}  // namespace
+
+MergeResult collect(const fs::path& dir, const Plan& plan) {
+  MergeResult result;
+  for (const auto& t : plan.tasks) {
+    std::error_code ec;
+    const bool finished = fs::is_regular_file(task_dir(dir, t.index) / "status.json", ec);
+    for (const auto& c : plan.controllers) {
+      Row row;
+      row.task = t.index;
+      row.values = t.values;
+      row.controller = c;
+      if (!finished) {
+        row.status = "missing";
+        ++result.missing;
+      } else {
+        fill_row(row, task_dir(dir, t.index) / c / "summary.json");
+        if (row.status == "FAULTED") ++result.faulted;
+      }
+      result.rows.push_back(row);
+    }
+  }
+  return result;
+}
+
+std::string table_csv(const Plan& plan, const std::vector<Row>& rows) {
+  std::string out = "task";
+  for (const auto& k : plan.keys) out += "," + csv_field(k);
+  out +=
+      ",controller,status,profile80_mean_abs_error_deg,worst_abs_steady_state_error_deg,"
+      "mean_abs_steady_state_error_deg,mean_overshoot_pct,mean_rise_time_s,fallbacks,fault\n";
+  for (const auto& r : rows) {
+    out += std::to_string(r.task);
+    for (const auto& v : r.values) {
+      out += ',';
+      out += csv_field(v);
+    }
+    out += "," + r.controller + "," + r.status;
+    if (r.status == "missing") {
+      out += ",,,,,,,\n";
+      continue;
+    }
+    out += "," + fixed(r.profile_error_deg, 4) + "," + fixed(r.worst_steady_error_deg, 4) + "," +
+           fixed(r.mean_steady_error_deg, 4) + "," + fixed(r.mean_overshoot_pct, 3) + "," +
+           rise(r.mean_rise_time_s) + "," + std::to_string(r.fallbacks) + "," + csv_field(r.fault) + "\n";
+  }
+  return out;
+}
+
+std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
+  std::string out = "| task |";
+  for (const auto& k : plan.keys) out += " " + md_cell(k) + " |";
+  out +=
+      " controller | 80-s mean \\|θ − r\\| [°] | worst \\|e∞\\| [°] | mean \\|e∞\\| [°] | mean Mp [%] | "
+      "mean t_r [s] | fallbacks |\n|---|";
+  for (std::size_t i = 0; i < plan.keys.size(); ++i) out += "---|";
+  out += "---|---|---|---|---|---|---|\n";
+  std::vector<const Row*> faulted;
+  for (const auto& r : rows) {
+    out += "| " + std::to_string(r.task) + " |";
+    for (const auto& v : r.values) {
+      out += ' ';
+      out += md_cell(v);
+      out += " |";
+    }
+    out += " " + r.controller;
+    if (r.status == "missing") {
+      out += " (not run) | – | – | – | – | – | – |\n";
+      continue;
+    }
+    if (r.status == "FAULTED") {
+      out += " (**FAULTED**)";
+      faulted.push_back(&r);
+    }
+    out += " | " + fixed(r.profile_error_deg, 3) + " | " + fixed(r.worst_steady_error_deg, 3) + " | " +
+           fixed(r.mean_steady_error_deg, 3) + " | " + fixed(r.mean_overshoot_pct, 2) + " | " +
+           rise(r.mean_rise_time_s) + " | " + std::to_string(r.fallbacks) + " |\n";
+  }
+  for (const Row* r : faulted)
+    out += "\n**task " + std::to_string(r->task) + ", " + r->controller + " faulted**: " + md_cell(r->fault) +
+           "\n";
+  return out;
+}
+
+MergeResult write_merge(const fs::path& dir) {
+  const Plan plan = read_plan(dir);
+  MergeResult result = collect(dir, plan);
+  write_text(dir / "merged.csv", table_csv(plan, result.rows));
+  write_text(dir / "merged.md", table_markdown(plan, result.rows));
+  std::string why;
+  const auto figures = write_sweep_figures(plan, result.rows, dir, why);
+  if (figures.empty()) std::fprintf(stderr, "aero2-sweep: no figures: %s\n", why.c_str());
+  return result;
+}
+
+}  // namespace aero2::sweep

@@ -1,0 +1,338 @@
+#include "aero2/sweep/plan.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+#include <system_error>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/config/system_config.hpp"
+
+namespace aero2::sweep {
+
+namespace {
+
+namespace fs = std::filesystem;
+using config::ConfigError;
+using config::ConfigNode;
+
+// A key is dotted segments, none empty: "plant.imbalance", "controllers.lqi.Q.2".
+std::vector<std::string> segments(const std::string& key) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char c : key) {
+    if (c == '.') {
+      out.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  out.push_back(cur);
+  return out;
+}
+
+bool valid_key(const std::string& key) {
+  for (const auto& s : segments(key))
+    if (s.empty()) return false;
+  return true;
+}
+
+void check_key(const ConfigNode& node, const std::string& key) {
+  if (!valid_key(key)) node.fail(key, "a sweep key is a dotted configuration path such as plant.imbalance");
+}
+
+// SplitMix64 (Steele, Lea, Flood 2014): a fixed, portable stream, unlike the standard distributions whose
+// output is implementation-defined. 53 bits make a double in [0, 1).
+struct SplitMix64 {
+  std::uint64_t state;
+  std::uint64_t next() {
+    std::uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+  }
+  double unit() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
+};
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path.string() + ": cannot open");
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void write_text_atomically(const fs::path& path, const std::string& text) {
+  fs::path tmp = path;
+  tmp += ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw std::runtime_error(tmp.string() + ": cannot open for writing");
+    out << text;
+    if (!out.flush()) throw std::runtime_error(tmp.string() + ": write failed");
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error(path.string() + ": cannot rename into place: " + ec.message());
+}
+
+// Relative file paths in the base configuration (controllers.ppo.policy: ../policies/x.safetensors) name
+// files beside the base; the variant lives elsewhere, so each string that names an existing file there is
+// made absolute. Anything else is left as written.
+void absolutise_paths(YAML::Node node, const fs::path& base_dir) {
+  if (node.IsMap()) {
+    for (auto kv : node) absolutise_paths(kv.second, base_dir);
+  } else if (node.IsSequence()) {
+    for (auto e : node) absolutise_paths(e, base_dir);
+  } else if (node.IsScalar()) {
+    const std::string& s = node.Scalar();
+    if (s.empty() || s.find('/') == std::string::npos || fs::path(s).is_absolute()) return;
+    std::error_code ec;
+    const fs::path candidate = base_dir / s;
+    if (fs::is_regular_file(candidate, ec)) node = fs::weakly_canonical(candidate, ec).string();
+  }
+}
+
+bool is_index(const std::string& s) {
+  if (s.empty() || s.size() > 6) return false;
+  for (char c : s)
+    if (c < '0' || c > '9') return false;
+  return true;
+}
+
+// Sets root[key] = value along the dotted key, creating missing mappings; a numeric segment indexes a list.
+void set_key(YAML::Node root, const std::string& key, const std::string& value, const std::string& where) {
+  const auto segs = segments(key);
+  YAML::Node cur;
+  cur.reset(root);
+  for (std::size_t i = 0; i < segs.size(); ++i) {
+    const std::string& seg = segs[i];
+    const bool last = i + 1 == segs.size();
+    YAML::Node next;
+    if (cur.IsSequence()) {
+      if (!is_index(seg) || std::stoul(seg) >= cur.size())
+        throw ConfigError(where + ": " + key + ": '" + seg + "' is not an index of the list (" +
+                          std::to_string(cur.size()) + " elements) in the base configuration");
+      next.reset(cur[std::stoul(seg)]);
+    } else if (cur.IsMap() || cur.IsNull()) {
+      next.reset(cur[seg]);
+    } else {
+      throw ConfigError(where + ": " + key + ": '" + segs[i - 1] +
+                        "' is a value in the base configuration, not a mapping");
+    }
+    if (last) {
+      next = value;
+    } else {
+      cur.reset(next);
+    }
+  }
+}
+
+}  // namespace
+
+std::string number_text(double v) {
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+
+std::string task_name(std::size_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "task-%04zu", index);
+  return buf;
+}
+
+fs::path variant_path(const fs::path& dir, std::size_t index) {
+  return dir / "variants" / (task_name(index) + ".yaml");
+}
+
+fs::path task_dir(const fs::path& dir, std::size_t index) {
+  return dir / "tasks" / task_name(index);
+}
+
+SweepSpec load_sweep(const fs::path& file) {
+  const auto doc = config::ConfigDocument::load_file(file);
+  const ConfigNode root = doc.root();
+  SweepSpec spec;
+  spec.file = file;
+  spec.base = fs::weakly_canonical(root.file("base", true));
+  spec.controllers = root.strings("controllers", {});
+  if (spec.controllers.empty()) root.fail("controllers", "name at least one controller (lqi, mpc, ppo, ...)");
+  const auto known = config::controller_names();
+  for (const auto& c : spec.controllers)
+    if (std::find(known.begin(), known.end(), c) == known.end())
+      root.fail("controllers", "unknown controller '" + c + "'");
+
+  if (const auto set = root.optional_child("set")) {
+    for (const auto& k : set->keys()) {
+      check_key(*set, k);
+      spec.set.emplace_back(k, set->string(k));
+    }
+  }
+  const auto grid = root.optional_child("grid");
+  const auto random = root.optional_child("random");
+  if (grid && random) root.fail("random", "a sweep is a grid or random samples, not both");
+  if (!grid && !random) root.fail_here("missing 'grid' or 'random': the keys to sweep");
+  if (grid) {
+    if (grid->keys().empty()) grid->fail_here("a grid needs at least one key");
+    for (const auto& k : grid->keys()) {
+      check_key(*grid, k);
+      GridAxis axis{k, grid->strings(k, {})};
+      if (axis.values.empty()) grid->fail(k, "expected a non-empty list of values");
+      spec.grid.push_back(axis);
+    }
+  } else {
+    spec.samples = static_cast<std::size_t>(random->integer_in("samples", 0, 1, 100000));
+    spec.seed = static_cast<std::uint64_t>(random->integer_in("seed", 1, 0, (1LL << 62)));
+    for (const bool log : {false, true}) {
+      const char* section = log ? "log_uniform" : "uniform";
+      if (const auto axes = random->optional_child(section)) {
+        for (const auto& k : axes->keys()) {
+          check_key(*axes, k);
+          const auto range = axes->numbers(k, 2);
+          if (!(range[0] < range[1])) axes->fail(k, "expected [lo, hi] with lo < hi");
+          if (log && !(range[0] > 0.0)) axes->fail(k, "a log-uniform range must be positive");
+          spec.random.push_back({k, range[0], range[1], log});
+        }
+      }
+    }
+    if (spec.random.empty()) random->fail_here("random samples need keys under 'uniform' or 'log_uniform'");
+  }
+  doc.reject_unknown_keys();
+  return spec;
+}
+
+Plan expand(const SweepSpec& spec) {
+  Plan plan;
+  plan.controllers = spec.controllers;
+  if (!spec.grid.empty()) {
+    plan.kind = "grid";
+    std::size_t count = 1;
+    for (const auto& a : spec.grid) {
+      plan.keys.push_back(a.key);
+      count *= a.values.size();
+      if (count > 100000) throw ConfigError(spec.file.string() + ": grid: more than 100000 variants");
+    }
+    for (std::size_t i = 0; i < count; ++i) {
+      Task t{i, std::vector<std::string>(spec.grid.size())};
+      std::size_t rest = i;
+      for (std::size_t k = spec.grid.size(); k-- > 0;) {  // the last key varies fastest
+        t.values[k] = spec.grid[k].values[rest % spec.grid[k].values.size()];
+        rest /= spec.grid[k].values.size();
+      }
+      plan.tasks.push_back(t);
+    }
+  } else {
+    plan.kind = "random";
+    for (const auto& a : spec.random) plan.keys.push_back(a.key);
+    SplitMix64 rng{spec.seed};
+    for (std::size_t i = 0; i < spec.samples; ++i) {
+      Task t{i, {}};
+      for (const auto& a : spec.random) {
+        const double u = rng.unit();
+        const double v = a.log ? std::exp(std::log(a.lo) + u * (std::log(a.hi) - std::log(a.lo)))
+                               : a.lo + u * (a.hi - a.lo);
+        t.values.push_back(number_text(v));
+      }
+      plan.tasks.push_back(t);
+    }
+  }
+  return plan;
+}
+
+std::string variant_yaml(const SweepSpec& spec, const Plan& plan, const Task& task) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(spec.base.string());
+  } catch (const YAML::Exception& e) {
+    throw ConfigError(spec.base.string() + ": " + e.what());
+  }
+  absolutise_paths(root, spec.base.parent_path());
+  const std::string where = spec.file.string();
+  for (const auto& [k, v] : spec.set) set_key(root, k, v, where + ": set");
+  std::string values;
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) {
+    set_key(root, plan.keys[k], task.values[k], where + ": " + plan.kind);
+    values += (k ? ", " : "") + plan.keys[k] + "=" + task.values[k];
+  }
+  YAML::Emitter out;
+  out << root;
+  return "# aero2-sweep " + task_name(task.index) + ": " + values + "\n# base: " + spec.base.string() + "\n" +
+         out.c_str() + "\n";
+}
+
+std::string plan_json(const Plan& plan) {
+  nlohmann::json j;
+  j["kind"] = plan.kind;
+  j["keys"] = plan.keys;
+  j["controllers"] = plan.controllers;
+  nlohmann::json tasks = nlohmann::json::array();
+  for (const auto& t : plan.tasks) tasks.push_back({{"index", t.index}, {"values", t.values}});
+  j["tasks"] = tasks;
+  return j.dump(1) + "\n";
+}
+
+Plan read_plan(const fs::path& dir) {
+  const fs::path file = dir / "plan.json";
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec))
+    throw std::runtime_error(file.string() + ": no sweep here (run `aero2-sweep expand` first)");
+  try {
+    const auto j = nlohmann::json::parse(read_text(file));
+    Plan plan;
+    plan.kind = j.at("kind").get<std::string>();
+    plan.keys = j.at("keys").get<std::vector<std::string>>();
+    plan.controllers = j.at("controllers").get<std::vector<std::string>>();
+    for (const auto& t : j.at("tasks")) {
+      Task task{t.at("index").get<std::size_t>(), t.at("values").get<std::vector<std::string>>()};
+      if (task.index != plan.tasks.size() || task.values.size() != plan.keys.size())
+        throw std::runtime_error("task " + std::to_string(plan.tasks.size()) + " is malformed");
+      plan.tasks.push_back(task);
+    }
+    return plan;
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(file.string() + ": malformed: " + e.what());
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(file.string() + ": malformed: " + e.what());
+  }
+}
+
+void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir / "variants", ec);
+  if (ec) throw std::runtime_error((dir / "variants").string() + ": cannot create: " + ec.message());
+  const std::string json = plan_json(plan);
+  const fs::path plan_file = dir / "plan.json";
+  const bool existing = fs::is_regular_file(plan_file, ec);
+  if (existing && read_text(plan_file) != json)
+    throw std::runtime_error(plan_file.string() +
+                             ": this folder holds another sweep (its plan differs); use another --out");
+  const auto known = config::controller_names();
+  for (const auto& task : plan.tasks) {
+    const std::string text = variant_yaml(spec, plan, task);
+    const fs::path path = variant_path(dir, task.index);
+    if (existing && fs::is_regular_file(path, ec)) {
+      if (read_text(path) != text)
+        throw std::runtime_error(path.string() +
+                                 ": differs from the variant the sweep makes now (the base configuration "
+                                 "changed?); use another --out");
+      continue;
+    }
+    write_text_atomically(path, text);
+    // Every variant is checked before any task runs: a bad value is found now, not hours later.
+    const auto system = config::load_system_config(path);
+    for (const auto& c : plan.controllers)
+      if (!config::controller_configured(system, c))
+        throw ConfigError(path.string() + ": controller '" + c + "' is not configured in this variant");
+  }
+  if (!existing) write_text_atomically(plan_file, json);
+}
+
+}  // namespace aero2::sweep

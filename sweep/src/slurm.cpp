@@ -1,0 +1,107 @@
+#include "aero2/sweep/slurm.hpp"
+
+#include <sys/stat.h>
+
+#include <fstream>
+#include <stdexcept>
+#include <system_error>
+
+namespace aero2::sweep {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// Single quotes for the shell: the paths go into scripts.
+std::string quoted(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+void write_script(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");
+  out << text;
+  if (!out.flush()) throw std::runtime_error(path.string() + ": write failed");
+  out.close();
+  ::chmod(path.c_str(), 0755);
+}
+
+std::string extra_lines(const SlurmOptions& o) {
+  std::string s;
+  for (const auto& l : o.sbatch_lines) s += "#SBATCH " + l + "\n";
+  return s;
+}
+
+}  // namespace
+
+// The scripts are built line by line (GCC 12's -Wrestrict misfires on long chains of string +).
+std::string array_script(const fs::path& dir, const Plan& plan, const SlurmOptions& o) {
+  if (plan.tasks.empty()) throw std::invalid_argument("a sweep without tasks has no job array");
+  std::string array = "0-" + std::to_string(plan.tasks.size() - 1);
+  if (o.max_parallel > 0) {
+    array += '%';
+    array += std::to_string(o.max_parallel);
+  }
+  const fs::path abs = fs::absolute(dir);
+  std::string s = "#!/bin/bash\n";
+  s += "# aero2-sweep: one array task per variant (" + std::to_string(plan.tasks.size()) + " variants). ";
+  s += "Each evaluates its variant,\n";
+  s += "# DIR/variants/task-NNNN.yaml with NNNN = SLURM_ARRAY_TASK_ID; a finished task is not redone.\n";
+  s += "#SBATCH --job-name=aero2-sweep\n";
+  s += "#SBATCH --array=" + array + "\n";
+  s += "#SBATCH --ntasks=1\n";
+  s += "#SBATCH --cpus-per-task=1\n";
+  s += "#SBATCH --time=" + o.time_limit + "\n";
+  s += "#SBATCH --output=" + (abs / "slurm" / "task-%a.out").string() + "\n";
+  s += extra_lines(o);
+  s += "exec " + quoted(fs::absolute(o.self).string());
+  s += " task " + quoted(abs.string());
+  s += " --eval " + quoted(fs::absolute(o.eval_program).string()) + "\n";
+  return s;
+}
+
+std::string merge_script(const fs::path& dir, const SlurmOptions& o) {
+  const fs::path abs = fs::absolute(dir);
+  std::string s = "#!/bin/bash\n";
+  s += "# aero2-sweep: the merge, submitted with --dependency=afterok on the array (slurm/submit.sh).\n";
+  s += "#SBATCH --job-name=aero2-sweep-merge\n";
+  s += "#SBATCH --ntasks=1\n";
+  s += "#SBATCH --cpus-per-task=1\n";
+  s += "#SBATCH --time=00:30:00\n";
+  s += "#SBATCH --output=" + (abs / "slurm" / "merge.out").string() + "\n";
+  s += extra_lines(o);
+  s += "exec " + quoted(fs::absolute(o.self).string());
+  s += " merge " + quoted(abs.string()) + "\n";
+  return s;
+}
+
+std::string submit_script(const fs::path& dir) {
+  const fs::path d = fs::absolute(dir) / "slurm";
+  std::string s = "#!/bin/bash\n";
+  s += "# Submits the sweep's job array, then its merge to run once every array task succeeded.\n";
+  s += "# Prints the two job ids (array, merge), one a line.\n";
+  s += "set -euo pipefail\n";
+  s += "array=$(sbatch --parsable " + quoted((d / "array.sbatch").string()) + ")\n";
+  s += "array=${array%%;*}\n";
+  s += "merge=$(sbatch --parsable --dependency=afterok:${array} " + quoted((d / "merge.sbatch").string()) +
+       ")\n";
+  s += "echo \"${array}\"\n";
+  s += "echo \"${merge%%;*}\"\n";
+  return s;
+}
+
+SlurmScripts write_slurm_scripts(const fs::path& dir, const Plan& plan, const SlurmOptions& o) {
+  const fs::path s = dir / "slurm";
+  std::error_code ec;
+  fs::create_directories(s, ec);
+  if (ec) throw std::runtime_error(s.string() + ": cannot create: " + ec.message());
+  SlurmScripts out{s / "array.sbatch", s / "merge.sbatch", s / "submit.sh"};
+  write_script(out.array, array_script(dir, plan, o));
+  write_script(out.merge, merge_script(dir, o));
+  write_script(out.submit, submit_script(dir));
+  return out;
+}
+
+}  // namespace aero2::sweep
