@@ -8,6 +8,7 @@ packages=(
   libusb-1.0-0-dev libspdlog-dev libyaml-cpp-dev catch2 libsystemd-dev nlohmann-json3-dev libcli11-dev
   libplplot-dev plplot-driver-cairo fonts-dejavu-core
   rt-tests stress-ng systemd iproute2 jq
+  munge slurm-wlm
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -12,7 +12,18 @@ add_dependencies(aero2_tests aero2-train)  # the CLI test runs it
 # The daemon's pieces (tests/test_daemon*.cpp, test_control_socket*.cpp run the real aero2d and aero2ctl).
 target_link_libraries(aero2_tests PRIVATE aero2_daemon)
 add_dependencies(aero2_tests aero2d aero2ctl)
+# aero2-sweep's pieces (tests/test_sweep.cpp runs the real aero2-sweep and aero2-eval).
+target_link_libraries(aero2_tests PRIVATE aero2_sweep)
+add_dependencies(aero2_tests aero2-sweep)
 target_compile_definitions(aero2_tests PRIVATE AERO2_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                AERO2_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 catch_discover_tests(aero2_tests PROPERTIES TIMEOUT 300)
 add_subdirectory(emulated_hil)
+
+# The Slurm path of aero2-sweep on the test's own single-node cluster (scripts/slurm-local.sh), compared
+# byte for byte with `aero2-sweep run --jobs 2` (docs/sweeps.md). Needs root, munge and slurm-wlm
+# (scripts/install-deps.sh); fails saying why when a daemon cannot start.
+add_test(NAME sweep.slurm_matches_local
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sweep/slurm_sweep_test.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(sweep.slurm_matches_local PROPERTIES TIMEOUT 900 LABELS slurm)

@@ -25,6 +25,7 @@ constexpr std::array kPrograms{
     Documented{"aero2-train", "docs/ppo.md"},
     Documented{"aero2-mpc-bench", "docs/mpc.md"},
     Documented{"aero2-plant", "docs/can.md"},
+    Documented{"aero2-sweep", "docs/sweeps.md"},
 };
 
 struct Output {

@@ -67,7 +67,7 @@ int main(int argc, char** argv) {
   run_cmd->add_option("--out", dir, "Output folder")->type_name("DIR")->required();
   run_cmd->add_option("--jobs", jobs, "Tasks at a time")
       ->type_name("N")
-      ->check(CLI::Range(1U, 256U))
+      ->check(CLI::Range(1U, 256U).description(""))
       ->capture_default_str();
   run_cmd->add_option("--eval", eval_program, eval_help)->type_name("FILE");
 

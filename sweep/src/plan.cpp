@@ -135,6 +135,32 @@ void set_key(YAML::Node root, const std::string& key, const std::string& value, 
   }
 }
 
+// Emits node as the base wrote it: flow or block collections as loaded, and a scalar that was quoted there
+// (tag "!", e.g. mode: "0660") quoted again, so that it still reads as a string.
+void emit(YAML::Emitter& out, const YAML::Node& node) {
+  if (node.IsMap()) {
+    if (node.Style() == YAML::EmitterStyle::Flow) out << YAML::Flow;
+    out << YAML::BeginMap;
+    for (const auto& kv : node) {
+      out << YAML::Key;
+      emit(out, kv.first);
+      out << YAML::Value;
+      emit(out, kv.second);
+    }
+    out << YAML::EndMap;
+  } else if (node.IsSequence()) {
+    if (node.Style() == YAML::EmitterStyle::Flow) out << YAML::Flow;
+    out << YAML::BeginSeq;
+    for (const auto& e : node) emit(out, e);
+    out << YAML::EndSeq;
+  } else if (node.IsScalar()) {
+    if (node.Tag() == "!") out << YAML::DoubleQuoted;
+    out << node.Scalar();
+  } else {
+    out << YAML::Null;
+  }
+}
+
 }  // namespace
 
 std::string number_text(double v) {
@@ -263,7 +289,7 @@ std::string variant_yaml(const SweepSpec& spec, const Plan& plan, const Task& ta
     values += (k ? ", " : "") + plan.keys[k] + "=" + task.values[k];
   }
   YAML::Emitter out;
-  out << root;
+  emit(out, root);
   return "# aero2-sweep " + task_name(task.index) + ": " + values + "\n# base: " + spec.base.string() + "\n" +
          out.c_str() + "\n";
 }

@@ -1,0 +1,297 @@
+// aero2-sweep (sweep/): the expansion of a sweep file into variants, the strict errors, the resumable local
+// runner on the real aero2-eval, the faulted-run marking, the scheduler's index and the Slurm scripts. The
+// Slurm path itself runs on a real single-node cluster in tests/sweep/slurm_sweep_test.sh.
+#include <sys/stat.h>
+
+#include <catch2/catch.hpp>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "aero2/config/config_node.hpp"
+#include "aero2/sweep/figures.hpp"
+#include "aero2/sweep/merge.hpp"
+#include "aero2/sweep/plan.hpp"
+#include "aero2/sweep/runner.hpp"
+#include "aero2/sweep/slurm.hpp"
+#include "test_daemon_harness.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace aero2::sweep;
+using aero2::test::read_text;
+using aero2::test::TempDir;
+
+const std::string kSim = AERO2_SOURCE_DIR "/configs/sim.yaml";
+const fs::path kBin = AERO2_BIN_DIR;
+
+fs::path write(const fs::path& p, const std::string& text) {
+  std::ofstream(p) << text;
+  return p;
+}
+
+std::string line_of(const std::string& text, const std::string& needle) {
+  const auto at = text.find(needle);
+  if (at == std::string::npos) return {};
+  const auto from = text.rfind('\n', at) + 1;
+  return text.substr(from, text.find('\n', at) - from);
+}
+
+}  // namespace
+
+TEST_CASE("a grid expands in file order, the last key fastest, with stable indices", "[sweep]") {
+  TempDir tmp;
+  const auto file = write(tmp.path() / "s.yaml", "base: " + kSim +
+                                                     "\ncontrollers: [lqi]\n"
+                                                     "set:\n  plant.seed: 7\n"
+                                                     "grid:\n  plant.imbalance: [0, 0.50]\n"
+                                                     "  controllers.lqi.Q.2: [100, 10, 1]\n");
+  const SweepSpec spec = load_sweep(file);
+  const Plan plan = expand(spec);
+  REQUIRE(plan.kind == "grid");
+  REQUIRE(plan.keys == std::vector<std::string>{"plant.imbalance", "controllers.lqi.Q.2"});
+  REQUIRE(plan.tasks.size() == 6);
+  CHECK(plan.tasks[0].values == std::vector<std::string>{"0", "100"});
+  CHECK(plan.tasks[1].values == std::vector<std::string>{"0", "10"});
+  CHECK(plan.tasks[3].values == std::vector<std::string>{"0.50", "100"});  // the text as written
+  CHECK(plan.tasks[5].index == 5);
+
+  const std::string v = variant_yaml(spec, plan, plan.tasks[4]);
+  CHECK(line_of(v, "imbalance:") == "  imbalance: 0.50");
+  CHECK(line_of(v, "seed:") == "  seed: 7");
+  CHECK(v.find("Q: [10, 1, 10]") != std::string::npos);
+  // The policy path of the base (../policies/...) is made absolute: the variant lives elsewhere.
+  const std::string policy = line_of(v, "policy:");
+  CHECK(policy ==
+        "    policy: " + fs::weakly_canonical(AERO2_SOURCE_DIR "/policies/ppo_paper.safetensors").string());
+
+  // The variants load as system configurations, and the same sweep writes the same folder again.
+  write_plan(spec, plan, tmp.path() / "out");
+  CHECK(fs::is_regular_file(variant_path(tmp.path() / "out", 5)));
+  CHECK(read_plan(tmp.path() / "out").tasks.size() == 6);
+  REQUIRE_NOTHROW(write_plan(spec, plan, tmp.path() / "out"));
+  // Another sweep into the same folder is refused.
+  const auto other =
+      write(tmp.path() / "o.yaml", "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [1]\n");
+  const SweepSpec ospec = load_sweep(other);
+  CHECK_THROWS_WITH(write_plan(ospec, expand(ospec), tmp.path() / "out"),
+                    Catch::Contains("holds another sweep"));
+}
+
+TEST_CASE("random samples are drawn from the seed alone, inside their ranges", "[sweep]") {
+  TempDir tmp;
+  auto sweep = [&](int seed) {
+    const auto f = write(tmp.path() / ("r" + std::to_string(seed) + ".yaml"),
+                         "base: " + kSim +
+                             "\ncontrollers: [lqi]\nrandom:\n  samples: 50\n  seed: " + std::to_string(seed) +
+                             "\n  uniform:\n    plant.imbalance: [0, 2]\n"
+                             "  log_uniform:\n    controllers.lqi.R: [1.0e-4, 1.0e-2]\n");
+    return expand(load_sweep(f));
+  };
+  const Plan a = sweep(1), b = sweep(1), c = sweep(2);
+  REQUIRE(a.tasks.size() == 50);
+  bool differs = false;
+  double lo_r = 1.0, hi_r = 0.0;
+  for (std::size_t i = 0; i < 50; ++i) {
+    CHECK(a.tasks[i].values == b.tasks[i].values);
+    differs = differs || a.tasks[i].values != c.tasks[i].values;
+    const double imb = std::stod(a.tasks[i].values[0]), r = std::stod(a.tasks[i].values[1]);
+    CHECK(imb >= 0.0);
+    CHECK(imb < 2.0);
+    CHECK(r >= 1e-4);
+    CHECK(r < 1e-2);
+    lo_r = std::min(lo_r, r);
+    hi_r = std::max(hi_r, r);
+  }
+  CHECK(differs);
+  // Log-uniform: 50 samples over two decades reach both the lowest and the highest decade.
+  CHECK(lo_r < 1e-3);
+  CHECK(hi_r > 1e-3);
+}
+
+TEST_CASE("a bad sweep file or a bad variant is a config error naming file, line and key", "[sweep]") {
+  TempDir tmp;
+  auto error_of = [&](const std::string& body) -> std::string {
+    const auto f = write(tmp.path() / "bad.yaml", body);
+    try {
+      const SweepSpec spec = load_sweep(f);
+      write_plan(spec, expand(spec), tmp.path() / "bad-out");
+    } catch (const aero2::config::ConfigError& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [0]\ngird: 1\n"),
+             Catch::Contains("bad.yaml:4") && Catch::Contains("gird"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: []\n"), Catch::Contains("plant.imbalance"));
+  CHECK_THAT(error_of(head + "grid:\n  plant..x: [1]\n"), Catch::Contains("dotted"));
+  CHECK_THAT(error_of("base: " + kSim + "\ncontrollers: [lqx]\ngrid:\n  plant.imbalance: [0]\n"),
+             Catch::Contains("unknown controller 'lqx'"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [0]\nrandom:\n  samples: 2\n"),
+             Catch::Contains("not both"));
+  CHECK_THAT(error_of(head + "grid:\n  backend.x: [1]\n"),
+             Catch::Contains("backend.x") && Catch::Contains("not a mapping"));
+  CHECK_THAT(error_of(head + "grid:\n  controllers.lqi.Q.3: [1]\n"), Catch::Contains("not an index"));
+  // A value the configuration refuses: found when expanding, naming the variant file, line and key.
+  CHECK_THAT(error_of(head + "grid:\n  loop.pitch_limit_deg: [30, 500]\n"),
+             Catch::Contains("task-0001.yaml:") && Catch::Contains("pitch_limit_deg"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.no_such_key: [1]\n"), Catch::Contains("no_such_key"));
+  CHECK_THAT(error_of("base: nowhere.yaml\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [0]\n"),
+             Catch::Contains("nowhere.yaml"));
+}
+
+TEST_CASE("the scheduler's task index comes from SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX", "[sweep]") {
+  ::unsetenv("SLURM_ARRAY_TASK_ID");
+  ::unsetenv("JOB_COMPLETION_INDEX");
+  CHECK_FALSE(index_from_environment().has_value());
+  ::setenv("JOB_COMPLETION_INDEX", "5", 1);
+  CHECK(index_from_environment() == std::optional<std::size_t>(5));
+  ::setenv("SLURM_ARRAY_TASK_ID", "3", 1);
+  CHECK(index_from_environment() == std::optional<std::size_t>(3));
+  ::setenv("SLURM_ARRAY_TASK_ID", "3x", 1);
+  CHECK_THROWS_WITH(index_from_environment(), Catch::Contains("SLURM_ARRAY_TASK_ID='3x'"));
+  ::unsetenv("SLURM_ARRAY_TASK_ID");
+  ::unsetenv("JOB_COMPLETION_INDEX");
+}
+
+TEST_CASE("the Slurm scripts: a job array over the variants and a merge after it", "[sweep]") {
+  Plan plan;
+  plan.kind = "grid";
+  plan.keys = {"plant.imbalance"};
+  plan.controllers = {"lqi"};
+  for (std::size_t i = 0; i < 9; ++i) plan.tasks.push_back({i, {std::to_string(i)}});
+  SlurmOptions o;
+  o.max_parallel = 4;
+  o.sbatch_lines = {"--partition=short"};
+  o.self = "/opt/aero2/bin/aero2-sweep";
+  o.eval_program = "/opt/aero2/bin/aero2-eval";
+  const std::string array = array_script("/shared/study", plan, o);
+  CHECK(array.find("#SBATCH --array=0-8%4\n") != std::string::npos);
+  CHECK(array.find("#SBATCH --partition=short\n") != std::string::npos);
+  CHECK(array.find("#SBATCH --output=/shared/study/slurm/task-%a.out\n") != std::string::npos);
+  CHECK(array.find(
+            "exec '/opt/aero2/bin/aero2-sweep' task '/shared/study' --eval '/opt/aero2/bin/aero2-eval'\n") !=
+        std::string::npos);
+  CHECK(merge_script("/shared/study", o).find("exec '/opt/aero2/bin/aero2-sweep' merge '/shared/study'\n") !=
+        std::string::npos);
+  CHECK(submit_script("/shared/study").find("--dependency=afterok:${array}") != std::string::npos);
+}
+
+TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a result, marked", "[sweep]") {
+  TempDir tmp;
+  // loop.pitch_limit_deg 30: the ±40° steps leave the soft limit, so task 0 faults (0 V, latched) by design.
+  const auto file =
+      write(tmp.path() / "s.yaml",
+            "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  loop.pitch_limit_deg: [30, 60]\n");
+  const fs::path out = tmp.path() / "out";
+  const SweepSpec spec = load_sweep(file);
+  const Plan plan = expand(spec);
+  write_plan(spec, plan, out);
+  LocalOptions o{2, kBin / "aero2-sweep", kBin / "aero2-eval", false};
+  LocalSummary s = run_local(out, plan, o);
+  CHECK(s.done == 2);
+  CHECK(s.failed == 0);
+  const MergeResult first = write_merge(out);
+  REQUIRE(first.rows.size() == 2);
+  CHECK(first.rows[0].status == "FAULTED");
+  CHECK(first.rows[0].fault.find("pitch") != std::string::npos);
+  CHECK(first.rows[1].status == "ok");
+  CHECK(first.rows[1].profile_error_deg > 1.0);
+  CHECK(first.rows[1].profile_error_deg < 5.0);
+  const std::string md = read_text(out / "merged.md");
+  CHECK(md.find("lqi (**FAULTED**)") != std::string::npos);
+  CHECK(fs::is_regular_file(out / "lines.png"));
+  CHECK(fs::is_regular_file(out / "lines.svg"));
+
+  // Rerun with an evaluator that always fails: nothing is started, so nothing fails.
+  o.eval_program = "/bin/false";
+  s = run_local(out, plan, o);
+  CHECK(s.skipped == 2);
+  CHECK(s.done == 0);
+  CHECK(s.failed == 0);
+  // An unfinished task (its status removed, as after a kill) is run again: this time by the failing one.
+  fs::remove(task_dir(out, 1) / "status.json");
+  s = run_local(out, plan, o);
+  CHECK(s.skipped == 1);
+  CHECK(s.failed == 1);
+  CHECK_FALSE(task_finished(out, 1));
+  CHECK(write_merge(out).missing == 1);
+  CHECK(read_text(out / "merged.md").find("lqi (not run)") != std::string::npos);
+  // With the real evaluator it finishes, and the merge is the first one, byte for byte.
+  o.eval_program = kBin / "aero2-eval";
+  s = run_local(out, plan, o);
+  CHECK(s.done == 1);
+  write_merge(out);
+  CHECK(read_text(out / "merged.md") == md);
+}
+
+TEST_CASE("aero2-sweep task refuses an index outside the sweep and a missing one", "[sweep][cli]") {
+  TempDir tmp;
+  const auto file =
+      write(tmp.path() / "s.yaml", "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [0]\n");
+  const std::string bin = (kBin / "aero2-sweep").string();
+  const fs::path out = tmp.path() / "out";
+  REQUIRE(std::system(
+              (bin + " expand " + file.string() + " --out " + out.string() + " >/dev/null").c_str()) == 0);
+  const std::string log = (tmp.path() / "log").string();
+  int rc = std::system(("env -u SLURM_ARRAY_TASK_ID -u JOB_COMPLETION_INDEX " + bin + " task " +
+                        out.string() + " --index 4 2>" + log)
+                           .c_str());
+  CHECK(WEXITSTATUS(rc) == 1);
+  CHECK(read_text(log).find("outside the sweep's 1 tasks") != std::string::npos);
+  rc = std::system(
+      ("env -u SLURM_ARRAY_TASK_ID -u JOB_COMPLETION_INDEX " + bin + " task " + out.string() + " 2>" + log)
+          .c_str());
+  CHECK(WEXITSTATUS(rc) == 2);
+  CHECK(read_text(log).find("no index") != std::string::npos);
+  rc = std::system(
+      (bin + " expand " + tmp.path().string() + "/none.yaml --out " + out.string() + " 2>" + log).c_str());
+  CHECK(WEXITSTATUS(rc) == 2);
+}
+
+TEST_CASE("the sweep figures are byte-identical for the same rows", "[sweep][plot]") {
+  TempDir tmp;
+  Plan plan;
+  plan.kind = "grid";
+  plan.keys = {"plant.imbalance", "plant.noise_std_deg"};
+  plan.controllers = {"lqi", "ppo"};
+  std::vector<Row> rows;
+  std::size_t t = 0;
+  for (const char* a : {"0", "0.5", "1"})
+    for (const char* b : {"0", "0.2"}) {
+      for (const auto& c : plan.controllers) {
+        Row r;
+        r.task = t;
+        r.values = {a, b};
+        r.controller = c;
+        r.status = t == 3 ? "FAULTED" : (t == 4 && c == "ppo" ? "missing" : "ok");
+        r.profile_error_deg = 2.0 + 0.3 * static_cast<double>(t);
+        r.worst_steady_error_deg = 0.1 * static_cast<double>(t);
+        rows.push_back(r);
+      }
+      plan.tasks.push_back({t++, {a, b}});
+    }
+  std::string why;
+  fs::create_directories(tmp.path() / "a");
+  fs::create_directories(tmp.path() / "b");
+  const auto stems = write_sweep_figures(plan, rows, tmp.path() / "a", why);
+  REQUIRE(stems.size() == 2);
+  write_sweep_figures(plan, rows, tmp.path() / "b", why);
+  for (const auto& stem : stems)
+    for (const char* ext : {".png", ".svg"}) {
+      const auto name = stem.filename().string() + ext;
+      INFO(name);
+      CHECK(fs::file_size(tmp.path() / "a" / name) > 1000);
+      CHECK(read_text(tmp.path() / "a" / name) == read_text(tmp.path() / "b" / name));
+    }
+  // The faulted cell is filled with the fault colour (SVG text is stored as character references).
+  CHECK(read_text(tmp.path() / "a" / "heatmap_profile_error.svg").find("fill=\"#C00000\"") !=
+        std::string::npos);
+  // Three keys: no figure, and a reason.
+  plan.keys.push_back("plant.seed");
+  CHECK(write_sweep_figures(plan, rows, tmp.path() / "a", why).empty());
+  CHECK(why.find("3 grid keys") != std::string::npos);
+}
