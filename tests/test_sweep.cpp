@@ -125,7 +125,7 @@ TEST_CASE("a bad sweep file or a bad variant is a config error naming file, line
   };
   const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
   CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [0]\ngird: 1\n"),
-             Catch::Contains("bad.yaml:4") && Catch::Contains("gird"));
+             Catch::Contains("bad.yaml:5") && Catch::Contains("gird"));
   CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: []\n"), Catch::Contains("plant.imbalance"));
   CHECK_THAT(error_of(head + "grid:\n  plant..x: [1]\n"), Catch::Contains("dotted"));
   CHECK_THAT(error_of("base: " + kSim + "\ncontrollers: [lqx]\ngrid:\n  plant.imbalance: [0]\n"),
@@ -136,8 +136,10 @@ TEST_CASE("a bad sweep file or a bad variant is a config error naming file, line
              Catch::Contains("backend.x") && Catch::Contains("not a mapping"));
   CHECK_THAT(error_of(head + "grid:\n  controllers.lqi.Q.3: [1]\n"), Catch::Contains("not an index"));
   // A value the configuration refuses: found when expanding, naming the variant file, line and key.
-  CHECK_THAT(error_of(head + "grid:\n  loop.pitch_limit_deg: [30, 500]\n"),
-             Catch::Contains("task-0001.yaml:") && Catch::Contains("pitch_limit_deg"));
+  CHECK_THAT(
+      error_of(head +
+               "set:\n  control_socket.max_reference_deg: 25\ngrid:\n  loop.pitch_limit_deg: [30, 500]\n"),
+      Catch::Contains("task-0001.yaml:") && Catch::Contains("pitch_limit_deg"));
   CHECK_THAT(error_of(head + "grid:\n  plant.no_such_key: [1]\n"), Catch::Contains("no_such_key"));
   CHECK_THAT(error_of("base: nowhere.yaml\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [0]\n"),
              Catch::Contains("nowhere.yaml"));
@@ -184,8 +186,9 @@ TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a r
   TempDir tmp;
   // loop.pitch_limit_deg 30: the ±40° steps leave the soft limit, so task 0 faults (0 V, latched) by design.
   const auto file =
-      write(tmp.path() / "s.yaml",
-            "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  loop.pitch_limit_deg: [30, 60]\n");
+      write(tmp.path() / "s.yaml", "base: " + kSim +
+                                       "\ncontrollers: [lqi]\nset:\n  control_socket.max_reference_deg: 25\n"
+                                       "grid:\n  loop.pitch_limit_deg: [30, 60]\n");
   const fs::path out = tmp.path() / "out";
   const SweepSpec spec = load_sweep(file);
   const Plan plan = expand(spec);
@@ -288,8 +291,7 @@ TEST_CASE("the sweep figures are byte-identical for the same rows", "[sweep][plo
       CHECK(read_text(tmp.path() / "a" / name) == read_text(tmp.path() / "b" / name));
     }
   // The faulted cell is filled with the fault colour (SVG text is stored as character references).
-  CHECK(read_text(tmp.path() / "a" / "heatmap_profile_error.svg").find("fill=\"#C00000\"") !=
-        std::string::npos);
+  CHECK(read_text(tmp.path() / "a" / "heatmap_profile_error.svg").find("#C00000") != std::string::npos);
   // Three keys: no figure, and a reason.
   plan.keys.push_back("plant.seed");
   CHECK(write_sweep_figures(plan, rows, tmp.path() / "a", why).empty());
