@@ -29,7 +29,7 @@ LAYERS = [
     ("loop core", ["rt"]),
     ("process wiring", ["system"]),
     ("programs and their services", ["eval", "daemon", "plant"]),
-    ("programs over services", ["train", "fuzz"]),
+    ("programs over services", ["train", "fuzz", "sweep"]),
     ("language bindings", ["python"]),
 ]
 
@@ -41,7 +41,8 @@ LOGGING_INCLUDE = re.compile(r'^\s*#\s*include\s*[<"](spdlog/|aero2/base/log\.hp
 
 # yaml-cpp stays behind the reader's implementation: no other file (and no public header) includes it.
 YAML_INCLUDE = re.compile(r'^\s*#\s*include\s*[<"]yaml-cpp/')
-YAML_ALLOWED = "config/src/"
+# sweep/src/ writes the variant configurations with yaml-cpp's emitter (reading goes through ConfigNode).
+YAML_ALLOWED = ("config/src/", "sweep/src/")
 
 SOURCE_SUFFIXES = {".hpp", ".cpp", ".h"}
 INCLUDE = re.compile(r'^\s*#\s*include\s*[<"]aero2/([A-Za-z0-9_]+)/')
@@ -126,7 +127,7 @@ def upward(edges):
     bad = []
     for (src, dst, kind), where in sorted(edges.items(), key=lambda kv: kv[1]):
         if dst == "yaml-cpp":
-            bad.append(f"{where}: {src}/ includes yaml-cpp; only {YAML_ALLOWED} may (ConfigNode hides it)")
+            bad.append(f"{where}: {src}/ includes yaml-cpp; only {' and '.join(YAML_ALLOWED)} may (ConfigNode hides it)")
             continue
         if dst == "logging":
             bad.append(f"{where}: {src}/ includes the logger; RT-path folders ({', '.join(NO_LOGGING)}) report "

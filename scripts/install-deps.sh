@@ -9,6 +9,7 @@ packages=(
   libplplot-dev plplot-driver-cairo fonts-dejavu-core
   rt-tests stress-ng systemd iproute2 jq
   python3 python3-dev pybind11-dev python3-numpy python3-torch
+  munge slurm-wlm
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -28,6 +28,7 @@ constexpr std::array kPrograms{
     Documented{"aero2-plant", "docs/can.md"},
     Documented{"aero2d", "docs/daemon.md"},
     Documented{"aero2ctl", "docs/daemon.md"},
+    Documented{"aero2-sweep", "docs/sweeps.md"},
 };
 
 struct Output {
