@@ -178,7 +178,9 @@ py::tuple evaluate_python(const std::filesystem::path& config_path, const std::s
   std::vector<aero2::eval::ControllerEvaluation> results;
   {
     const py::gil_scoped_release release;
-    results = aero2::eval::evaluate_controllers(config, sources, {1, {}});
+    aero2::eval::EvaluationOptions one_thread;
+    one_thread.threads = 1;  // the callable holds the GIL: one run at a time
+    results = aero2::eval::evaluate_controllers(config, sources, one_thread);
   }
   const std::string error = errors->text();
   if (!error.empty()) throw std::runtime_error("python controller " + error);
