@@ -36,3 +36,12 @@ add_test(NAME sweep.slurm_matches_local
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sweep/slurm_sweep_test.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
                  ${PROJECT_SOURCE_DIR})
 set_tests_properties(sweep.slurm_matches_local PROPERTIES TIMEOUT 900 LABELS slurm)
+
+# The runnable examples of docs/external.md and docs/evaluation.md (--policy): aero2-eval in lockstep with the
+# Python PD (configs/sim-external.yaml), and a second PPO policy as one more controller of the table.
+add_test(NAME examples.external_pd_in_aero2_eval
+         COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim-external.yaml --controller external --out ${CMAKE_BINARY_DIR}/example-external --no-figures --runs-in thread --quiet && grep -q '\"external\"' ${CMAKE_BINARY_DIR}/example-external/summary.json"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+add_test(NAME examples.policy_beside_the_shipped_ones
+         COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller mine --policy mine=policies/ppo_integral.safetensors --out ${CMAKE_BINARY_DIR}/example-policy --no-figures --quiet && grep -q '\"mine\"' ${CMAKE_BINARY_DIR}/example-policy/summary.json"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})

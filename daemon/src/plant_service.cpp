@@ -102,7 +102,10 @@ StatusSnapshot PlantService::snapshot() const {
   s.latest = runner_->latest();
   s.controllers = controllers_.names;
   // The controllers count their fallbacks in atomics of their own: readable from this thread.
-  for (const auto* c : controllers_.slots) s.fallbacks.push_back(c->fallback_count());
+  for (const auto* c : controllers_.slots) {
+    s.fallbacks.push_back(c->fallback_count());
+    s.conditions.emplace_back(c->condition());
+  }
   for (const auto& left : controllers_.left_out)
     s.unavailable_controllers.push_back(left.name + ": " + left.reason);
   s.backend = std::string(backend_->name());

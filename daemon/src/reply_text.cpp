@@ -148,6 +148,10 @@ std::string status_text(const nlohmann::json& s) {
     for (const auto& [name, n] : s["fallbacks"].items()) f += (f.empty() ? "" : ", ") + name + " " + plain(n);
     l.emplace_back("fallbacks", f.empty() ? "none" : f);
   }
+  if (s.contains("conditions") && s["conditions"].is_object()) {
+    for (const auto& [name, text] : s["conditions"].items())
+      l.emplace_back("condition " + name, text.is_string() ? text.get<std::string>() : text.dump());
+  }
   const auto& tel = obj(s, "telemetry");
   if (tel.value("enabled", false)) {
     l.emplace_back("telemetry", str(tel, "destination") + ", " + plain(tel.value("sent", nlohmann::json())) +

@@ -42,6 +42,12 @@ nlohmann::json status_json(const StatusSnapshot& st) {
   for (std::size_t i = 0; i < st.controllers.size() && i < st.fallbacks.size(); ++i)
     fallbacks[st.controllers[i]] = st.fallbacks[i];
   j["fallbacks"] = fallbacks;
+  // A degraded condition a controller reports (external: its process disconnected), by name; only those
+  // that have one.
+  nlohmann::json conditions = nlohmann::json::object();
+  for (std::size_t i = 0; i < st.controllers.size() && i < st.conditions.size(); ++i)
+    if (!st.conditions[i].empty()) conditions[st.controllers[i]] = st.conditions[i];
+  j["conditions"] = conditions;
   j["state"] = rt::to_string(s.state);
   j["backend"] = st.backend;
   j["amplifiers"] = st.amplifiers;

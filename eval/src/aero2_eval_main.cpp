@@ -59,6 +59,12 @@ int main(int argc, char** argv) {
   aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
   aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
+  try {
+    aero2::eval::register_policies(modes);
+  } catch (const aero2::config::ConfigError& e) {
+    spdlog::error("{}", e.what());
+    return 2;
+  }
   if (!modes.worker.empty()) return aero2::eval::run_worker(config_path, modes);
   if (!quiet) {
     options.progress = [](const aero2::eval::RunProgress& p) {

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <memory>
 
 #include <spdlog/spdlog.h>
 
@@ -14,6 +15,8 @@
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
+#include "aero2/controllers/ppo_controller.hpp"
+#include "aero2/system/controller_registry.hpp"
 
 namespace aero2::eval {
 
@@ -72,8 +75,38 @@ void add_mode_options(CLI::App& app, ModeOptions& modes) {
       ->type_name("FILE");
   app.add_option("--compare", modes.compare, "Gate this stored summary.json instead of running")
       ->type_name("FILE");
+  app.add_option("--policy", modes.policies,
+                 "Also evaluate PPO policy FILE as controller NAME (repeatable; a researcher's policy beside "
+                 "the shipped ones)")
+      ->type_name("NAME=FILE");
   // Internal: what the parent starts for each run under --runs-in process.
   app.add_option("--worker", modes.worker, "")->group("");
+}
+
+void register_policies(const ModeOptions& modes) {
+  for (const auto& spec : modes.policies) {
+    const auto eq = spec.find('=');
+    const std::string name = spec.substr(0, eq);
+    const std::string file = eq == std::string::npos ? "" : spec.substr(eq + 1);
+    if (eq == std::string::npos || name.empty() || file.empty())
+      throw config::ConfigError("--policy " + spec + ": expected NAME=FILE");
+    if (config::find_controller(name))
+      throw config::ConfigError("--policy " + spec + ": '" + name + "' is already a controller's name");
+    ctl::PpoParams params;
+    params.policy_file = file;
+    try {
+      params.policy = std::make_shared<const ctl::PpoPolicy>(ctl::PpoPolicy::load(file));
+    } catch (const std::exception& e) {
+      throw config::ConfigError("--policy " + spec + ": " + e.what());
+    }
+    params.period_s = params.policy->metadata().period_s;  // the rate it was trained at
+    config::register_controller({name, "PPO policy " + file + " (--policy)",
+                                 [params](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
+                                   return std::make_unique<ctl::PpoController>(params);
+                                 },
+                                 {},
+                                 false});
+  }
 }
 
 int run_worker(const std::string& config_path, const ModeOptions& modes) {
@@ -96,6 +129,21 @@ int run_worker(const std::string& config_path, const ModeOptions& modes) {
   }
 }
 
+namespace {
+
+// What a worker needs to build the same controllers and plant as this process.
+std::vector<std::string> worker_arguments(const ModeOptions& modes, const std::string& config_path,
+                                          const PlantVariant& variant) {
+  std::vector<std::string> args{"--config", config_path, "--plant-variant", variant.name};
+  for (const auto& p : modes.policies) {
+    args.push_back("--policy");
+    args.push_back(p);
+  }
+  return args;
+}
+
+}  // namespace
+
 void use_runs_in(const ModeOptions& modes, const std::string& config_path, const PlantVariant& variant,
                  EvaluationOptions& options) {
   if (modes.runs_in != "process") {
@@ -104,7 +152,7 @@ void use_runs_in(const ModeOptions& modes, const std::string& config_path, const
     return;
   }
   options.runner =
-      process_runner(current_executable(), {"--config", config_path, "--plant-variant", variant.name});
+      process_runner(current_executable(), worker_arguments(modes, config_path, variant));
   options.runner_isolates_runs = true;
 }
 

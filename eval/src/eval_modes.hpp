@@ -21,7 +21,13 @@ struct ModeOptions {
   std::string baseline;   // summary.json to gate on
   std::string tolerance;  // its tolerance file (default: tolerance.json beside the baseline)
   std::string compare;    // a stored summary.json to gate instead of running
+  std::vector<std::string> policies;  // --policy NAME=FILE: more PPO policies, evaluated as controller NAME
 };
+
+// Registers each --policy NAME=FILE as a PPO controller NAME (the registry, docs/controllers.md), so that it
+// is one more column of the table and figures. Throws ConfigError naming the option for a bad spec, a name
+// that is taken or a policy file that does not load. Relative files are taken from the working directory.
+void register_policies(const ModeOptions& modes);
 
 void add_mode_options(CLI::App& app, ModeOptions& modes);
 

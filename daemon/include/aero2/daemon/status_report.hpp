@@ -23,6 +23,7 @@ struct StatusSnapshot {
   rt::TickRecord latest;  // the loop's last published tick
   std::vector<std::string> controllers;
   std::vector<std::uint64_t> fallbacks;              // per controller, same order
+  std::vector<std::string> conditions;               // per controller, same order: "" when all is well
   std::vector<std::string> unavailable_controllers;  // "name: reason"
   std::string backend;
   bool amplifiers = false;
