@@ -254,6 +254,15 @@ void ExternalController::prepare(ExecutionMode mode) {
   }
 }
 
+bool ExternalController::pop_reply(std::uint64_t& seq, double& u, bool& parsed) {
+  const std::size_t nl = rx_.find('\n');
+  if (nl == std::string::npos) return false;
+  parsed = parse_reply(rx_.substr(0, nl), seq, u);
+  rx_.erase(0, nl + 1);
+  if (!parsed) bad_.fetch_add(1, std::memory_order_relaxed);
+  return true;
+}
+
 bool ExternalController::exchange_lockstep(const Request& req, Reply& reply) {
   if (client_fd_ < 0) accept_blocking(0.0);  // a process that reconnected
   if (client_fd_ < 0) return false;
@@ -268,16 +277,11 @@ bool ExternalController::exchange_lockstep(const Request& req, Reply& reply) {
   const auto until = Clock::now() + std::chrono::duration<double>(params_.connect_timeout_s);
   char buf[4096];
   while (Clock::now() < until) {
-    std::size_t nl;
-    while ((nl = rx_.find('\n')) != std::string::npos) {
-      const std::string one = rx_.substr(0, nl);
-      rx_.erase(0, nl + 1);
-      std::uint64_t seq = 0;
-      double u = 0.0;
-      if (!parse_reply(one, seq, u)) {
-        bad_.fetch_add(1, std::memory_order_relaxed);
-        return false;
-      }
+    std::uint64_t seq = 0;
+    double u = 0.0;
+    bool parsed = false;
+    while (pop_reply(seq, u, parsed)) {
+      if (!parsed) return false;
       if (seq == req.seq) {
         reply = Reply{seq, u, true};
         return true;
@@ -342,14 +346,11 @@ void ExternalController::worker_main() {
       continue;
     }
     const std::int64_t arrived = now_ns();
-    std::size_t nl;
-    while ((nl = rx_.find('\n')) != std::string::npos) {
-      const std::string one = rx_.substr(0, nl);
-      rx_.erase(0, nl + 1);
-      std::uint64_t seq = 0;
-      double u = 0.0;
-      if (!parse_reply(one, seq, u)) {
-        bad_.fetch_add(1, std::memory_order_relaxed);
+    std::uint64_t seq = 0;
+    double u = 0.0;
+    bool parsed = false;
+    while (pop_reply(seq, u, parsed)) {
+      if (!parsed) {
         condition_.store("controller process sent a malformed reply", std::memory_order_relaxed);
         continue;
       }

@@ -17,18 +17,7 @@ import os
 import sys
 import time
 
-try:
-    from aero2.external import serve  # the installed module, or PYTHONPATH=build/python
-except ImportError:  # a source tree without a build: the client is one standard-library file
-    import importlib.util
-
-    _spec = importlib.util.spec_from_file_location(
-        "aero2_external", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python",
-                                       "aero2", "external.py"))
-    _mod = importlib.util.module_from_spec(_spec)
-    sys.modules["aero2_external"] = _mod  # dataclasses look their module up
-    _spec.loader.exec_module(_mod)
-    serve = _mod.serve
+from _client import serve  # noqa: E402  (aero2.external, or its file in a bare source tree)
 
 
 def main() -> int:

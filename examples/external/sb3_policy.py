@@ -29,18 +29,7 @@ try:
 except ImportError:  # pragma: no cover - the message is the point
     sys.exit("sb3_policy.py needs PyTorch (Debian: apt-get install python3-torch)")
 
-try:
-    from aero2.external import serve  # the installed module, or PYTHONPATH=build/python
-except ImportError:  # a source tree without a build: the client is one standard-library file
-    import importlib.util
-
-    _spec = importlib.util.spec_from_file_location(
-        "aero2_external", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python",
-                                       "aero2", "external.py"))
-    _mod = importlib.util.module_from_spec(_spec)
-    sys.modules["aero2_external"] = _mod  # dataclasses look their module up
-    _spec.loader.exec_module(_mod)
-    serve = _mod.serve
+from _client import serve  # noqa: E402  (aero2.external, or its file in a bare source tree)
 
 ACTIVATIONS = {"Tanh": torch.tanh, "ReLU": torch.relu}
 

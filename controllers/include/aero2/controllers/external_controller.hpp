@@ -111,6 +111,9 @@ class ExternalController final : public Controller {
   // Accepts a connection within timeout_s (0: only one already waiting). Never throws (the worker calls it).
   void accept_blocking(double timeout_s);
   bool exchange_lockstep(const Request& req, Reply& reply);
+  // Takes the next whole line from rx_ (false: none there yet); `parsed` tells a valid reply from a bad one
+  // (counted). Worker / lockstep thread only.
+  bool pop_reply(std::uint64_t& seq, double& u, bool& parsed);
   void send_hello();
   void close_client() noexcept;
   // The per-tick part shared by update() and poll(): applies an arrived reply, detects a miss.
