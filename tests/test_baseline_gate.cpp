@@ -115,8 +115,9 @@ TEST_CASE("The CI gate command passes on the baseline's numbers and fails on a w
   CHECK(missing.out.find("| ❌ worse | ppo | (controller) (missing in the run) |") != std::string::npos);
 }
 
-TEST_CASE("--baseline passes for the unchanged LQI and fails naming the metric for a worse LQI weight",
-          "[baseline]") {
+TEST_CASE(
+    "aero2-eval --baseline passes for the unchanged LQI and fails naming the metric for a worse LQI weight",
+    "[baseline]") {
   test::EvalScratch s("worse");
   const std::string base =
       " --controller lqi --no-figures --no-csv --quiet --baseline tests/data/baseline/summary.json";

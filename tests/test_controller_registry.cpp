@@ -9,9 +9,9 @@
 
 #include "../examples/pid_controller.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/eval/evaluation.hpp"
 #include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
-#include "aero2/eval/evaluation.hpp"
 
 using namespace aero2;
 
@@ -62,7 +62,10 @@ TEST_CASE("a controller added with one registration line is configured, selectab
                                                 ctl::ExecutionMode::virtual_clock);
   REQUIRE(set.slot_of("pid"));
   CHECK(set.slots[*set.slot_of("pid")]->name() == "pid");
-  CHECK(set.left_out.empty());
+  // Only what sim.yaml does not configure is left out: the external controller (no controllers.external).
+  REQUIRE(set.left_out.size() == 1);
+  CHECK(set.left_out[0].name == "external");
+  CHECK_FALSE(set.left_out[0].failed);
 
   // aero2-eval's path: the paper's step tests on a fresh simulated plant with a fresh controller. The
   // triple pole at −1.5 rad/s settles in ~5 s; 60 s after the step the integrator has removed the error
@@ -87,10 +90,12 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
   const auto all = config::build_controller_set(config, config::ControllerChoice::named("all"),
                                                 ctl::ExecutionMode::virtual_clock);
   CHECK(all.names == std::vector<std::string>{"lqi", "mpc", "fast"});
-  REQUIRE(all.left_out.size() == 1);
+  // ppo (no policy) and external (no socket) are registered but not configured.
+  REQUIRE(all.left_out.size() == 2);
   CHECK(all.left_out[0].name == "ppo");
   CHECK(all.left_out[0].reason == "not configured");
   CHECK_FALSE(all.left_out[0].failed);
+  CHECK(all.left_out[1].name == "external");
   CHECK(all.slots.size() == all.names.size());
   CHECK(all.slots[1]->name() == "mpc");
 
@@ -106,7 +111,7 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
       Catch::Contains("not configured"));
   CHECK_THROWS_WITH(config::build_controller_set(config, config::ControllerChoice::named("pd"),
                                                  ctl::ExecutionMode::virtual_clock),
-                    Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast)"));
+                    Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast, external)"));
 
   CHECK_THROWS_AS(config::register_controller(
                       {"lqi",
@@ -116,5 +121,5 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
                        false}),
                   std::invalid_argument);
   CHECK_FALSE(config::unregister_controller("lqi"));  // built-in controllers stay
-  CHECK(config::controller_names().size() == 4);
+  CHECK(config::controller_names().size() == 5);
 }

@@ -118,8 +118,10 @@ TEST_CASE("aero2d creates the control socket's folder however many levels are mi
   const std::string old = (dir.path() / "ctl.sock").string();
   yaml.replace(yaml.find(old), old.size(), sock.string());
   DaemonProcess d(dir, {yaml, {}, false, {}});
-  INFO(d.stderr_text());
-  REQUIRE(d.wait_ready(sock));  // before: exit 1, "cannot create folder" for two or more missing levels
+  const bool ready =
+      d.wait_ready(sock);  // before: exit 1, "cannot create folder" for two or more missing levels
+  INFO(d.stderr_text());   // read once the daemon has written it
+  REQUIRE(ready);
   double took = 0.0;
   CHECK(d.terminate(SIGTERM, 30.0, took) == 0);
 }

@@ -1,6 +1,6 @@
 // The external controller (controllers/src/external_controller.cpp): a Python PD controller through the
-// Unix-socket protocol, in lockstep under the virtual clock (reproduces the same law written in C++) and under
-// the real clock (deadline misses counted exactly, a dying process replaced by the fallback).
+// Unix-socket protocol, in lockstep under the virtual clock (reproduces the same law written in C++) and
+// under the real clock (deadline misses counted exactly, a dying process replaced by the fallback).
 #include <unistd.h>
 
 #include <algorithm>
@@ -17,11 +17,11 @@
 #include <thread>
 #include <vector>
 
-#include "aero2/system/system_config.hpp"
 #include "aero2/controllers/external_controller.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/realtime_runner.hpp"
+#include "aero2/system/system_config.hpp"
 
 using namespace aero2;
 
@@ -41,15 +41,15 @@ std::filesystem::path temp_folder() {
 // configs/sim.yaml's plant and loop with an external PD controller started by the controller itself.
 config::SystemConfig external_config(const std::filesystem::path& dir, const std::string& extra_args,
                                      double period_ms, const std::string& on_miss = "lqi") {
-  const std::string yaml = "plant: {encoder_counts_per_rev: 2048, imbalance: 0.1}\n"
-                           "controllers:\n"
-                           "  external:\n"
-                           "    socket: " +
-                           (dir / "ext.sock").string() + "\n    period_ms: " + std::to_string(period_ms) +
-                           "\n    deadline_fraction: 0.5\n    on_miss: " + on_miss +
-                           "\n    command: [python3, " AERO2_SOURCE_DIR "/examples/external/pd.py, --kp, '" +
-                           std::to_string(kKp) + "', --kd, '" + std::to_string(kKd) + "'" + extra_args +
-                           "]\n";
+  const std::string yaml =
+      "plant: {encoder_counts_per_rev: 2048, imbalance: 0.1}\n"
+      "controllers:\n"
+      "  external:\n"
+      "    socket: " +
+      (dir / "ext.sock").string() + "\n    period_ms: " + std::to_string(period_ms) +
+      "\n    deadline_fraction: 0.5\n    on_miss: " + on_miss +
+      "\n    command: [python3, " AERO2_SOURCE_DIR "/examples/external/pd.py, --kp, '" + std::to_string(kKp) +
+      "', --kd, '" + std::to_string(kKd) + "'" + extra_args + "]\n";
   return config::load_system_config_string(yaml, dir / "external.yaml");
 }
 
@@ -141,7 +141,8 @@ TEST_CASE("external controller in lockstep: a Python PD reproduces the same PD i
     python.loop->tick(k, reference_at(k));
     cpp.loop->tick(k, reference_at(k));
     worst = std::max(worst, std::abs(python.loop->last().voltage - cpp.loop->last().voltage));
-    if (k > ticks - 250) peak_error = std::max(peak_error, std::abs(python.loop->last().pitch_rad / kDeg + 10.0));
+    if (k > ticks - 250)
+      peak_error = std::max(peak_error, std::abs(python.loop->last().pitch_rad / kDeg + 10.0));
   }
   INFO("largest |u_python − u_cpp| = " << worst << " V");
   CHECK(worst <= 1e-6);
@@ -224,9 +225,9 @@ TEST_CASE("external controller, real clock: a process late every 10th period giv
   // deadline, the next state (sent 100 ms after) is answered in time. 6 s = 60 periods → 6 misses. The
   // 50-ms margins on both sides absorb this VM's host stalls (10–100 ms, rarely above 50).
   const auto r = run_real_clock(", --sleep-every, '10', --sleep-s, '0.075'", 6.0, 100.0);
-  INFO("misses " << r.misses << ", stalls " << r.stalls << ", late " << r.counters.late << ", requests " << r.counters.requests
-                 << ", overruns " << r.overruns << " of " << r.ticks << " ticks, control p99 "
-                 << r.control_p99_us << " µs");
+  INFO("misses " << r.misses << ", stalls " << r.stalls << ", late " << r.counters.late << ", requests "
+                 << r.counters.requests << ", overruns " << r.overruns << " of " << r.ticks
+                 << " ticks, control p99 " << r.control_p99_us << " µs");
   CHECK(r.counters.requests >= 59);
   CHECK(r.counters.requests == r.updates);
   // Exactly the injected misses — one more per host stall of the loop longer than the 25-ms margin (the
@@ -260,14 +261,12 @@ TEST_CASE("external controller, real clock: a process that dies is named and rep
 
 TEST_CASE("controllers.external: bad keys name file, line and key", "[external][config]") {
   const auto dir = temp_folder();
-  CHECK_THROWS_WITH(
-      config::load_system_config_string("controllers:\n  external: {socket: s.sock, deadline_fraction: 2}\n",
-                                        dir / "x.yaml"),
-      Catch::Contains("x.yaml:2") && Catch::Contains("deadline_fraction"));
-  CHECK_THROWS_WITH(
-      config::load_system_config_string("controllers:\n  external: {socket: s.sock, period_ms: 3}\n",
-                                        dir / "x.yaml"),
-      Catch::Contains("period_ms") && Catch::Contains("multiple"));
+  CHECK_THROWS_WITH(config::load_system_config_string(
+                        "controllers:\n  external: {socket: s.sock, deadline_fraction: 2}\n", dir / "x.yaml"),
+                    Catch::Contains("x.yaml:2") && Catch::Contains("deadline_fraction"));
+  CHECK_THROWS_WITH(config::load_system_config_string(
+                        "controllers:\n  external: {socket: s.sock, period_ms: 3}\n", dir / "x.yaml"),
+                    Catch::Contains("period_ms") && Catch::Contains("multiple"));
   CHECK_THROWS_WITH(config::load_system_config_string("controller: external\n", dir / "x.yaml"),
                     Catch::Contains("controllers.external"));
   std::filesystem::remove_all(dir);

@@ -89,7 +89,7 @@ TEST_CASE("the installed aero2d starts on every installed configuration", "[inst
       // No SDK / device / interface here: exit 4 and exactly one line, naming what is missing.
       CHECK(code == 4);
       CHECK(std::count(text.begin(), text.end(), '\n') == 1);
-      CHECK_THAT(text, Catch::StartsWith("aero2d: backend unavailable: " + backend + ":"));
+      CHECK_THAT(text, Catch::StartsWith("aero2d: error: backend unavailable: " + backend + ":"));
     }
   }
   CHECK(configs >= 5);

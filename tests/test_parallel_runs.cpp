@@ -5,9 +5,9 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "aero2/system/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/parallel_runs.hpp"
+#include "aero2/system/system_config.hpp"
 #include "test_eval_harness.hpp"
 
 using namespace aero2;

@@ -6,11 +6,11 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/system/system_config.hpp"
 #include "aero2/eval/plant_variants.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
+#include "aero2/system/system_config.hpp"
 #include "test_eval_harness.hpp"
 
 using namespace aero2;

@@ -1,7 +1,5 @@
 #include "aero2/controllers/external_controller.hpp"
 
-#include "aero2/base/rt_thread.hpp"
-
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -20,6 +18,8 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
+
+#include "aero2/base/rt_thread.hpp"
 
 extern char** environ;
 
@@ -433,8 +433,10 @@ ControlOutput ExternalController::update(const ControlInput& input) noexcept {
   ControlOutput out{held_, UpdateStatus::ok};
   // The previous request is settled now at the latest: an overrun can bring this update before its
   // deadline tick (the loop runs a late update at the first tick after its grid point).
-  if (awaiting_ || in_fallback_) (void)step(input, std::max(tick, awaiting_ ? deadline_tick_ : tick), out);
-  else track_fallback(input);
+  if (awaiting_ || in_fallback_)
+    (void)step(input, std::max(tick, awaiting_ ? deadline_tick_ : tick), out);
+  else
+    track_fallback(input);
 
   Request req;
   req.seq = ++seq_;

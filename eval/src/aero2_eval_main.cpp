@@ -80,8 +80,9 @@ int main(int argc, char** argv) {
     {
       // Built once here to fail fast on a bad name or design (and destroyed at once); every run then builds
       // its own.
-      const auto set = aero2::config::build_controller_set(
-          config, aero2::config::ControllerChoice::named(controller), aero2::ctl::ExecutionMode::virtual_clock);
+      const auto set =
+          aero2::config::build_controller_set(config, aero2::config::ControllerChoice::named(controller),
+                                              aero2::ctl::ExecutionMode::virtual_clock);
       for (const auto& left : set.left_out)
         spdlog::info("{} not configured in {}, left out of 'all'", left.name, config_path);
       names = set.names;

@@ -1,5 +1,7 @@
 #include "eval_modes.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <chrono>
 #include <cstdio>
 #include <exception>
@@ -8,14 +10,12 @@
 #include <iostream>
 #include <memory>
 
-#include <spdlog/spdlog.h>
-
+#include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/eval/baseline.hpp"
 #include "aero2/eval/parallel_runs.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
-#include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/system/controller_registry.hpp"
 
 namespace aero2::eval {
@@ -100,7 +100,8 @@ void register_policies(const ModeOptions& modes) {
       throw config::ConfigError("--policy " + spec + ": " + e.what());
     }
     params.period_s = params.policy->metadata().period_s;  // the rate it was trained at
-    config::register_controller({name, "PPO policy " + file + " (--policy)",
+    config::register_controller({name,
+                                 "PPO policy " + file + " (--policy)",
                                  [params](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
                                    return std::make_unique<ctl::PpoController>(params);
                                  },
@@ -151,8 +152,7 @@ void use_runs_in(const ModeOptions& modes, const std::string& config_path, const
     options.runner_isolates_runs = false;
     return;
   }
-  options.runner =
-      process_runner(current_executable(), worker_arguments(modes, config_path, variant));
+  options.runner = process_runner(current_executable(), worker_arguments(modes, config_path, variant));
   options.runner_isolates_runs = true;
 }
 

@@ -7,9 +7,9 @@
 #include <vector>
 
 #include "aero2/cli/cli.hpp"
-#include "aero2/system/system_config.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plant_variants.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::eval {
 
@@ -18,9 +18,9 @@ struct ModeOptions {
   std::string worker;               // CONTROLLER:RUN: be a worker (internal)
   std::string plant_variant = "nominal";
   bool robustness = false;
-  std::string baseline;   // summary.json to gate on
-  std::string tolerance;  // its tolerance file (default: tolerance.json beside the baseline)
-  std::string compare;    // a stored summary.json to gate instead of running
+  std::string baseline;               // summary.json to gate on
+  std::string tolerance;              // its tolerance file (default: tolerance.json beside the baseline)
+  std::string compare;                // a stored summary.json to gate instead of running
   std::vector<std::string> policies;  // --policy NAME=FILE: more PPO policies, evaluated as controller NAME
 };
 

@@ -120,8 +120,9 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
     rec.target_deg = protocol_run_target_deg(r);
     // A runner (worker processes) runs configured controllers by name; a source built in this process (a
     // Python callable) runs here.
-    rec.result = options.runner ? options.runner(names[c], r)
-                                : run_protocol_segment(config, *controllers[c].make(), protocol_run_profile(r));
+    rec.result = options.runner
+                     ? options.runner(names[c], r)
+                     : run_protocol_segment(config, *controllers[c].make(), protocol_run_profile(r));
     const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     wall[c * runs_per + r] = w;
     if (options.progress) {

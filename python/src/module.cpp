@@ -13,12 +13,12 @@
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/system/system_config.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/sim/plant_model.hpp"
+#include "aero2/system/system_config.hpp"
 #include "aero2/train/pitch_env.hpp"
 #include "aero2/train/train_config.hpp"
 #include "python_controller.hpp"

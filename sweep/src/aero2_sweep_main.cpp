@@ -4,6 +4,7 @@
 // Exit codes: 0 done (faulted runs are results: marked in the table, not errors), 1 a task failed, tasks are
 // missing at a merge, or an I/O error; 2 a usage or configuration error (before any task runs).
 #include <spdlog/spdlog.h>
+
 #include <cstdio>
 #include <exception>
 #include <filesystem>
@@ -114,8 +115,8 @@ int main(int argc, char** argv) {
     if (*run_cmd) {
       const Plan plan = expand_into(sweep_file, out);
       const auto s = run_local(out, plan, {jobs, self, eval, true});
-      spdlog::info("{} finished now, {} before, {} failed; wall time {:.2f} s with --jobs {}", s.done, s.skipped,
-                   s.failed, s.wall_s, jobs);
+      spdlog::info("{} finished now, {} before, {} failed; wall time {:.2f} s with --jobs {}", s.done,
+                   s.skipped, s.failed, s.wall_s, jobs);
       if (s.failed > 0) return 1;
       print_merge(out, write_merge(out));
       return 0;
@@ -123,8 +124,9 @@ int main(int argc, char** argv) {
     if (*task_cmd) {
       if (!index) index = index_from_environment();
       if (!index) {
-        spdlog::error("task: no index (--index, SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX); run with --help "
-                      "for more information");
+        spdlog::error(
+            "task: no index (--index, SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX); run with --help "
+            "for more information");
         return aero2::cli::kUsageError;
       }
       return run_task(out, *index, eval);

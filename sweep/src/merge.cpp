@@ -1,6 +1,7 @@
 #include "aero2/sweep/merge.hpp"
 
 #include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>

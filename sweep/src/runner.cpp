@@ -1,8 +1,8 @@
 #include "aero2/sweep/runner.hpp"
 
-#include <spdlog/spdlog.h>
 #include <fcntl.h>
 #include <spawn.h>
+#include <spdlog/spdlog.h>
 #include <sys/wait.h>
 #include <unistd.h>
 

@@ -5,9 +5,9 @@
 #include <stdexcept>
 
 #include "aero2/config/config_node.hpp"
-#include "aero2/system/system_config.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::config {
 

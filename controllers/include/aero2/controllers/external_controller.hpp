@@ -11,21 +11,24 @@
 //
 // Timing rule, the same under the virtual and the real clock: the reply to the state sent at update tick k is
 // applied from tick k + 1 (one base tick of transport delay) — under the real clock from the first tick after
-// it arrived — and it must have arrived by the deadline, k + ⌈deadline_fraction · N⌉ ticks (N = period in base
-// ticks). A reply that is missing at the deadline, late, malformed or non-finite is a miss: counted as a
-// fallback, and from that tick the loop either holds the last voltage (`on_miss: hold`) or runs an LQI designed
-// on the model at the base tick (`on_miss: lqi`, default), which tracks the plant and the applied voltage
-// while the process is in charge, so that it takes over bumplessly and hands back at the next good reply.
+// it arrived — and it must have arrived by the deadline, k + ⌈deadline_fraction · N⌉ ticks (N = period in
+// base ticks). A reply that is missing at the deadline, late, malformed or non-finite is a miss: counted as a
+// fallback, and from that tick the loop either holds the last voltage (`on_miss: hold`) or runs an LQI
+// designed on the model at the base tick (`on_miss: lqi`, default), which tracks the plant and the applied
+// voltage while the process is in charge, so that it takes over bumplessly and hands back at the next good
+// reply.
 //
 //   ExecutionMode::virtual_clock (aero2-eval, tests): lockstep — update() sends the state and waits for the
 //     reply on the calling thread, so a run is reproducible whatever the process's speed.
 //   ExecutionMode::real_time (aero2d): a worker thread (SCHED_OTHER) owns the sockets; the state and the
-//     reply travel through wait-free mailboxes (aero2/base/latest_value.hpp). update() and poll() never wait, allocate,
-//     lock or make a syscall: they are real-time safe. A process that exits or closes the socket is reported
-//     by condition() and replaced by the fallback at its next deadline; a new connection is accepted.
+//     reply travel through wait-free mailboxes (aero2/base/latest_value.hpp). update() and poll() never wait,
+//     allocate, lock or make a syscall: they are real-time safe. A process that exits or closes the socket is
+//     reported by condition() and replaced by the fallback at its next deadline; a new connection is
+//     accepted.
 //
 // `command:` (optional) makes the controller start the process itself (posix_spawnp) with the socket path in
-// AERO2_EXTERNAL_SOCKET, in the configuration file's folder, and stop it (SIGTERM, then SIGKILL after 2 s) when the controller is destroyed.
+// AERO2_EXTERNAL_SOCKET, in the configuration file's folder, and stop it (SIGTERM, then SIGKILL after 2 s)
+// when the controller is destroyed.
 #pragma once
 
 #include <atomic>
@@ -49,12 +52,12 @@ struct ExternalParams {
   std::string name = "external";
   std::filesystem::path socket;  // where this controller listens
   double period_s = 0.01;
-  double base_period_s = 0.002;     // the loop's tick (the deadline is counted in its ticks)
-  double deadline_fraction = 0.5;   // of the period
+  double base_period_s = 0.002;    // the loop's tick (the deadline is counted in its ticks)
+  double deadline_fraction = 0.5;  // of the period
   ExternalMissPolicy on_miss = ExternalMissPolicy::lqi;
-  std::vector<std::string> command;  // optional: the process to start (argv)
+  std::vector<std::string> command;         // optional: the process to start (argv)
   std::filesystem::path working_directory;  // where it starts: the configuration file's folder
-  double connect_timeout_s = 10.0;   // virtual clock: how long to wait for the process to connect / reply
+  double connect_timeout_s = 10.0;  // virtual clock: how long to wait for the process to connect / reply
   double voltage_limit = 24.0;
   LqiParams fallback;  // the on_miss: lqi law (controllers.lqi's weights, designed at the base tick)
 };
@@ -130,19 +133,20 @@ class ExternalController final : public Controller {
   LqiController fallback_;
 
   // RT-thread state.
-  std::uint64_t seq_ = 0;           // last request sent
+  std::uint64_t seq_ = 0;            // last request sent
   std::uint64_t deadline_tick_ = 0;  // of request seq_
-  bool awaiting_ = false;           // request seq_ neither answered nor missed yet
-  bool in_fallback_ = false;        // the LQI is in charge
+  bool awaiting_ = false;            // request seq_ neither answered nor missed yet
+  bool in_fallback_ = false;         // the LQI is in charge
   bool reset_pending_ = true;
   double held_ = 0.0;
-  Reply lockstep_reply_;            // virtual clock: the reply of seq_, applied from the next tick
+  Reply lockstep_reply_;  // virtual clock: the reply of seq_, applied from the next tick
 
   base::LatestValue<Request> requests_;
   base::LatestValue<Reply> replies_;
   std::atomic<bool> stop_{false};
   std::atomic<const char*> condition_{"not started"};
-  std::atomic<std::uint64_t> misses_{0}, late_{0}, bad_{0}, connects_{0}, requests_count_{0}, replies_count_{0};
+  std::atomic<std::uint64_t> misses_{0}, late_{0}, bad_{0}, connects_{0}, requests_count_{0},
+      replies_count_{0};
   std::thread worker_;
   int listen_fd_ = -1;
   int client_fd_ = -1;

@@ -9,8 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "aero2/system/system_config.hpp"
 #include "aero2/sim/plant_model.hpp"
+#include "aero2/system/system_config.hpp"
 
 namespace aero2::eval {
 
