@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The soak (docs/reliability.md): aero2d on the simulated plant in real time for SECONDS under telemetry
 # (every tick), binary recording, control-socket load (a status request every 50 ms, a reference change every
-# 2 s) and CPU stress (stress-ng, one worker per CPU), then the checks:
+# 2 s) and CPU stress (stress-ng at nice 19, one worker per CPU), then the checks:
 #   telemetry gaps 0 · recorded rows = executed ticks, 0 lost, no torn tail · exit code 0 ·
 #   RSS growth after the first minute ≤ 1 MiB · open fds at the end = at the start · wake-up latency (reported).
 #
@@ -84,7 +84,9 @@ rss_kib() { awk '/^VmRSS:/ {print $2}' "/proc/$PID/status"; }
 FD_START=$(fds)
 STRESS_PID=
 if [ $STRESS -eq 1 ] && command -v stress-ng >/dev/null; then
-  stress-ng --cpu "$(nproc)" --timeout "${DURATION}s" --quiet &
+  # At nice 19: the workers still take every idle cycle (the SCHED_FIFO loop preempts them either way, and
+  # shares caches and memory bandwidth with them), but other work on the machine keeps its share of the CPU.
+  nice -n 19 stress-ng --cpu "$(nproc)" --timeout "${DURATION}s" --quiet &
   STRESS_PID=$!
 fi
 
