@@ -5,6 +5,9 @@ JOBS ?= $(shell nproc)
 CONFIG ?= configs/sim.yaml
 OUT ?= results
 
+# ccache where it is installed: a clean clone (CI) then reuses the objects of earlier builds.
+CCACHE_FLAG = $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+
 .PHONY: all deps configure build run test bench clean format sanitize fuzz soak package
 
 # `make` alone builds everything (after installing missing packages).
@@ -14,7 +17,7 @@ deps:
 	@bash scripts/install-deps.sh
 
 configure: deps
-	@cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release -DAERO2_WERROR=ON >/dev/null
+	@cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release -DAERO2_WERROR=ON $(CCACHE_FLAG) >/dev/null
 
 build: configure
 	@cmake --build $(BUILD_DIR) -j$(JOBS)

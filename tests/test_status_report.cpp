@@ -154,3 +154,16 @@ TEST_CASE("the loop supervisor feeds the watchdog only while the heartbeat advan
   CHECK_FALSE(sup.stop_overdue(t0 + milliseconds(2900)));
   CHECK(sup.stop_overdue(t0 + milliseconds(3001)));
 }
+
+TEST_CASE("status names a controller's degraded condition (an external process that died)",
+          "[daemon][status]") {
+  auto s = armed_snapshot();
+  s.conditions = {"", ""};
+  CHECK(daemon::status_json(s).at("conditions") == nlohmann::json::object());  // all well: empty
+  s.conditions = {"", "controller process disconnected (it exited or closed the socket)"};
+  const auto j = daemon::status_json(s);
+  CHECK(j.at("conditions") ==
+        nlohmann::json{{"mpc", "controller process disconnected (it exited or closed the socket)"}});
+  // aero2ctl's readable status shows it as its own line.
+  CHECK_THAT(daemon::status_text(j), Catch::Contains("controller process disconnected"));
+}
