@@ -52,6 +52,7 @@ controllers:
       target_margin_deg: 0.2       # the steady-state target is clamped this far inside the range
     solver:
       formulation: auto      # auto (condensed without, sparse with state constraints) | condensed | sparse
+      linear_solver: auto    # auto (dense for condensed, mumps for sparse) | dense | mumps (docs/mpc.md §3)
       max_iter: 40
       deadline_fraction: 0.75 # CPU budget of one solve = 0.75 × period (thread CPU time)
       tol: 1.0e-8

@@ -47,6 +47,7 @@ controllers:
       slack_weights: [1000, 1000]  # linear, quadratic penalty on the slacks
     solver:
       formulation: auto      # auto (condensed without, sparse with state constraints) | condensed | sparse
+      linear_solver: auto    # auto (dense for condensed, mumps for sparse) | dense | mumps (docs/mpc.md §3)
       max_iter: 40
       deadline_fraction: 0.75 # CPU budget of one solve = 0.75 × period (thread CPU time)
       tol: 1.0e-8

@@ -30,8 +30,9 @@ struct ExampleRegistration {
            return std::make_unique<examples::PidController>(
                examples::PidParams{c.model, c.loop.voltage_limit});
          },
-         {},  // configured: always (it needs only model: and loop:)
-         false});
+         {},       // configured: always (it needs only model: and loop:)
+         {},       // solver_serialised: never (no process-wide solver)
+         false});  // costly: no optimisation per update
   }
   ~ExampleRegistration() { config::unregister_controller("pid"); }
   ExampleRegistration(const ExampleRegistration&) = delete;
@@ -55,7 +56,13 @@ TEST_CASE("a controller added with one registration line is configured, selectab
 
   const auto config = config::load_system_config(AERO2_SOURCE_DIR "/configs/sim.yaml");
   CHECK(config::controller_configured(config, "pid"));
-  CHECK_FALSE(config::controller_solver_serialised("pid"));
+  CHECK_FALSE(config::controller_solver_serialised(config, "pid"));
+  // MPC is serialised only when its Ipopt uses MUMPS (not thread-safe); the default dense solver is
+  // reentrant.
+  CHECK_FALSE(config::controller_solver_serialised(config, "mpc"));
+  auto with_mumps = config;
+  with_mumps.mpc.kkt_solver = ctl::KktSolver::mumps;
+  CHECK(config::controller_solver_serialised(with_mumps, "mpc"));
 
   // aero2d's set: every configured controller, the example among them.
   const auto set = config::build_controller_set(config, {"all", config.controller, true},
@@ -117,6 +124,7 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
                       {"lqi",
                        "again",
                        [](const config::SystemConfig&) { return std::unique_ptr<ctl::Controller>(); },
+                       {},
                        {},
                        false}),
                   std::invalid_argument);

@@ -95,6 +95,10 @@ void parse_solver(const config::ConfigNode& node, MpcParams& p) {
     node.fail("formulation", "the nonlinear model (NMPC) needs the sparse formulation (states as variables)");
   }
   if (p.prediction == MpcModel::nonlinear) p.formulation = MpcFormulation::sparse;
+  // auto: the dense solver for the condensed formulation (a dense 60 × 60 system, where MUMPS's fixed cost
+  // per call dominates), MUMPS for the sparse one (a banded system of a few hundred rows; docs/mpc.md §3).
+  const std::string kkt = node.choice("linear_solver", "auto", {"auto", "dense", "mumps"});
+  p.kkt_solver = kkt == "auto" ? KktSolver::automatic : kkt == "dense" ? KktSolver::dense : KktSolver::mumps;
   p.max_iter = static_cast<int>(node.integer_in("max_iter", p.max_iter, 1, 3000));
   p.deadline_fraction = node.number_in("deadline_fraction", p.deadline_fraction, 0.01, 0.95);
   p.tol = node.number_in("tol", p.tol, 1e-12, 1e-2);

@@ -13,6 +13,7 @@
 #include <mutex>
 #include <string>
 
+#include "aero2/controllers/dense_kkt_solver.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_problem.hpp"
 
@@ -80,11 +81,19 @@ class CachedRusage {
   bool enabled_;
 };
 
-// One mutex for every Ipopt call in the process: MUMPS (dmumps_seq) keeps global state and Ipopt 3.11 does
-// not serialise it, so two controllers solving on two threads could corrupt each other.
-std::mutex& ipopt_mutex() {
+// One mutex for every Ipopt call that may reach MUMPS: MUMPS (dmumps_seq) keeps global state and Ipopt 3.11
+// does not serialise it, so two controllers solving on two threads could corrupt each other. Ipopt itself
+// keeps its state per application (its one global, TaggedObject's tag counter, is thread-local in 3.11) and
+// the dense KKT solver is reentrant, so solvers on the dense solver run side by side.
+std::mutex& mumps_mutex() {
   static std::mutex m;
   return m;
+}
+
+// Held for an Ipopt call of a solver that uses MUMPS; a no-op for one on the dense solver.
+std::unique_lock<std::mutex> lock_if_mumps(KktSolver kkt) {
+  if (kkt == KktSolver::mumps) return std::unique_lock<std::mutex>(mumps_mutex());
+  return {};
 }
 
 SolveStatus classify(Ipopt::ApplicationReturnStatus s, bool budget_exceeded) {
@@ -155,7 +164,7 @@ struct MpcSolver::Impl {
 MpcSolver::MpcSolver(const MpcParams& params, const MpcDesign& design)
     : impl_(std::make_unique<Impl>(params, design)) {
   Impl& s = *impl_;
-  const std::lock_guard<std::mutex> lock(ipopt_mutex());
+  const auto lock = lock_if_mumps(kkt_solver_for(s.params));
   if (s.params.formulation == MpcFormulation::condensed && s.params.prediction == MpcModel::linear) {
     s.problem = new CondensedMpcProblem(s.params, s.design);
   } else {
@@ -168,7 +177,15 @@ MpcSolver::MpcSolver(const MpcParams& params, const MpcDesign& design)
   const bool linear = s.params.prediction == MpcModel::linear;
   opts->SetIntegerValue("print_level", 0);
   opts->SetStringValue("sb", "yes");
-  opts->SetStringValue("linear_solver", "mumps");
+  if (kkt_solver_for(s.params) == KktSolver::dense) {
+    // Ipopt's MA27 interface, answered by our dense LDLᵀ (dense_kkt_solver.hpp); MC19 scaling is an HSL
+    // routine we do not provide, and this small well-scaled system does not need it.
+    register_dense_kkt_solver();
+    opts->SetStringValue("linear_solver", "ma27");
+    opts->SetStringValue("linear_system_scaling", "none");
+  } else {
+    opts->SetStringValue("linear_solver", "mumps");
+  }
   opts->SetStringValue("hessian_constant", linear ? "yes" : "no");
   opts->SetStringValue("jac_c_constant", linear ? "yes" : "no");  // equality rows: the dynamics
   opts->SetStringValue("jac_d_constant", "yes");                  // inequality rows: the soft constraints
@@ -222,7 +239,7 @@ MpcSolver::MpcSolver(const MpcParams& params, const MpcDesign& design)
 
 MpcSolver::~MpcSolver() {
   if (!impl_) return;
-  const std::lock_guard<std::mutex> lock(ipopt_mutex());
+  const auto lock = lock_if_mumps(kkt_solver_for(impl_->params));
   impl_->app = nullptr;
   impl_->tnlp = nullptr;
   impl_->problem = nullptr;
@@ -230,7 +247,7 @@ MpcSolver::~MpcSolver() {
 
 SolveOutcome MpcSolver::solve(const SolveRequest& request) {
   Impl& s = *impl_;
-  const std::lock_guard<std::mutex> lock(ipopt_mutex());
+  const auto lock = lock_if_mumps(kkt_solver_for(s.params));
   const auto t0 = std::chrono::steady_clock::now();
   const double c0 = thread_cpu_seconds();
   SolveOutcome out;

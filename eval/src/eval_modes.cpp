@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <exception>
@@ -56,9 +57,10 @@ int gate_summary(const ModeOptions& modes, const std::filesystem::path& summary,
 
 void add_mode_options(CLI::App& app, ModeOptions& modes) {
   app.add_option("--runs-in", modes.runs_in,
-                 "process: a process per run (MPC's solves side by side); thread: all in one")
+                 "thread: all runs in this process; process: a process per run (solvers that are not "
+                 "thread-safe side by side); auto: process only when such a solver is selected")
       ->type_name("HOW")
-      ->check(CLI::IsMember({"process", "thread"}).description(""))
+      ->check(CLI::IsMember({"auto", "process", "thread"}).description(""))
       ->capture_default_str();
   app.add_option("--plant-variant", modes.plant_variant,
                  "Perturbed plant: nominal, inertia+20%, inertia-20%, imbalance+0.3, imbalance-0.3, "
@@ -106,6 +108,7 @@ void register_policies(const ModeOptions& modes) {
                                    return std::make_unique<ctl::PpoController>(params);
                                  },
                                  {},
+                                 {},
                                  false});
   }
 }
@@ -145,9 +148,17 @@ std::vector<std::string> worker_arguments(const ModeOptions& modes, const std::s
 
 }  // namespace
 
-void use_runs_in(const ModeOptions& modes, const std::string& config_path, const PlantVariant& variant,
+void use_runs_in(const ModeOptions& modes, const std::string& config_path, const config::SystemConfig& config,
+                 const std::vector<std::string>& names, const PlantVariant& variant,
                  EvaluationOptions& options) {
-  if (modes.runs_in != "process") {
+  // auto: threads share one process (no start-up per run) unless a selected controller's solver is serialised
+  // process-wide (MPC on MUMPS), whose runs then solve side by side only in separate processes.
+  const bool process =
+      modes.runs_in == "process" ||
+      (modes.runs_in == "auto" && std::any_of(names.begin(), names.end(), [&](const std::string& n) {
+         return config::controller_solver_serialised(config, n);
+       }));
+  if (!process) {
     options.runner = {};
     options.runner_isolates_runs = false;
     return;
@@ -164,7 +175,7 @@ int run_robustness(const config::SystemConfig& config, const std::string& config
   const auto progress = options.progress;
   for (const auto& variant : robustness_variants()) {
     const auto config_v = with_plant_variant(config, variant);
-    use_runs_in(modes, config_path, variant, options);
+    use_runs_in(modes, config_path, config_v, names, variant, options);
     if (progress) {
       options.progress = [&](const RunProgress& p) {
         const std::string run = variant.name + ": " + p.run;

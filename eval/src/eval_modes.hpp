@@ -14,8 +14,8 @@
 namespace aero2::eval {
 
 struct ModeOptions {
-  std::string runs_in = "process";  // process | thread
-  std::string worker;               // CONTROLLER:RUN: be a worker (internal)
+  std::string runs_in = "auto";  // auto | process | thread
+  std::string worker;            // CONTROLLER:RUN: be a worker (internal)
   std::string plant_variant = "nominal";
   bool robustness = false;
   std::string baseline;               // summary.json to gate on
@@ -35,8 +35,9 @@ void add_mode_options(CLI::App& app, ModeOptions& modes);
 int run_worker(const std::string& config_path, const ModeOptions& modes);
 
 // Sets options.runner for --runs-in (process: a worker per run of this executable on config_path and the
-// variant).
-void use_runs_in(const ModeOptions& modes, const std::string& config_path, const PlantVariant& variant,
+// variant; auto: process only when one of `names` has a serialised solver under `config`).
+void use_runs_in(const ModeOptions& modes, const std::string& config_path, const config::SystemConfig& config,
+                 const std::vector<std::string>& names, const PlantVariant& variant,
                  EvaluationOptions& options);
 
 // --robustness: the protocol on every plant variant, the table on stdout and robustness.{md,csv,json} in

@@ -68,7 +68,7 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   std::vector<ControllerSource> sources;
   for (const auto& n : names) {
     sources.push_back({n, [&config, n] { return config::make_controller(config, n); },
-                       config::controller_solver_serialised(n)});
+                       config::controller_solver_serialised(config, n), config::controller_costly(n)});
   }
   return evaluate_controllers(config, sources, options);
 }
@@ -88,10 +88,10 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
   std::vector<double> wall(names.size() * runs_per, 0.0);
 
   // Work items: (controller, runs [first, last)). Each run builds its own plant and controller. In one
-  // process, a controller whose solver is serialised process-wide (MPC: one Ipopt/MUMPS at a time,
+  // process, a controller whose solver is serialised process-wide (MPC on MUMPS: one at a time,
   // mpc_solver.cpp) gets one item for all its runs, so that its compute-time figures measure solving, not
-  // waiting for another run's lock. With a run per process every run is an item, and the serialised (the
-  // costliest) controllers' runs go first so that no long run is left alone at the end.
+  // waiting for another run's lock. Otherwise every run is an item, and the runs of costly controllers (an
+  // optimisation per update, or serialised) go first so that no long run is left alone at the end.
   struct Item {
     std::size_t controller, first, last;
   };
@@ -103,11 +103,10 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
       for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
     }
   }
-  if (options.runner_isolates_runs) {
-    std::stable_partition(items.begin(), items.end(), [&](const Item& i) {
-      return config::controller_solver_serialised(names[i.controller]);
-    });
-  }
+  std::stable_partition(items.begin(), items.end(), [&](const Item& i) {
+    const auto& c = controllers[i.controller];
+    return c.costly || c.serialised;
+  });
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;
   std::mutex error_mutex;

@@ -137,7 +137,8 @@ VirtualResult run_virtual_protocol(const aero2::config::SystemConfig& base, cons
                                    bool profile_only) {
   VirtualResult out;
   out.label = std::string(params.prediction == MpcModel::linear ? "mpc" : "nmpc") + " " +
-              (params.formulation == MpcFormulation::condensed ? "condensed" : "sparse");
+              (params.formulation == MpcFormulation::condensed ? "condensed" : "sparse") + " " +
+              (aero2::ctl::kkt_solver_for(params) == aero2::ctl::KktSolver::dense ? "dense" : "mumps");
   std::vector<aero2::rt::ReferenceProfile> runs{aero2::rt::ReferenceProfile::paper_80s()};
   if (!profile_only) {
     for (double t : aero2::rt::paper_step_targets_deg())
@@ -254,6 +255,7 @@ int main(int argc, char** argv) {
   std::string log_level;
   std::string config_path = "configs/sim.yaml";
   std::string formulation = "config";
+  std::string linear_solver = "config";
   std::string model = "config";
   std::string runs = "protocol";
   std::string json_path;
@@ -269,6 +271,10 @@ int main(int argc, char** argv) {
   app.add_option("--formulation", formulation, "config, condensed, sparse or both")
       ->type_name("NAME")
       ->check(CLI::IsMember({"config", "condensed", "sparse", "both"}).description(""))
+      ->capture_default_str();
+  app.add_option("--linear-solver", linear_solver, "Ipopt's KKT solver: config, dense, mumps or both")
+      ->type_name("NAME")
+      ->check(CLI::IsMember({"config", "dense", "mumps", "both"}).description(""))
       ->capture_default_str();
   app.add_option("--model", model, "Prediction model: config, linear or nonlinear")
       ->type_name("NAME")
@@ -303,13 +309,25 @@ int main(int argc, char** argv) {
     report["config"] = config_path;
     report["horizon"] = params.horizon;
     std::printf(
-        "| formulation | n / m | solves | wall p50 / p99 / max [µs] | CPU p50 / p99 / max [µs] | iterations "
+        "| formulation, KKT solver | n / m | solves | wall p50 / p99 / max [µs] | CPU p50 / p99 / max [µs] | "
+        "iterations "
         "mean / max | "
         "not optimal | fallbacks | mean |Δ| 80 s | elapsed |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    std::vector<aero2::ctl::KktSolver> solvers;
+    if (linear_solver == "config") solvers.push_back(params.kkt_solver);
+    if (linear_solver == "dense" || linear_solver == "both") solvers.push_back(aero2::ctl::KktSolver::dense);
+    if (linear_solver == "mumps" || linear_solver == "both") solvers.push_back(aero2::ctl::KktSolver::mumps);
+    std::vector<MpcParams> cases;
     for (MpcFormulation f : forms) {
-      MpcParams p = params;
-      p.formulation = f;
-      if (p.prediction == MpcModel::nonlinear) p.formulation = MpcFormulation::sparse;
+      for (const auto k : solvers) {
+        MpcParams p = params;
+        p.formulation = f;
+        if (p.prediction == MpcModel::nonlinear) p.formulation = MpcFormulation::sparse;
+        p.kkt_solver = k;
+        cases.push_back(p);
+      }
+    }
+    for (const MpcParams& p : cases) {
       const VirtualResult r = run_virtual_protocol(config, p, runs == "profile");
       const auto& t = r.totals;
       std::printf(

@@ -24,6 +24,7 @@ std::vector<ControllerEntry> builtin_controllers() {
          return std::make_unique<ctl::LqiController>(c.lqi);
        },
        {},
+       {},
        false},
       {"mpc",
        "linear MPC on Ipopt, 20 ms; NMPC with controllers.mpc.model: nonlinear (docs/mpc.md)",
@@ -31,20 +32,26 @@ std::vector<ControllerEntry> builtin_controllers() {
          return std::make_unique<ctl::MpcController>(c.mpc);
        },
        {},
+       // Ipopt itself keeps no shared state (3.11 made its global tag counter thread-local); MUMPS does.
+       [](const SystemConfig& c) { return ctl::kkt_solver_for(c.mpc) == ctl::KktSolver::mumps; },
        true},
-      {"ppo", "PPO policy network, 100 ms; needs controllers.ppo.policy (docs/ppo.md)",
+      {"ppo",
+       "PPO policy network, 100 ms; needs controllers.ppo.policy (docs/ppo.md)",
        [](const SystemConfig& c) -> std::unique_ptr<Controller> {
          if (!c.ppo.policy) {
            throw ConfigError(c.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");
          }
          return std::make_unique<ctl::PpoController>(c.ppo);
        },
-       [](const SystemConfig& c) { return c.ppo.policy != nullptr; }, false},
+       [](const SystemConfig& c) { return c.ppo.policy != nullptr; },
+       {},
+       false},
       {"fast",
        "near-time-optimal tracking, beyond the paper (docs/fast.md)",
        [](const SystemConfig& c) -> std::unique_ptr<Controller> {
          return std::make_unique<ctl::FastTrackingController>(c.fast);
        },
+       {},
        {},
        false},
       // external: one socket path per configuration, so one instance at a time (serialised).
@@ -55,7 +62,8 @@ std::vector<ControllerEntry> builtin_controllers() {
          }
          return std::make_unique<ctl::ExternalController>(*c.external);
        },
-       [](const SystemConfig& c) { return c.external.has_value(); }, true},
+       [](const SystemConfig& c) { return c.external.has_value(); }, [](const SystemConfig&) { return true; },
+       false},
   };
 }
 
@@ -189,9 +197,14 @@ bool controller_configured(const SystemConfig& config, std::string_view name) {
   return e && is_configured(*e, config);
 }
 
-bool controller_solver_serialised(std::string_view name) {
+bool controller_solver_serialised(const SystemConfig& config, std::string_view name) {
   const auto e = find_controller(name);
-  return e && e->solver_serialised;
+  return e && e->solver_serialised && e->solver_serialised(config);
+}
+
+bool controller_costly(std::string_view name) {
+  const auto e = find_controller(name);
+  return e && e->costly;
 }
 
 std::unique_ptr<ctl::Controller> make_controller(const SystemConfig& config, std::string_view name) {

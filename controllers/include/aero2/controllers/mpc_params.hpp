@@ -25,6 +25,10 @@ enum class MpcFormulation : std::uint8_t { condensed, sparse };
 // poles: Ackermann pole placement of the observer error dynamics. kalman: the steady-state Kalman predictor
 // gain for the given noise covariances (dual discrete Riccati equation).
 enum class ObserverMethod : std::uint8_t { poles, kalman };
+// The linear solver Ipopt factorises its KKT systems with. dense: LAPACK's Bunch–Kaufman LDLᵀ through MA27's
+// interface (dense_kkt_solver.hpp), for the condensed formulation's small dense system. mumps: MUMPS 5.5, for
+// the sparse formulation's banded system. automatic: dense for condensed, mumps for sparse.
+enum class KktSolver : std::uint8_t { automatic, dense, mumps };
 
 struct MpcParams {
   sim::PitchModel model;  // design model (identified parameters)
@@ -57,6 +61,7 @@ struct MpcParams {
 
   // Ipopt.
   MpcFormulation formulation = MpcFormulation::condensed;
+  KktSolver kkt_solver = KktSolver::automatic;  // `solver.linear_solver`; resolved by kkt_solver_for()
   int max_iter = 40;
   // Solve budget (thread CPU time) as a fraction of the period. The timing rule gives a solve the whole
   // period; the rest is margin for the hand-off and for the RT thread preempting the solver thread.
@@ -83,6 +88,12 @@ struct MpcParams {
 
   double solve_budget_s() const { return deadline_fraction * period_s; }
 };
+
+// The linear solver these parameters use (automatic resolved by the formulation): never `automatic`.
+inline KktSolver kkt_solver_for(const MpcParams& p) {
+  if (p.kkt_solver != KktSolver::automatic) return p.kkt_solver;
+  return p.formulation == MpcFormulation::condensed ? KktSolver::dense : KktSolver::mumps;
+}
 
 // Reads controllers.mpc. voltage_limit is the loop's safety clamp (the input bound may not exceed it); the
 // pitch range may not reach the loop's soft pitch limit (beyond which the loop faults).

@@ -1,13 +1,14 @@
 // Ipopt, set up once for one MPC problem and then re-solved every period with a new initial state.
 //
 // The constructor builds the TNLP for the chosen formulation, sets the options (print_level 0, sb yes,
-// hessian/jacobian constant for the linear model, MUMPS, tolerances and the iteration and CPU-time limits
-// derived from the period) and runs one solve from rest so that the structure is declared and analysed
-// before the loop starts. solve() then calls ReOptimizeTNLP, warm-started from the previous solution shifted
-// by one step.
+// hessian/jacobian constant for the linear model, the linear solver, tolerances and the iteration and
+// CPU-time limits derived from the period) and runs one solve from rest so that the structure is declared
+// and analysed before the loop starts. solve() then calls ReOptimizeTNLP, warm-started from the previous
+// solution shifted by one step.
 //
-// MUMPS, Ipopt's only open-source linear solver, is not thread-safe, and Ipopt 3.11 does not serialise it:
-// every Ipopt call in the process goes through one mutex (the evaluation runs several controllers on parallel
+// Linear solver: the dense LDLᵀ of dense_kkt_solver.hpp for the condensed formulation (reentrant), MUMPS for
+// the sparse one. MUMPS is not thread-safe and Ipopt 3.11 does not serialise it: every Ipopt call of a
+// solver on MUMPS goes through one process-wide mutex (the evaluation runs several controllers on parallel
 // threads). The time a solve waits for that mutex is not part of its measured solve time or its CPU budget.
 //
 // Nothing here is real-time safe: Ipopt allocates during a solve. The controller calls solve() on its worker

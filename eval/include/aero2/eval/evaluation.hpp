@@ -76,6 +76,7 @@ struct ControllerSource {
   std::string name;
   std::function<std::unique_ptr<ctl::Controller>()> make;
   bool serialised = false;
+  bool costly = false;  // its runs are scheduled first, so that no long run is left alone at the end
 };
 std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfig& config,
                                                        const std::vector<ControllerSource>& controllers,

@@ -33,9 +33,12 @@ struct ControllerEntry {
   // Whether the file configures it; empty: always (every parameter has a default). "all" in aero2-eval and
   // the daemon's selectable set hold only configured controllers.
   std::function<bool(const SystemConfig&)> configured;
-  // Solves through a process-wide serialised solver (MPC: Ipopt with MUMPS, not thread-safe): callers that
-  // run many instances in parallel keep those on one thread.
-  bool solver_serialised = false;
+  // Whether, under this configuration, it solves through a process-wide serialised solver (MPC when its
+  // Ipopt uses MUMPS, which is not thread-safe; the external controller's one socket): callers that run many
+  // instances in parallel keep those on one thread. Empty: never.
+  std::function<bool(const SystemConfig&)> solver_serialised;
+  // Solves an optimisation problem every update (MPC): schedulers start its runs first.
+  bool costly = false;
 };
 
 // Every registered controller, built-in ones first in the order of the paper's table. Thread-safe.

@@ -62,9 +62,12 @@ std::vector<std::string> controller_names();
 // Whether the file configures controller `name`: lqi, mpc and fast always (their defaults are the paper's),
 // ppo only with a policy file. "all" in aero2-eval and the daemon's selectable set mean the configured ones.
 bool controller_configured(const SystemConfig& config, std::string_view name);
-// Whether controller `name` solves through a process-wide serialised solver (MPC: Ipopt with MUMPS, which
-// is not thread-safe, mpc_solver.cpp). Callers running many instances in parallel keep those on one thread.
-bool controller_solver_serialised(std::string_view name);
+// Whether controller `name`, as `config` sets it up, solves through a process-wide serialised solver (MPC
+// when Ipopt uses MUMPS, which is not thread-safe, mpc_solver.cpp). Callers running many instances in
+// parallel keep those on one thread.
+bool controller_solver_serialised(const SystemConfig& config, std::string_view name);
+// Whether controller `name` solves an optimisation problem every update (its runs are scheduled first).
+bool controller_costly(std::string_view name);
 
 std::unique_ptr<hal::Backend> make_backend(const SystemConfig& config);
 // A simulated-plant backend regardless of `backend:` (evaluation and training always use the model).
