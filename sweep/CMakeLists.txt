@@ -11,6 +11,6 @@ target_link_libraries(aero2_sweep PUBLIC aero2_system PRIVATE aero2_warnings nlo
 
 add_executable(aero2-sweep src/aero2_sweep_main.cpp)
 target_link_libraries(aero2-sweep PRIVATE aero2_sweep aero2_cli aero2_warnings)
-# Every task runs aero2-eval, found beside aero2-sweep.
-add_dependencies(aero2-sweep aero2-eval)
+# Every task runs aero2-eval (and, in a training sweep, aero2-train), found beside aero2-sweep.
+add_dependencies(aero2-sweep aero2-eval aero2-train)
 install(TARGETS aero2-sweep RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -28,14 +28,14 @@ namespace fs = std::filesystem;
 using namespace aero2::sweep;
 
 void print_merge(const fs::path& dir, const MergeResult& m) {
-  spdlog::info("merged {} rows ({} faulted, {} not run) into {} and {}", m.rows.size(), m.faulted, m.missing,
-               (dir / "merged.csv").string(), (dir / "merged.md").string());
+  spdlog::info("merged {} rows ({} faulted, {} trainings failed, {} not run) into {} and {}", m.rows.size(),
+               m.faulted, m.failed, m.missing, (dir / "merged.csv").string(), (dir / "merged.md").string());
 }
 
-Plan expand_into(const fs::path& sweep_file, const fs::path& dir) {
+Plan expand_into(const fs::path& sweep_file, const fs::path& dir, const fs::path& train_program) {
   const SweepSpec spec = load_sweep(sweep_file);
   const Plan plan = expand(spec);
-  write_plan(spec, plan, dir);
+  write_plan(spec, plan, dir, train_program);
   return plan;
 }
 
@@ -44,7 +44,7 @@ Plan expand_into(const fs::path& sweep_file, const fs::path& dir) {
 int main(int argc, char** argv) {
   aero2::log::init("aero2-sweep");  // progress and problems on stderr (the journal under systemd)
   std::string sweep_file, dir;
-  std::string eval_program;
+  std::string eval_program, train_program;
   unsigned jobs = 1;
   std::optional<std::size_t> index;
   SlurmOptions slurm;
@@ -53,16 +53,19 @@ int main(int argc, char** argv) {
   CLI::App app{
       "Parameter sweeps over the evaluation protocol: a sweep file (a base configuration and a grid or\n"
       "random samples of its keys) is expanded into one variant configuration per task in DIR; each task\n"
-      "runs aero2-eval on its variant for every listed controller.",
+      "runs aero2-eval on its variant for every listed controller, or (a training sweep) aero2-train on\n"
+      "its variant and aero2-eval on the policy it trained.",
       "aero2-sweep"};
   aero2::cli::configure(app);
   app.require_subcommand(1);
   const std::string eval_help = "The aero2-eval to run (default: the one beside aero2-sweep)";
+  const std::string train_help = "The aero2-train of a training sweep (default: the one beside aero2-sweep)";
 
   auto* expand_cmd =
       app.add_subcommand("expand", "Write DIR/plan.json and DIR/variants/ and check every variant");
   expand_cmd->add_option("sweep", sweep_file, "Sweep file (YAML)")->type_name("SWEEP")->required();
   expand_cmd->add_option("--out", dir, "Output folder")->type_name("DIR")->required();
+  expand_cmd->add_option("--train", train_program, train_help)->type_name("FILE");
 
   auto* run_cmd =
       app.add_subcommand("run", "Run every unfinished task here, N processes at a time, then merge");
@@ -73,12 +76,14 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1U, 256U).description(""))
       ->capture_default_str();
   run_cmd->add_option("--eval", eval_program, eval_help)->type_name("FILE");
+  run_cmd->add_option("--train", train_program, train_help)->type_name("FILE");
 
   auto* task_cmd = app.add_subcommand(
       "task", "Run one task (index from --index, SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX)");
   task_cmd->add_option("dir", dir, "The expanded sweep's output folder")->type_name("DIR")->required();
   task_cmd->add_option("--index", index, "Task index")->type_name("I");
   task_cmd->add_option("--eval", eval_program, eval_help)->type_name("FILE");
+  task_cmd->add_option("--train", train_program, train_help)->type_name("FILE");
 
   auto* slurm_cmd =
       app.add_subcommand("slurm", "Write an sbatch job array and a dependent merge job into DIR/slurm");
@@ -95,6 +100,7 @@ int main(int argc, char** argv) {
   slurm_cmd->add_option("--sbatch", slurm.sbatch_lines, "An extra #SBATCH option (repeatable)")
       ->type_name("OPT");
   slurm_cmd->add_option("--eval", eval_program, eval_help)->type_name("FILE");
+  slurm_cmd->add_option("--train", train_program, train_help)->type_name("FILE");
   slurm_cmd->add_flag("--submit", submit, "Also submit: run DIR/slurm/submit.sh (sbatch on PATH)");
 
   auto* merge_cmd = app.add_subcommand("merge", "Write DIR/merged.csv, DIR/merged.md and the figures");
@@ -106,15 +112,17 @@ int main(int argc, char** argv) {
     const fs::path self = self_program();
     const fs::path eval =
         eval_program.empty() ? self.parent_path() / "aero2-eval" : fs::absolute(eval_program);
+    const fs::path train =
+        train_program.empty() ? self.parent_path() / "aero2-train" : fs::absolute(train_program);
     const fs::path out = fs::absolute(dir);
     if (*expand_cmd) {
-      const Plan plan = expand_into(sweep_file, out);
+      const Plan plan = expand_into(sweep_file, out, train);
       std::printf("%zu tasks (0..%zu) in %s\n", plan.tasks.size(), plan.tasks.size() - 1, out.c_str());
       return 0;
     }
     if (*run_cmd) {
-      const Plan plan = expand_into(sweep_file, out);
-      const auto s = run_local(out, plan, {jobs, self, eval, true});
+      const Plan plan = expand_into(sweep_file, out, train);
+      const auto s = run_local(out, plan, {jobs, self, eval, true, train});
       spdlog::info("{} finished now, {} before, {} failed; wall time {:.2f} s with --jobs {}", s.done,
                    s.skipped, s.failed, s.wall_s, jobs);
       if (s.failed > 0) return 1;
@@ -129,12 +137,13 @@ int main(int argc, char** argv) {
             "for more information");
         return aero2::cli::kUsageError;
       }
-      return run_task(out, *index, eval);
+      return run_task(out, *index, eval, train);
     }
     if (*slurm_cmd) {
-      const Plan plan = expand_into(sweep_file, out);
+      const Plan plan = expand_into(sweep_file, out, train);
       slurm.self = self;
       slurm.eval_program = eval;
+      slurm.train_program = plan.train ? train : fs::path();
       const auto scripts = write_slurm_scripts(out, plan, slurm);
       std::printf("%s\n%s\n%s\n", scripts.array.c_str(), scripts.merge.c_str(), scripts.submit.c_str());
       if (submit) {

@@ -155,6 +155,16 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
         const auto j = static_cast<double>(std::find(ys.begin(), ys.end(), r.values[1]) - ys.begin());
         PLFLT cx[] = {i, i + 1, i + 1, i}, cy[] = {j, j, j + 1, j + 1};
         if (r.status == "missing") continue;
+        if (r.status == "FAILED") {  // a training sweep's training ended with an error: no numbers
+          pls.col0(kFault);
+          pls.psty(3);
+          pls.fill(4, cx, cy);
+          pls.psty(0);
+          pls.col0(kInk);
+          pls.schr(kCharMm, 0.55);
+          pls.ptex(i + 0.5, j + 0.5 - 0.12, 1.0, 0.0, 0.5, "FAILED");
+          continue;
+        }
         const double v = r.*m.value;
         const double u = hi > lo ? (v - lo) / (hi - lo) : 0.0;
         if (r.status == "FAULTED") {
@@ -223,7 +233,7 @@ void lines(const Plan& plan, const std::vector<Row>& rows, const fs::path& stem)
       pls.vpor(kLeft / W, 1.0 - kRight / W, 1.0 - (top + kPanel) / H, 1.0 - top / H);
       double ylo = std::numeric_limits<double>::infinity(), yhi = -ylo;
       for (const auto& r : rows) {
-        if (r.status == "missing") continue;
+        if (r.status == "missing" || r.status == "FAILED") continue;
         ylo = std::min(ylo, r.*m.value);
         yhi = std::max(yhi, r.*m.value);
       }
@@ -248,7 +258,8 @@ void lines(const Plan& plan, const std::vector<Row>& rows, const fs::path& stem)
       for (std::size_t c = 0; c < ctrls.size(); ++c) {
         std::vector<std::pair<double, const Row*>> pts;
         for (const auto& r : rows)
-          if (r.controller == ctrls[c] && r.status != "missing") pts.emplace_back(xval[r.values[0]], &r);
+          if (r.controller == ctrls[c] && r.status != "missing" && r.status != "FAILED")
+            pts.emplace_back(xval[r.values[0]], &r);
         std::stable_sort(pts.begin(), pts.end(),
                          [](const auto& a, const auto& b) { return a.first < b.first; });
         std::vector<PLFLT> x, y;

@@ -98,6 +98,38 @@ void fill_row(Row& row, const fs::path& summary) {
   if (faulted && c.contains("fault") && c["fault"].is_string()) row.fault = c["fault"].get<std::string>();
 }
 
+nlohmann::json read_json(const fs::path& file) {
+  const std::string text = read_text(file);
+  if (base::json_nesting_depth(text) > 16) throw std::runtime_error(file.string() + ": nested too deep");
+  auto j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) throw std::runtime_error(file.string() + ": not a JSON object");
+  return j;
+}
+
+// The training's outcome (status.json) and, when it ended, its final numbers (train.json). Returns false when
+// the training failed (row marked FAILED with the trainer's error).
+bool fill_training(Row& row, const fs::path& task) {
+  const auto status = read_json(task / "status.json");
+  if (!status.contains("training") || !status["training"].is_object())
+    throw std::runtime_error((task / "status.json").string() + ": no training outcome");
+  const auto& t = status["training"];
+  if (t.contains("error")) {
+    row.status = "FAILED";
+    row.fault = t["error"].is_string() ? t["error"].get<std::string>() : "the training failed";
+    return false;
+  }
+  const fs::path file = task / "train.json";
+  const auto j = read_json(file);
+  row.train_steps = static_cast<std::uint64_t>(number_at(j, "steps", file));
+  // null (NaN on the way out) before the first episode ended
+  row.train_final_reward =
+      j.contains("final_mean_episode_reward") && j["final_mean_episode_reward"].is_number()
+          ? j["final_mean_episode_reward"].get<double>()
+          : std::nan("");
+  row.train_final_abs_error_deg = number_at(j, "final_mean_abs_error_deg", file);
+  return true;
+}
+
 }  // namespace
 
 MergeResult collect(const fs::path& dir, const Plan& plan) {
@@ -113,6 +145,8 @@ MergeResult collect(const fs::path& dir, const Plan& plan) {
       if (!finished) {
         row.status = "missing";
         ++result.missing;
+      } else if (plan.train && !fill_training(row, task_dir(dir, t.index))) {
+        ++result.failed;
       } else {
         fill_row(row, task_dir(dir, t.index) / c / "summary.json");
         if (row.status == "FAULTED") ++result.faulted;
@@ -128,7 +162,10 @@ std::string table_csv(const Plan& plan, const std::vector<Row>& rows) {
   for (const auto& k : plan.keys) out += "," + csv_field(k);
   out +=
       ",controller,status,profile80_mean_abs_error_deg,worst_abs_steady_state_error_deg,"
-      "mean_abs_steady_state_error_deg,mean_overshoot_pct,mean_rise_time_s,fallbacks,fault\n";
+      "mean_abs_steady_state_error_deg,mean_overshoot_pct,mean_rise_time_s,fallbacks,";
+  if (plan.train) out += "train_steps,train_final_episode_reward,train_final_abs_error_deg,";
+  out += "fault\n";
+  const std::string no_numbers = plan.train ? ",,,,,,,,," : ",,,,,,";
   for (const auto& r : rows) {
     out += std::to_string(r.task);
     for (const auto& v : r.values) {
@@ -136,13 +173,18 @@ std::string table_csv(const Plan& plan, const std::vector<Row>& rows) {
       out += csv_field(v);
     }
     out += "," + r.controller + "," + r.status;
-    if (r.status == "missing") {
-      out += ",,,,,,,\n";
+    if (r.status == "missing" || r.status == "FAILED") {
+      out += no_numbers + "," + csv_field(r.fault) + "\n";
       continue;
     }
     out += "," + fixed(r.profile_error_deg, 4) + "," + fixed(r.worst_steady_error_deg, 4) + "," +
            fixed(r.mean_steady_error_deg, 4) + "," + fixed(r.mean_overshoot_pct, 3) + "," +
-           rise(r.mean_rise_time_s) + "," + std::to_string(r.fallbacks) + "," + csv_field(r.fault) + "\n";
+           rise(r.mean_rise_time_s) + "," + std::to_string(r.fallbacks) + ",";
+    if (plan.train) {
+      out += std::to_string(r.train_steps) + "," + fixed(r.train_final_reward, 3) + ",";
+      out += fixed(r.train_final_abs_error_deg, 4) + ",";
+    }
+    out += csv_field(r.fault) + "\n";
   }
   return out;
 }
@@ -152,9 +194,15 @@ std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
   for (const auto& k : plan.keys) out += " " + md_cell(k) + " |";
   out +=
       " controller | 80-s mean \\|θ − r\\| [°] | worst \\|e∞\\| [°] | mean \\|e∞\\| [°] | mean Mp [%] | "
-      "mean t_r [s] | fallbacks |\n|---|";
+      "mean t_r [s] | fallbacks |";
+  if (plan.train) out += " steps trained | final ep. reward | final training \\|θ − r\\| [°] |";
+  out += "\n|---|";
   for (std::size_t i = 0; i < plan.keys.size(); ++i) out += "---|";
-  out += "---|---|---|---|---|---|---|\n";
+  out += "---|---|---|---|---|---|---|";
+  if (plan.train) out += "---|---|---|";
+  out += "\n";
+  const std::string dashes =
+      plan.train ? " – | – | – | – | – | – | – | – | – |\n" : " – | – | – | – | – | – |\n";
   std::vector<const Row*> faulted;
   for (const auto& r : rows) {
     out += "| " + std::to_string(r.task) + " |";
@@ -165,7 +213,12 @@ std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
     }
     out += " " + r.controller;
     if (r.status == "missing") {
-      out += " (not run) | – | – | – | – | – | – |\n";
+      out += " (not run) |" + dashes;
+      continue;
+    }
+    if (r.status == "FAILED") {
+      out += " (**TRAINING FAILED**) |" + dashes;
+      faulted.push_back(&r);
       continue;
     }
     if (r.status == "FAULTED") {
@@ -174,11 +227,16 @@ std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
     }
     out += " | " + fixed(r.profile_error_deg, 3) + " | " + fixed(r.worst_steady_error_deg, 3) + " | " +
            fixed(r.mean_steady_error_deg, 3) + " | " + fixed(r.mean_overshoot_pct, 2) + " | " +
-           rise(r.mean_rise_time_s) + " | " + std::to_string(r.fallbacks) + " |\n";
+           rise(r.mean_rise_time_s) + " | " + std::to_string(r.fallbacks) + " |";
+    if (plan.train) {
+      out += " " + std::to_string(r.train_steps) + " | " + fixed(r.train_final_reward, 2) + " | ";
+      out += fixed(r.train_final_abs_error_deg, 3) + " |";
+    }
+    out += "\n";
   }
   for (const Row* r : faulted)
-    out += "\n**task " + std::to_string(r->task) + ", " + r->controller + " faulted**: " + md_cell(r->fault) +
-           "\n";
+    out += "\n**task " + std::to_string(r->task) + ", " + r->controller +
+           (r->status == "FAILED" ? " training failed**: " : " faulted**: ") + md_cell(r->fault) + "\n";
   return out;
 }
 

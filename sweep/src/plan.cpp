@@ -12,6 +12,7 @@
 #include <system_error>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/sweep/runner.hpp"
 #include "aero2/system/system_config.hpp"
 
 namespace aero2::sweep {
@@ -161,6 +162,31 @@ void emit(YAML::Emitter& out, const YAML::Node& node) {
   }
 }
 
+bool is_whole(const std::string& s) {
+  if (s.empty() || s.size() > 18) return false;
+  return std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; });
+}
+
+// aero2-train --check on the variant with the task's own arguments: the trainer's strict reader, run where
+// the tasks will run it (the sweep does not link the trainer). Its error (file:line: key: why) becomes ours.
+void check_training_variant(const fs::path& train_program, const fs::path& variant, const TrainArguments& a,
+                            const fs::path& task_folder) {
+  fs::path log = variant;
+  log += ".check.log";
+  const int rc =
+      spawn_and_wait({train_program.string(), "--check", "--config", variant.string(), "--steps", a.steps,
+                      "--seed", a.seed, "--out", (task_folder / "policy.safetensors").string()},
+                     log);
+  const std::string text = read_text(log);
+  std::error_code ec;
+  fs::remove(log, ec);
+  if (rc == 0) return;
+  const std::string why = train_program.filename().string() + " --check on " + variant.string() + " (exit " +
+                          std::to_string(rc) + "): " + last_line(text);
+  if (rc == 2) throw ConfigError(why);
+  throw std::runtime_error(why);
+}
+
 }  // namespace
 
 std::string number_text(double v) {
@@ -189,12 +215,33 @@ SweepSpec load_sweep(const fs::path& file) {
   SweepSpec spec;
   spec.file = file;
   spec.base = fs::weakly_canonical(root.file("base", true));
-  spec.controllers = root.strings("controllers", {});
-  if (spec.controllers.empty()) root.fail("controllers", "name at least one controller (lqi, mpc, ppo, ...)");
-  const auto known = config::controller_names();
-  for (const auto& c : spec.controllers)
-    if (std::find(known.begin(), known.end(), c) == known.end())
-      root.fail("controllers", "unknown controller '" + c + "'");
+  const auto train = root.optional_child("train");
+  if (train) {
+    // A training sweep: the base is an aero2-train configuration; each task trains, then evaluates its
+    // policy.
+    if (root.has("controllers"))
+      root.fail("controllers",
+                "a training sweep evaluates the policy each task trains; it names no controllers");
+    TrainingSpec t;
+    const long long steps = train->integer_in("steps", 0, 0, 1LL << 40);
+    t.steps = steps > 0 ? std::to_string(steps) : "";
+    t.seed = std::to_string(train->integer_in("seed", 1, 0, 1LL << 62));
+    if (train->has("evaluate")) t.evaluate = fs::weakly_canonical(train->file("evaluate", true));
+    spec.train = t;
+    spec.controllers = {kTrainedPolicyName};
+  } else {
+    spec.controllers = root.strings("controllers", {});
+    if (spec.controllers.empty())
+      root.fail("controllers", "name at least one controller (lqi, mpc, ppo, ...)");
+    const auto known = config::controller_names();
+    for (const auto& c : spec.controllers)
+      if (std::find(known.begin(), known.end(), c) == known.end())
+        root.fail("controllers", "unknown controller '" + c + "'");
+  }
+  // In a training sweep `seed` and `steps` are aero2-train's arguments: whole numbers, never drawn at random.
+  const auto is_train_argument = [&](const std::string& k) {
+    return spec.train && (k == kTrainSeedKey || k == kTrainStepsKey);
+  };
 
   if (const auto set = root.optional_child("set")) {
     for (const auto& k : set->keys()) {
@@ -212,6 +259,11 @@ SweepSpec load_sweep(const fs::path& file) {
       check_key(*grid, k);
       GridAxis axis{k, grid->strings(k, {})};
       if (axis.values.empty()) grid->fail(k, "expected a non-empty list of values");
+      if (is_train_argument(k))
+        for (const auto& v : axis.values)
+          if (!is_whole(v) || (k == kTrainStepsKey && std::stoull(v) == 0))
+            grid->fail(k, "'" + v + "' is not a whole number" +
+                              (k == kTrainStepsKey ? " ≥ 1" : std::string()) + " (aero2-train --" + k + ")");
       spec.grid.push_back(axis);
     }
   } else {
@@ -222,6 +274,8 @@ SweepSpec load_sweep(const fs::path& file) {
       if (const auto axes = random->optional_child(section)) {
         for (const auto& k : axes->keys()) {
           check_key(*axes, k);
+          if (is_train_argument(k))
+            axes->fail(k, "aero2-train's --" + k + " is a whole number: sweep it in a grid, not at random");
           const auto range = axes->numbers(k, 2);
           if (!(range[0] < range[1])) axes->fail(k, "expected [lo, hi] with lo < hi");
           if (log && !(range[0] > 0.0)) axes->fail(k, "a log-uniform range must be positive");
@@ -231,13 +285,28 @@ SweepSpec load_sweep(const fs::path& file) {
     }
     if (spec.random.empty()) random->fail_here("random samples need keys under 'uniform' or 'log_uniform'");
   }
+  if (spec.train && spec.train->steps.empty() &&
+      std::none_of(spec.grid.begin(), spec.grid.end(),
+                   [](const GridAxis& a) { return a.key == kTrainStepsKey; }))
+    train->fail("steps", "missing: the training budget of every task (aero2-train --steps)");
   doc.reject_unknown_keys();
   return spec;
+}
+
+TrainArguments train_arguments(const Plan& plan, const Task& task) {
+  if (!plan.train) throw std::logic_error("train_arguments: not a training plan");
+  TrainArguments a{plan.train->steps, plan.train->seed};
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) {
+    if (plan.keys[k] == kTrainStepsKey) a.steps = task.values[k];
+    if (plan.keys[k] == kTrainSeedKey) a.seed = task.values[k];
+  }
+  return a;
 }
 
 Plan expand(const SweepSpec& spec) {
   Plan plan;
   plan.controllers = spec.controllers;
+  plan.train = spec.train;
   if (!spec.grid.empty()) {
     plan.kind = "grid";
     std::size_t count = 1;
@@ -285,8 +354,14 @@ std::string variant_yaml(const SweepSpec& spec, const Plan& plan, const Task& ta
   for (const auto& [k, v] : spec.set) set_key(root, k, v, where + ": set");
   std::string values;
   for (std::size_t k = 0; k < plan.keys.size(); ++k) {
-    set_key(root, plan.keys[k], task.values[k], where + ": " + plan.kind);
+    const bool train_argument =
+        plan.train && (plan.keys[k] == kTrainSeedKey || plan.keys[k] == kTrainStepsKey);
+    if (!train_argument) set_key(root, plan.keys[k], task.values[k], where + ": " + plan.kind);
     values += (k ? ", " : "") + plan.keys[k] + "=" + task.values[k];
+  }
+  if (plan.train) {
+    const auto a = train_arguments(plan, task);
+    values += "\n# aero2-train --steps " + a.steps + " --seed " + a.seed;
   }
   YAML::Emitter out;
   emit(out, root);
@@ -302,6 +377,10 @@ std::string plan_json(const Plan& plan) {
   nlohmann::json tasks = nlohmann::json::array();
   for (const auto& t : plan.tasks) tasks.push_back({{"index", t.index}, {"values", t.values}});
   j["tasks"] = tasks;
+  if (plan.train)
+    j["train"] = {{"steps", plan.train->steps},
+                  {"seed", plan.train->seed},
+                  {"evaluate", plan.train->evaluate.string()}};
   return j.dump(1) + "\n";
 }
 
@@ -322,6 +401,11 @@ Plan read_plan(const fs::path& dir) {
         throw std::runtime_error("task " + std::to_string(plan.tasks.size()) + " is malformed");
       plan.tasks.push_back(task);
     }
+    if (j.contains("train")) {
+      const auto& t = j.at("train");
+      plan.train = TrainingSpec{t.at("steps").get<std::string>(), t.at("seed").get<std::string>(),
+                                t.at("evaluate").get<std::string>()};
+    }
     return plan;
   } catch (const nlohmann::json::exception& e) {
     throw std::runtime_error(file.string() + ": malformed: " + e.what());
@@ -330,7 +414,9 @@ Plan read_plan(const fs::path& dir) {
   }
 }
 
-void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir) {
+void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir, const fs::path& train_program) {
+  if (plan.train && train_program.empty())
+    throw std::logic_error("write_plan: a training sweep needs aero2-train");
   std::error_code ec;
   fs::create_directories(dir / "variants", ec);
   if (ec) throw std::runtime_error((dir / "variants").string() + ": cannot create: " + ec.message());
@@ -353,6 +439,10 @@ void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir) {
     }
     write_text_atomically(path, text);
     // Every variant is checked before any task runs: a bad value is found now, not hours later.
+    if (plan.train) {
+      check_training_variant(train_program, path, train_arguments(plan, task), task_dir(dir, task.index));
+      continue;
+    }
     const auto system = config::load_system_config(path);
     for (const auto& c : plan.controllers)
       if (!config::controller_configured(system, c))

@@ -19,6 +19,7 @@
 #include <system_error>
 
 #include "aero2/base/json_depth.hpp"
+#include "aero2/config/config_node.hpp"
 
 extern char** environ;
 
@@ -86,7 +87,20 @@ void write_atomically(const fs::path& path, const std::string& text) {
   fs::rename(tmp, path);
 }
 
+// The system configuration a training variant trains on (its `system:`, absolute in a variant): where the
+// trained policy is evaluated unless the sweep names another.
+fs::path training_system(const fs::path& variant) {
+  const auto doc = config::ConfigDocument::load_file(variant);
+  return doc.root().file("system", true);
+}
+
 }  // namespace
+
+std::string last_line(std::string text) {
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  const auto nl = text.rfind('\n');
+  return nl == std::string::npos ? text : text.substr(nl + 1);
+}
 
 std::optional<std::size_t> index_from_environment() {
   for (const char* name : {"SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"}) {
@@ -120,7 +134,8 @@ fs::path self_program() {
   return fs::read_symlink("/proc/self/exe");
 }
 
-int run_task(const fs::path& dir, std::size_t index, const fs::path& eval_program) {
+int run_task(const fs::path& dir, std::size_t index, const fs::path& eval_program,
+             const fs::path& train_program) {
   const Plan plan = read_plan(dir);
   if (index >= plan.tasks.size())
     throw std::runtime_error("task index " + std::to_string(index) + " is outside the sweep's " +
@@ -137,15 +152,47 @@ int run_task(const fs::path& dir, std::size_t index, const fs::path& eval_progra
   if (ec) throw std::runtime_error(out.string() + ": cannot create: " + ec.message());
   nlohmann::json status;
   status["task"] = task_name(index);
+  // What aero2-eval runs: the variant's controllers, or the policy this task trains.
+  fs::path eval_config = variant_path(dir, index);
+  std::vector<std::string> policy_args;
+  if (plan.train) {
+    if (train_program.empty()) throw std::logic_error("run_task: a training sweep needs aero2-train");
+    const auto a = train_arguments(plan, plan.tasks[index]);
+    const fs::path policy = out / "policy.safetensors";
+    // One thread (the result does not depend on it); no checkpoints (a killed task starts afresh); the
+    // protocol is run below by aero2-eval, as for every other sweep.
+    const int rc = spawn_and_wait(
+        {train_program.string(), "--config", variant_path(dir, index).string(), "--steps", a.steps, "--seed",
+         a.seed, "--out", policy.string(), "--summary", (out / "train.json").string(), "--threads", "1",
+         "--checkpoint-every", "0", "--no-protocol", "--quiet"},
+        out / "train.log");
+    status["training"] = {{"exit", rc}, {"steps", a.steps}, {"seed", a.seed}};
+    if (rc == 1) {
+      // The trainer ended with an error of its own (a non-finite loss, a refused value): a result, marked.
+      status["training"]["error"] = last_line(read_text(out / "train.log"));
+      status["controllers"] = nlohmann::json::object();
+      write_atomically(status_path(dir, index), status.dump(1) + "\n");
+      return 0;
+    }
+    if (rc != 0) {
+      spdlog::error("{}: aero2-train exited with {}, see {}", task_name(index), rc,
+                    (out / "train.log").string());
+      return 1;
+    }
+    eval_config =
+        plan.train->evaluate.empty() ? training_system(variant_path(dir, index)) : plan.train->evaluate;
+    policy_args = {"--policy", std::string(kTrainedPolicyName) + "=" + policy.string()};
+  }
   nlohmann::json results = nlohmann::json::object();
   for (const auto& c : plan.controllers) {
     const fs::path log = out / (c + ".log");
     // One worker thread: the parallelism is in the processes (--jobs, the array), and MUMPS is not
     // thread-safe. No per-run CSVs or figures: the merge reads summary.json.
-    const int rc = spawn_and_wait(
-        {eval_program.string(), "--config", variant_path(dir, index).string(), "--controller", c, "--out",
-         (out / c).string(), "--no-csv", "--no-figures", "--threads", "1", "--quiet"},
-        log);
+    std::vector<std::string> argv{
+        eval_program.string(), "--config", eval_config.string(), "--controller", c,   "--out",
+        (out / c).string(),    "--no-csv", "--no-figures",       "--threads",    "1", "--quiet"};
+    argv.insert(argv.end(), policy_args.begin(), policy_args.end());
+    const int rc = spawn_and_wait(argv, log);
     const bool faulted = rc == 1 && summary_has_fault(out / c / "summary.json");
     if (rc != 0 && !faulted) {
       spdlog::error("{}: {}: aero2-eval exited with {}, see {}", task_name(index), c, rc, log.string());
@@ -184,9 +231,14 @@ LocalSummary run_local(const fs::path& dir, const Plan& plan, const LocalOptions
   while (next < todo.size() || !running.empty()) {
     while (next < todo.size() && running.size() < jobs) {
       const std::size_t index = todo[next++];
-      const pid_t pid = spawn({options.self.string(), "task", dir.string(), "--index", std::to_string(index),
-                               "--eval", options.eval_program.string()},
-                              dir / "logs" / (task_name(index) + ".log"));
+      std::vector<std::string> argv{
+          options.self.string(),        "task", dir.string(), "--index", std::to_string(index), "--eval",
+          options.eval_program.string()};
+      if (plan.train) {
+        argv.push_back("--train");
+        argv.push_back(options.train_program.string());
+      }
+      const pid_t pid = spawn(argv, dir / "logs" / (task_name(index) + ".log"));
       running[pid] = {index, Clock::now()};
     }
     int status = 0;

@@ -47,7 +47,8 @@ std::string array_script(const fs::path& dir, const Plan& plan, const SlurmOptio
   const fs::path abs = fs::absolute(dir);
   std::string s = "#!/bin/bash\n";
   s += "# aero2-sweep: one array task per variant (" + std::to_string(plan.tasks.size()) + " variants). ";
-  s += "Each evaluates its variant,\n";
+  s +=
+      plan.train ? "Each trains on its variant and evaluates the policy,\n" : "Each evaluates its variant,\n";
   s += "# DIR/variants/task-NNNN.yaml with NNNN = SLURM_ARRAY_TASK_ID; a finished task is not redone.\n";
   s += "#SBATCH --job-name=aero2-sweep\n";
   s += "#SBATCH --array=" + array + "\n";
@@ -58,7 +59,9 @@ std::string array_script(const fs::path& dir, const Plan& plan, const SlurmOptio
   s += extra_lines(o);
   s += "exec " + quoted(fs::absolute(o.self).string());
   s += " task " + quoted(abs.string());
-  s += " --eval " + quoted(fs::absolute(o.eval_program).string()) + "\n";
+  s += " --eval " + quoted(fs::absolute(o.eval_program).string());
+  if (!o.train_program.empty()) s += " --train " + quoted(fs::absolute(o.train_program).string());
+  s += "\n";
   return s;
 }
 

@@ -123,7 +123,7 @@ int main(int argc, char** argv) {
   std::uint64_t steps = 0, seed = 0, checkpoint_every = 100000;
   unsigned threads = 2;
   std::size_t eval_every = 10;
-  bool no_protocol = false, quiet = false;
+  bool no_protocol = false, quiet = false, check_only = false;
   // The command as the policy's metadata records it: file arguments relative to the repository.
   std::string command = "aero2-train";
   for (int i = 1; i < argc; ++i) {
@@ -167,6 +167,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--no-protocol", no_protocol, "Skip the final aero2-eval protocol run of the exported policy");
   app.add_flag("--quiet", quiet, "No progress lines on stderr");
+  app.add_flag("--check", check_only,
+               "Only check the configuration and the arguments (exit 0 or 2), train nothing");
   aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
   aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
@@ -180,6 +182,7 @@ int main(int argc, char** argv) {
   try {
     const auto config = aero2::train::load_train_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
+    if (check_only) return 0;  // aero2-sweep checks each training variant so before any task runs
     aero2::train::PpoTrainer trainer(config, seed, threads);
     if (!resume_path.empty()) {
       trainer.load_checkpoint(resume_path);
@@ -277,6 +280,8 @@ int main(int argc, char** argv) {
       if (ev.faulted) std::printf("fault: %s\n", ev.fault.c_str());
     }
     summary["final_mean_abs_error_deg"] = final_metric;
+    // SB3's ep_rew_mean at the end (the last 100 episodes; null before the first episode ended).
+    summary["final_mean_episode_reward"] = trainer.history().back().mean_episode_reward;
     summary["seed"] = seed;
     summary["threads"] = threads;
     if (!summary_path.empty()) {

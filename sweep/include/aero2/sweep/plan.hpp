@@ -8,11 +8,16 @@
 //   DIR/variants/task-NNNN.yaml  the base configuration with the task's values set
 //   DIR/tasks/task-NNNN/       the task's results (runner.hpp)
 //
+// A sweep's tasks are evaluations of configured controllers (the base is a system configuration, each task
+// runs aero2-eval on its variant), or PPO training runs (the base is a training configuration under `train:`;
+// each task runs aero2-train on its variant, then aero2-eval on the policy it wrote).
+//
 // Not real-time code (allocates, reads files).
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -33,10 +38,25 @@ struct RandomAxis {
   bool log = false;
 };
 
+// The training of a training sweep: aero2-train's --steps and --seed for every task (the keys `steps` and
+// `seed` of a grid override them per task), and the system configuration the trained policy is evaluated on.
+struct TrainingSpec {
+  std::string steps;               // aero2-train --steps (text of a whole number)
+  std::string seed;                // aero2-train --seed
+  std::filesystem::path evaluate;  // absolute; empty: the variant's own `system:`
+};
+
+// The grid keys of a training sweep that are aero2-train arguments rather than keys of the training file.
+inline constexpr const char* kTrainSeedKey = "seed";
+inline constexpr const char* kTrainStepsKey = "steps";
+// The name the trained policy is evaluated under (aero2-eval --policy trained=FILE): the table's controller.
+inline constexpr const char* kTrainedPolicyName = "trained";
+
 struct SweepSpec {
   std::filesystem::path file;  // the sweep file
-  std::filesystem::path base;  // the base configuration (absolute)
-  std::vector<std::string> controllers;
+  std::filesystem::path base;  // the base configuration (absolute): a system or, with `train`, a training one
+  std::vector<std::string> controllers;                  // {kTrainedPolicyName} for a training sweep
+  std::optional<TrainingSpec> train;                     // set: a training sweep
   std::vector<std::pair<std::string, std::string>> set;  // fixed values for every variant
   std::vector<GridAxis> grid;                            // the cartesian product, the last key fastest
   std::size_t samples = 0;                               // random: the number of variants ...
@@ -58,19 +78,31 @@ struct Plan {
   std::vector<std::string> keys;
   std::vector<std::string> controllers;
   std::vector<Task> tasks;
+  std::optional<TrainingSpec> train;  // set: every task trains a policy, then evaluates it
 };
+
+// aero2-train's --steps and --seed for a task of a training plan: the swept value of `steps` / `seed`, else
+// the plan's.
+struct TrainArguments {
+  std::string steps;
+  std::string seed;
+};
+TrainArguments train_arguments(const Plan& plan, const Task& task);
 
 Plan expand(const SweepSpec& spec);
 
-// The variant configuration of one task: the base with the fixed values and the task's values set, relative
+// The variant configuration of one task: the base with the fixed values and the task's values set (in a
+// training sweep, all but `seed` and `steps`, which are aero2-train arguments, named in the header), relative
 // file paths of the base made absolute (the variant lives in another folder). Throws ConfigError naming the
 // key when a dotted key cannot be set (it goes through a scalar, or indexes past a list's end).
 std::string variant_yaml(const SweepSpec& spec, const Plan& plan, const Task& task);
 
 // Writes plan.json and every variant, after checking each variant loads as a system configuration with its
-// controllers configured (a ConfigError names the variant and the key). A DIR that already holds the same
-// plan is reused (resuming); one that holds a different plan is refused (std::runtime_error).
-void write_plan(const SweepSpec& spec, const Plan& plan, const std::filesystem::path& dir);
+// controllers configured (a ConfigError names the variant and the key); a training variant is checked by
+// `train_program --check` (aero2-train) with the task's own arguments. A DIR that already holds the same plan
+// is reused (resuming); one that holds a different plan is refused (std::runtime_error).
+void write_plan(const SweepSpec& spec, const Plan& plan, const std::filesystem::path& dir,
+                const std::filesystem::path& train_program = {});
 
 // Reads DIR/plan.json (std::runtime_error naming the file when missing or malformed).
 Plan read_plan(const std::filesystem::path& dir);

@@ -20,6 +20,7 @@ struct SlurmOptions {
   std::string time_limit = "01:00:00";    // per array task
   std::filesystem::path self;             // aero2-sweep (absolute)
   std::filesystem::path eval_program;     // aero2-eval (absolute)
+  std::filesystem::path train_program;    // aero2-train (absolute) for a training sweep, else empty
 };
 
 struct SlurmScripts {
