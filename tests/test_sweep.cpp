@@ -4,6 +4,7 @@
 #include <sys/stat.h>
 
 #include <catch2/catch.hpp>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -193,7 +194,7 @@ TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a r
   const SweepSpec spec = load_sweep(file);
   const Plan plan = expand(spec);
   write_plan(spec, plan, out);
-  LocalOptions o{2, kBin / "aero2-sweep", kBin / "aero2-eval", false};
+  LocalOptions o{2, kBin / "aero2-sweep", kBin / "aero2-eval", false, {}};
   LocalSummary s = run_local(out, plan, o);
   CHECK(s.done == 2);
   CHECK(s.failed == 0);
@@ -296,4 +297,139 @@ TEST_CASE("the sweep figures are byte-identical for the same rows", "[sweep][plo
   plan.keys.push_back("plant.seed");
   CHECK(write_sweep_figures(plan, rows, tmp.path() / "a", why).empty());
   CHECK(why.find("3 grid keys") != std::string::npos);
+}
+
+// Training sweeps: the base is an aero2-train configuration; `seed` and `steps` are aero2-train's arguments.
+namespace {
+const std::string kTrainBase = AERO2_SOURCE_DIR "/tests/sweep/tiny_train.yaml";
+const fs::path kTrainSweep = AERO2_SOURCE_DIR "/tests/sweep/train-small.yaml";
+}  // namespace
+
+TEST_CASE("a training sweep: seed and steps go to aero2-train, other keys into the training file",
+          "[sweep]") {
+  TempDir tmp;
+  const auto file = write(tmp.path() / "t.yaml", "base: " + kTrainBase +
+                                                     "\ntrain:\n  steps: 4096\n"
+                                                     "grid:\n  seed: [1, 2]\n"
+                                                     "  environment.reward.overshoot: [0, 0.5]\n");
+  const SweepSpec spec = load_sweep(file);
+  REQUIRE(spec.train.has_value());
+  CHECK(spec.controllers == std::vector<std::string>{kTrainedPolicyName});
+  const Plan plan = expand(spec);
+  REQUIRE(plan.tasks.size() == 4);
+  const auto a = train_arguments(plan, plan.tasks[3]);
+  CHECK(a.steps == "4096");
+  CHECK(a.seed == "2");
+  const std::string v = variant_yaml(spec, plan, plan.tasks[3]);
+  // environment.reward is not in the base: the mapping is made (it used to be refused as "not a mapping").
+  CHECK(line_of(v, "environment:") == "environment: {episode_s: 20, reward: {overshoot: 0.5}}");
+  CHECK(v.find("\nseed:") == std::string::npos);  // an argument, not a key of the training file
+  CHECK(line_of(v, "# aero2-train") == "# aero2-train --steps 4096 --seed 2");
+  CHECK(line_of(v, "system:") ==
+        "system: " + fs::weakly_canonical(AERO2_SOURCE_DIR "/configs/sim.yaml").string());
+  // Written and read back: the training survives plan.json (a Slurm task reads DIR alone).
+  write_plan(spec, plan, tmp.path() / "out", kBin / "aero2-train");
+  const Plan back = read_plan(tmp.path() / "out");
+  REQUIRE(back.train.has_value());
+  CHECK(back.train->steps == "4096");
+  CHECK(train_arguments(back, back.tasks[1]).seed == "1");
+  CHECK(plan_json(back) == plan_json(plan));
+  CHECK_FALSE(fs::exists(variant_path(tmp.path() / "out", 0).string() + ".check.log"));
+}
+
+TEST_CASE("a bad training sweep or variant is a config error naming file, line and key", "[sweep]") {
+  TempDir tmp;
+  auto error_of = [&](const std::string& body) -> std::string {
+    const auto f = write(tmp.path() / "bad.yaml", body);
+    try {
+      const SweepSpec spec = load_sweep(f);
+      write_plan(spec, expand(spec), tmp.path() / "bad-out", kBin / "aero2-train");
+    } catch (const aero2::config::ConfigError& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  const std::string head = "base: " + kTrainBase + "\ntrain: {steps: 1024}\n";
+  CHECK_THAT(error_of(head + "controllers: [lqi]\ngrid:\n  seed: [1]\n"),
+             Catch::Contains("controllers") && Catch::Contains("names no controllers"));
+  CHECK_THAT(error_of("base: " + kTrainBase + "\ntrain: {seed: 1}\ngrid:\n  seed: [1]\n"),
+             Catch::Contains("bad.yaml:2") && Catch::Contains("train.steps"));
+  CHECK_THAT(error_of(head + "grid:\n  seed: [1, 1.5]\n"), Catch::Contains("'1.5' is not a whole number"));
+  CHECK_THAT(error_of(head + "random:\n  samples: 2\n  uniform:\n    seed: [0, 9]\n"),
+             Catch::Contains("not at random"));
+  CHECK_THAT(error_of(head + "train2: 1\ngrid:\n  seed: [1]\n"), Catch::Contains("train2"));
+  // Values the trainer refuses, found by aero2-train --check before any task runs: variant file, line, key.
+  CHECK_THAT(error_of(head + "grid:\n  ppo.n_envs: [4, 0]\n"),
+             Catch::Contains("task-0001.yaml:") && Catch::Contains("n_envs"));
+  CHECK_THAT(error_of(head + "grid:\n  ppo.no_such_key: [1]\n"), Catch::Contains("no_such_key"));
+  // A swept budget is a whole number ≥ 1, checked by the sweep itself.
+  CHECK_THAT(error_of("base: " + kTrainBase + "\ntrain: {}\ngrid:\n  steps: [0]\n"),
+             Catch::Contains("'0' is not a whole number ≥ 1"));
+}
+
+TEST_CASE("a training sweep runs resumably; a failed training is a result, marked", "[sweep][train]") {
+  TempDir tmp;
+  const fs::path out = tmp.path() / "out";
+  const SweepSpec spec = load_sweep(kTrainSweep);
+  const Plan plan = expand(spec);
+  write_plan(spec, plan, out, kBin / "aero2-train");
+  LocalOptions o{2, kBin / "aero2-sweep", kBin / "aero2-eval", false, kBin / "aero2-train"};
+  LocalSummary s = run_local(out, plan, o);
+  CHECK(s.done == 2);
+  CHECK(s.failed == 0);
+  const MergeResult first = write_merge(out);
+  REQUIRE(first.rows.size() == 2);
+  for (const auto& r : first.rows) {
+    CHECK(r.controller == kTrainedPolicyName);
+    CHECK(r.status == "ok");
+    CHECK(r.train_steps == 2048);
+    // 2048 steps leave an untrained policy far off the reference, but it ran the protocol to its end.
+    CHECK(r.profile_error_deg > 1.0);
+    CHECK(r.profile_error_deg < 60.0);
+    CHECK(std::isfinite(r.train_final_abs_error_deg));
+    CHECK(fs::is_regular_file(task_dir(out, r.task) / "policy.safetensors"));
+  }
+  // Two seeds, two policies: their results differ.
+  CHECK(first.rows[0].profile_error_deg != first.rows[1].profile_error_deg);
+  const std::string md = read_text(out / "merged.md");
+  const std::string csv = read_text(out / "merged.csv");
+  CHECK(csv.find(",train_steps,train_final_episode_reward,train_final_abs_error_deg,fault\n") !=
+        std::string::npos);
+  CHECK(fs::is_regular_file(out / "lines.svg"));
+
+  // A rerun with a trainer that always fails starts nothing.
+  o.train_program = "/bin/false";
+  s = run_local(out, plan, o);
+  CHECK(s.skipped == 2);
+  CHECK(s.done == 0);
+  CHECK(s.failed == 0);
+  // Task 1 unfinished and a trainer that ends with an error of its own (exit 1): the task is finished, the
+  // row marked FAILED with the trainer's last line.
+  const fs::path fake =
+      write(tmp.path() / "failing-train", "#!/bin/sh\necho 'aero2-train: error: loss is NaN' >&2\nexit 1\n");
+  ::chmod(fake.c_str(), 0755);
+  fs::remove(task_dir(out, 1) / "status.json");
+  o.train_program = fake;
+  s = run_local(out, plan, o);
+  CHECK(s.done == 1);
+  const MergeResult marked = write_merge(out);
+  CHECK(marked.failed == 1);
+  CHECK(marked.rows[1].status == "FAILED");
+  CHECK(marked.rows[1].fault.find("loss is NaN") != std::string::npos);
+  CHECK(read_text(out / "merged.md").find("trained (**TRAINING FAILED**)") != std::string::npos);
+  CHECK(line_of(read_text(out / "merged.csv"), "1,2,trained,") ==
+        "1,2,trained,FAILED,,,,,,,,,,aero2-train: error: loss is NaN");
+  // A trainer killed by a signal is not a result: the task fails and stays unfinished.
+  fs::remove(task_dir(out, 1) / "status.json");
+  write(fake, "#!/bin/sh\nkill -9 $$\n");
+  s = run_local(out, plan, o);
+  CHECK(s.failed == 1);
+  CHECK_FALSE(task_finished(out, 1));
+  // With the real trainer the task is redone, and the merge is the first one, byte for byte.
+  o.train_program = kBin / "aero2-train";
+  s = run_local(out, plan, o);
+  CHECK(s.done == 1);
+  write_merge(out);
+  CHECK(read_text(out / "merged.md") == md);
+  CHECK(read_text(out / "merged.csv") == csv);
 }

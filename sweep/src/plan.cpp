@@ -131,6 +131,9 @@ void set_key(YAML::Node root, const std::string& key, const std::string& value, 
     if (last) {
       next = value;
     } else {
+      // A mapping the base does not have (environment.reward.overshoot over `environment: {episode_s: 20}`)
+      // is created, as a key of it would be.
+      if (!next.IsDefined() || next.IsNull()) next = YAML::Node(YAML::NodeType::Map);
       cur.reset(next);
     }
   }
