@@ -181,6 +181,12 @@ TEST_CASE("the Slurm scripts: a job array over the variants and a merge after it
   CHECK(merge_script("/shared/study", o).find("exec '/opt/aero2/bin/aero2-sweep' merge '/shared/study'\n") !=
         std::string::npos);
   CHECK(submit_script("/shared/study").find("--dependency=afterok:${array}") != std::string::npos);
+  // A training sweep's array tasks also get the trainer.
+  plan.train = TrainingSpec{"4096", "1", {}};
+  o.train_program = "/opt/aero2/bin/aero2-train";
+  CHECK(array_script("/shared/study", plan, o)
+            .find("--eval '/opt/aero2/bin/aero2-eval' --train '/opt/aero2/bin/aero2-train'\n") !=
+        std::string::npos);
 }
 
 TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a result, marked", "[sweep]") {

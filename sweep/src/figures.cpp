@@ -133,14 +133,17 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
   const double cell_w = std::max(40.0, kPanelPx / static_cast<double>(xs.size()));
   const double cell_h = std::max(34.0, 320.0 / static_cast<double>(ys.size()));
   const double pw = cell_w * static_cast<double>(xs.size()), ph = cell_h * static_cast<double>(ys.size());
-  const int width = static_cast<int>(kLeft + static_cast<double>(ctrls.size()) * pw +
-                                     static_cast<double>(ctrls.size() - 1) * kGap + 40.0);
+  const double natural =
+      kLeft + static_cast<double>(ctrls.size()) * pw + static_cast<double>(ctrls.size() - 1) * kGap + 40.0;
+  // At least as wide as the subtitle (one panel: a training sweep's), the panels centred in it.
+  const int width = static_cast<int>(std::max(natural, 760.0));
+  const double left = kLeft + (static_cast<double>(width) - natural) / 2.0;
   const int height = static_cast<int>(kTop + ph + kBottom);
   write_both(stem, width, height, ctrls.size(), [&](plstream& pls, double W, double H) {
     page_title(pls, H, m.title,
                "colour scale per panel (light: low); hatched FAULT: the run faulted; blank: not run");
     for (std::size_t c = 0; c < ctrls.size(); ++c) {
-      const double x0 = kLeft + static_cast<double>(c) * (pw + kGap);
+      const double x0 = left + static_cast<double>(c) * (pw + kGap);
       pls.vpor(x0 / W, (x0 + pw) / W, kBottom / H, (kBottom + ph) / H);
       pls.wind(0.0, static_cast<double>(xs.size()), 0.0, static_cast<double>(ys.size()));
       double lo = std::numeric_limits<double>::infinity(), hi = -lo;
