@@ -40,6 +40,19 @@ std::string line_of(const std::string& text, const std::string& needle) {
   return text.substr(from, text.find('\n', at) - from);
 }
 
+// The ConfigError of expanding the sweep file `body` (written to DIR/bad.yaml) into DIR/bad-out, or "no
+// error".
+std::string config_error_of(const fs::path& dir, const std::string& body) {
+  const auto f = write(dir / "bad.yaml", body);
+  try {
+    const SweepSpec spec = load_sweep(f);
+    write_plan(spec, expand(spec), dir / "bad-out", kBin / "aero2-train");
+  } catch (const aero2::config::ConfigError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
 }  // namespace
 
 TEST_CASE("a grid expands in file order, the last key fastest, with stable indices", "[sweep]") {
@@ -114,16 +127,7 @@ TEST_CASE("random samples are drawn from the seed alone, inside their ranges", "
 
 TEST_CASE("a bad sweep file or a bad variant is a config error naming file, line and key", "[sweep]") {
   TempDir tmp;
-  auto error_of = [&](const std::string& body) -> std::string {
-    const auto f = write(tmp.path() / "bad.yaml", body);
-    try {
-      const SweepSpec spec = load_sweep(f);
-      write_plan(spec, expand(spec), tmp.path() / "bad-out");
-    } catch (const aero2::config::ConfigError& e) {
-      return e.what();
-    }
-    return "no error";
-  };
+  auto error_of = [&](const std::string& body) { return config_error_of(tmp.path(), body); };
   const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
   CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [0]\ngird: 1\n"),
              Catch::Contains("bad.yaml:5") && Catch::Contains("gird"));
@@ -345,16 +349,7 @@ TEST_CASE("a training sweep: seed and steps go to aero2-train, other keys into t
 
 TEST_CASE("a bad training sweep or variant is a config error naming file, line and key", "[sweep]") {
   TempDir tmp;
-  auto error_of = [&](const std::string& body) -> std::string {
-    const auto f = write(tmp.path() / "bad.yaml", body);
-    try {
-      const SweepSpec spec = load_sweep(f);
-      write_plan(spec, expand(spec), tmp.path() / "bad-out", kBin / "aero2-train");
-    } catch (const aero2::config::ConfigError& e) {
-      return e.what();
-    }
-    return "no error";
-  };
+  auto error_of = [&](const std::string& body) { return config_error_of(tmp.path(), body); };
   const std::string head = "base: " + kTrainBase + "\ntrain: {steps: 1024}\n";
   CHECK_THAT(error_of(head + "controllers: [lqi]\ngrid:\n  seed: [1]\n"),
              Catch::Contains("controllers") && Catch::Contains("names no controllers"));
