@@ -133,14 +133,17 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
   const double cell_w = std::max(40.0, kPanelPx / static_cast<double>(xs.size()));
   const double cell_h = std::max(34.0, 320.0 / static_cast<double>(ys.size()));
   const double pw = cell_w * static_cast<double>(xs.size()), ph = cell_h * static_cast<double>(ys.size());
-  const int width = static_cast<int>(kLeft + static_cast<double>(ctrls.size()) * pw +
-                                     static_cast<double>(ctrls.size() - 1) * kGap + 40.0);
+  const double natural =
+      kLeft + static_cast<double>(ctrls.size()) * pw + static_cast<double>(ctrls.size() - 1) * kGap + 40.0;
+  // At least as wide as the subtitle (one panel: a training sweep's), the panels centred in it.
+  const int width = static_cast<int>(std::max(natural, 760.0));
+  const double left = kLeft + (static_cast<double>(width) - natural) / 2.0;
   const int height = static_cast<int>(kTop + ph + kBottom);
   write_both(stem, width, height, ctrls.size(), [&](plstream& pls, double W, double H) {
     page_title(pls, H, m.title,
                "colour scale per panel (light: low); hatched FAULT: the run faulted; blank: not run");
     for (std::size_t c = 0; c < ctrls.size(); ++c) {
-      const double x0 = kLeft + static_cast<double>(c) * (pw + kGap);
+      const double x0 = left + static_cast<double>(c) * (pw + kGap);
       pls.vpor(x0 / W, (x0 + pw) / W, kBottom / H, (kBottom + ph) / H);
       pls.wind(0.0, static_cast<double>(xs.size()), 0.0, static_cast<double>(ys.size()));
       double lo = std::numeric_limits<double>::infinity(), hi = -lo;
@@ -155,6 +158,16 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
         const auto j = static_cast<double>(std::find(ys.begin(), ys.end(), r.values[1]) - ys.begin());
         PLFLT cx[] = {i, i + 1, i + 1, i}, cy[] = {j, j, j + 1, j + 1};
         if (r.status == "missing") continue;
+        if (r.status == "FAILED") {  // a training sweep's training ended with an error: no numbers
+          pls.col0(kFault);
+          pls.psty(3);
+          pls.fill(4, cx, cy);
+          pls.psty(0);
+          pls.col0(kInk);
+          pls.schr(kCharMm, 0.55);
+          pls.ptex(i + 0.5, j + 0.5 - 0.12, 1.0, 0.0, 0.5, "FAILED");
+          continue;
+        }
         const double v = r.*m.value;
         const double u = hi > lo ? (v - lo) / (hi - lo) : 0.0;
         if (r.status == "FAULTED") {
@@ -223,7 +236,7 @@ void lines(const Plan& plan, const std::vector<Row>& rows, const fs::path& stem)
       pls.vpor(kLeft / W, 1.0 - kRight / W, 1.0 - (top + kPanel) / H, 1.0 - top / H);
       double ylo = std::numeric_limits<double>::infinity(), yhi = -ylo;
       for (const auto& r : rows) {
-        if (r.status == "missing") continue;
+        if (r.status == "missing" || r.status == "FAILED") continue;
         ylo = std::min(ylo, r.*m.value);
         yhi = std::max(yhi, r.*m.value);
       }
@@ -248,7 +261,8 @@ void lines(const Plan& plan, const std::vector<Row>& rows, const fs::path& stem)
       for (std::size_t c = 0; c < ctrls.size(); ++c) {
         std::vector<std::pair<double, const Row*>> pts;
         for (const auto& r : rows)
-          if (r.controller == ctrls[c] && r.status != "missing") pts.emplace_back(xval[r.values[0]], &r);
+          if (r.controller == ctrls[c] && r.status != "missing" && r.status != "FAILED")
+            pts.emplace_back(xval[r.values[0]], &r);
         std::stable_sort(pts.begin(), pts.end(),
                          [](const auto& a, const auto& b) { return a.first < b.first; });
         std::vector<PLFLT> x, y;
