@@ -2,11 +2,11 @@
 # Benchmark: wall time of `make run`'s evaluation (every configured controller, the whole protocol, the
 # report with CSVs and figures) — the command of the Makefile's run target, without the build step. Repeats
 # it and prints the median and the max, for each --runs-in mode asked for, with the load average before.
-# Usage: scripts/bench_run.sh [REPEATS] [BUILD_DIR] [MODES]   (MODES default "process thread")
+# Usage: scripts/bench_run.sh [REPEATS] [BUILD_DIR] [MODES]   (MODES default "auto process"; auto is what `make run` uses)
 set -euo pipefail
 repeats=${1:-3}
 build=${2:-build}
-modes=${3:-process thread}
+modes=${3:-auto process}
 root=$(cd "$(dirname "$0")/.." && pwd)
 eval_bin="$build/bin/aero2-eval"
 [ -x "$eval_bin" ] || { echo "bench_run: $eval_bin not found (run make build first)" >&2; exit 1; }

@@ -1,7 +1,9 @@
 #include "aero2/eval/report.hpp"
 
+#include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <fstream>
 #include <limits>
 #include <map>
@@ -9,6 +11,8 @@
 #include <numbers>
 #include <sstream>
 #include <stdexcept>
+#include <string>
+#include <thread>
 
 #include "aero2/eval/plot.hpp"
 #include "aero2/eval/result_bounds.hpp"
@@ -68,17 +72,32 @@ std::string fmt(const Unit& unit, double v) {
   return buf;
 }
 
+// Appends v in fixed notation with `decimals` digits and then `end`. std::to_chars gives the correctly
+// rounded digits, exactly what printf's "%.Nf" prints (both are exact), at a fraction of its cost: the CSVs
+// are 1.3 M lines per `make run`.
+void append_fixed(std::string& line, double v, int decimals, char end) {
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed, decimals);
+  line.append(buf, r.ec == std::errc() ? r.ptr : buf);
+  line.push_back(end);
+}
+
 void write_csv(const std::filesystem::path& path, const rt::VirtualRunResult& run) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (f == nullptr) throw std::runtime_error(path.string() + ": cannot open for writing");
-  std::fputs("t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v\n", f);
+  std::string text = "t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v\n";
+  text.reserve(text.size() + run.samples.size() * 64);
   for (const auto& s : run.samples) {
     // Pitch to 1e-10° (≈ 2e-12 rad) so that a run can be compared with another implementation to 1e-9 rad
     // from this file alone (tests/python/test_env.py compares the Python environment with it).
-    std::fprintf(f, "%.3f,%.4f,%.10f,%.10f,%.4f\n", s.time_s, s.reference_rad * kRadToDeg,
-                 s.pitch_rad * kRadToDeg, s.truth_pitch_rad * kRadToDeg, s.voltage);
+    append_fixed(text, s.time_s, 3, ',');
+    append_fixed(text, s.reference_rad * kRadToDeg, 4, ',');
+    append_fixed(text, s.pitch_rad * kRadToDeg, 10, ',');
+    append_fixed(text, s.truth_pitch_rad * kRadToDeg, 10, ',');
+    append_fixed(text, s.voltage, 4, '\n');
   }
-  if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");
+  const bool written = std::fwrite(text.data(), 1, text.size(), f) == text.size();
+  if (std::fclose(f) != 0 || !written) throw std::runtime_error(path.string() + ": write failed");
 }
 
 // One signal of a run between t_from and t_to as a plot series (plot.cpp reduces it to its envelope).
@@ -390,13 +409,31 @@ void write_report(const std::vector<ControllerEvaluation>& results, const config
   const ResultBounds bounds = result_bounds(config);
   write_text(dir / "summary.json", summary_json(results, config, bounds));
   write_text(dir / "table.md", table_markdown(results, bounds));
+  // The CSVs (≈ 0.3 s of CPU per controller) on a second thread while this one draws the figures (PLplot
+  // keeps global state, so the figures stay on one thread): the report is the serial tail of `make run`.
+  std::exception_ptr csv_error;
+  std::thread csv_writer;
   if (options.csv) {
-    for (const auto& ev : results) {
-      write_csv(dir / (ev.controller + "_" + ev.profile.name + ".csv"), ev.profile.result);
-      for (const auto& s : ev.steps) write_csv(dir / (ev.controller + "_" + s.name + ".csv"), s.result);
-    }
+    csv_writer = std::thread([&] {
+      try {
+        for (const auto& ev : results) {
+          write_csv(dir / (ev.controller + "_" + ev.profile.name + ".csv"), ev.profile.result);
+          for (const auto& s : ev.steps) write_csv(dir / (ev.controller + "_" + s.name + ".csv"), s.result);
+        }
+      } catch (...) {
+        csv_error = std::current_exception();
+      }
+    });
   }
-  if (options.figures) write_figures(results, dir);
+  std::exception_ptr figure_error;
+  try {
+    if (options.figures) write_figures(results, dir);
+  } catch (...) {
+    figure_error = std::current_exception();
+  }
+  if (csv_writer.joinable()) csv_writer.join();
+  if (csv_error) std::rethrow_exception(csv_error);
+  if (figure_error) std::rethrow_exception(figure_error);
 }
 
 }  // namespace aero2::eval
