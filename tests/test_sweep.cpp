@@ -53,6 +53,14 @@ std::string config_error_of(const fs::path& dir, const std::string& body) {
   return "no error";
 }
 
+// A rerun of a finished two-task sweep starts nothing (o's programs would fail if they ran): both skipped.
+void check_rerun_starts_nothing(const fs::path& out, const Plan& plan, const LocalOptions& o) {
+  const LocalSummary s = run_local(out, plan, o);
+  CHECK(s.skipped == 2);
+  CHECK(s.done == 0);
+  CHECK(s.failed == 0);
+}
+
 }  // namespace
 
 TEST_CASE("a grid expands in file order, the last key fastest, with stable indices", "[sweep]") {
@@ -222,10 +230,7 @@ TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a r
 
   // Rerun with an evaluator that always fails: nothing is started, so nothing fails.
   o.eval_program = "/bin/false";
-  s = run_local(out, plan, o);
-  CHECK(s.skipped == 2);
-  CHECK(s.done == 0);
-  CHECK(s.failed == 0);
+  check_rerun_starts_nothing(out, plan, o);
   // An unfinished task (its status removed, as after a kill) is run again: this time by the failing one.
   fs::remove(task_dir(out, 1) / "status.json");
   s = run_local(out, plan, o);
@@ -400,10 +405,7 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
 
   // A rerun with a trainer that always fails starts nothing.
   o.train_program = "/bin/false";
-  s = run_local(out, plan, o);
-  CHECK(s.skipped == 2);
-  CHECK(s.done == 0);
-  CHECK(s.failed == 0);
+  check_rerun_starts_nothing(out, plan, o);
   // Task 1 unfinished and a trainer that ends with an error of its own (exit 1): the task is finished, the
   // row marked FAILED with the trainer's last line.
   const fs::path fake =
