@@ -2,6 +2,7 @@
 # Real-time benchmark of aero2d against cyclictest (docs/daemon.md, "Benchmark").
 #
 #   scripts/bench_rt.sh [--build DIR] [--duration S] [--priority P] [--cpu N] [--out DIR] [--no-load]
+#                       [--scrape-hz HZ] [--no-phase2]
 #
 # Phase 1, one run: `stress-ng --cpu 2` loads both cores while aero2d (simulated plant, LQI, the paper's
 # 80-s profile from the first tick, telemetry at every tick to `aero2ctl listen`, every tick recorded to CSV)
@@ -10,6 +11,9 @@
 # overruns and per-stage compute times, telemetry gaps and recorded samples.
 # Phase 2, same load: `aero2ctl set-reference 10` → time until the simulated pitch is within 10° ± 0.5°,
 # then SIGTERM → time until the process has exited, and the last command the loop wrote.
+# --scrape-hz HZ: phase 1 also enables the Prometheus endpoint (metrics.listen, docs/metrics.md) and scrapes
+# GET /metrics with curl HZ times a second for the whole run (docs/metrics.md "Cost"); 0 (the default): no
+# endpoint. --no-phase2: phase 1 only.
 set -euo pipefail
 
 BUILD=build
@@ -18,6 +22,8 @@ PRIO=80
 CPU=-1
 OUT=
 LOAD=1
+SCRAPE_HZ=0
+PHASE2=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --build) BUILD=$2; shift 2 ;;
@@ -26,11 +32,18 @@ while [ $# -gt 0 ]; do
     --cpu) CPU=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
     --no-load) LOAD=0; shift ;;
-    *) echo "usage: $0 [--build DIR] [--duration S] [--priority P] [--cpu N] [--out DIR] [--no-load]" >&2; exit 2 ;;
+    --scrape-hz) SCRAPE_HZ=$2; shift 2 ;;
+    --no-phase2) PHASE2=0; shift ;;
+    *) echo "usage: $0 [--build DIR] [--duration S] [--priority P] [--cpu N] [--out DIR] [--no-load]" \
+         "[--scrape-hz HZ] [--no-phase2]" >&2; exit 2 ;;
   esac
 done
 BIN=$(cd "$BUILD/bin" && pwd)
-for tool in cyclictest stress-ng jq awk chrt; do
+awk -v hz="$SCRAPE_HZ" 'BEGIN { exit !(hz ~ /^[0-9]+([.][0-9]+)?$/ && hz <= 1000) }' ||
+  { echo "bench_rt: --scrape-hz expects 0..1000, got '$SCRAPE_HZ'" >&2; exit 2; }
+TOOLS="cyclictest stress-ng jq awk chrt"
+[ "$SCRAPE_HZ" = 0 ] || TOOLS="$TOOLS curl"
+for tool in $TOOLS; do
   command -v "$tool" >/dev/null || { echo "bench_rt: $tool is missing (scripts/install-deps.sh)" >&2; exit 2; }
 done
 [ -n "$OUT" ] || OUT=$(mktemp -d /tmp/aero2-bench-rt-XXXXXX)
@@ -51,6 +64,22 @@ control_socket: {path: $SOCK}
 record: {path: $OUT/run.csv, format: csv, directory: $OUT}
 daemon: {arm_at_start: true, start_profile: paper_80s}
 YAML
+MPORT=$((PORT + 1))
+[ "$SCRAPE_HZ" = 0 ] || echo "metrics: {listen: 127.0.0.1:$MPORT}" >> "$OUT/bench.yaml"
+
+# GET /metrics HZ times a second (on a fixed time grid) until aero2d exits; counts scrapes and failures.
+scraper() {
+  local hz=$1 pid=$2 ok=0 failed=0 i=0 start next now
+  start=$(date +%s%N)
+  while kill -0 "$pid" 2>/dev/null; do
+    if curl -sf -o /dev/null --max-time 1 "http://127.0.0.1:$MPORT/metrics"; then ok=$((ok + 1)); else failed=$((failed + 1)); fi
+    i=$((i + 1))
+    next=$(awk -v s="$start" -v i="$i" -v hz="$hz" 'BEGIN { printf "%.0f", s + i * 1e9 / hz }')
+    now=$(date +%s%N)
+    [ "$next" -le "$now" ] || sleep "$(awk -v d=$((next - now)) 'BEGIN { printf "%.6f", d / 1e9 }')"
+  done
+  echo "{\"scrapes\": $ok, \"failed\": $failed, \"seconds\": $(( ($(date +%s%N) - start) / 1000000000 ))}"
+}
 
 wait_ready() {
   for _ in $(seq 1 600); do
@@ -71,7 +100,7 @@ if [ "$LOAD" = 1 ]; then
 fi
 
 # ---- Phase 1: aero2d and cyclictest side by side -------------------------------------------------------
-"$BIN/aero2ctl" listen "127.0.0.1:$PORT" --duration $((DURATION + 30)) > "$OUT/telemetry.json" &
+"$BIN/aero2ctl" listen "127.0.0.1:$PORT" --duration $((DURATION + 30)) > "$OUT/telemetry.txt" &
 LISTEN=$!
 pids+=($LISTEN)
 sleep 0.3
@@ -79,6 +108,11 @@ sleep 0.3
 AERO2D=$!
 pids+=($AERO2D)
 wait_ready
+if [ "$SCRAPE_HZ" != 0 ]; then
+  scraper "$SCRAPE_HZ" "$AERO2D" > "$OUT/scrapes.json" &
+  SCRAPER=$!
+  pids+=($SCRAPER)
+fi
 cyclictest -m -p "$PRIO" -i 2000 -l "$LOOPS" -q -h 20000 --histfile="$OUT/cyclictest_hist.txt" \
   $([ "$CPU" -ge 0 ] && echo "-a $CPU") > "$OUT/cyclictest.txt" 2>&1 &
 CYCLIC=$!
@@ -87,6 +121,7 @@ set +e
 wait $AERO2D; AERO2D_RC=$?
 wait $CYCLIC; CYCLIC_RC=$?
 wait $LISTEN; LISTEN_RC=$?
+[ "$SCRAPE_HZ" = 0 ] || wait $SCRAPER
 set -e
 
 # cyclictest histogram: "bucket count" lines; p50/p99 = floor of the bucket reaching ceil(q·N), like aero2d.
@@ -106,8 +141,10 @@ A_OVR=$(jq '.loop.overruns' "$F"); A_SKIP=$(jq '.loop.skipped_periods' "$F")
 A_DEG=$(jq '.rt.degraded' "$F")
 REC_ROWS=$(($(wc -l < "$OUT/run.csv") - 1))
 REC_CONSEC=$(awk -F, 'NR>1 { if ($1+0 != NR-2) bad++ } END { print (bad ? "no" : "yes") }' "$OUT/run.csv")
-T_RECV=$(jq '.received' "$OUT/telemetry.json"); T_MISS=$(jq '.missing' "$OUT/telemetry.json")
-T_GAPS=$(jq '.gaps' "$OUT/telemetry.json"); T_PERR=$(jq '.parse_errors' "$OUT/telemetry.json")
+# aero2ctl listen's summary is text ("received: N datagrams", "gaps: G (M missing)", "parse errors: P").
+summary_field() { awk -v k="$1" -v f="$2" -F: '$1 == k { split($2, w, " "); gsub(/[()]/, "", w[f]); print w[f] }' "$OUT/telemetry.txt"; }
+T_RECV=$(summary_field received 1); T_GAPS=$(summary_field gaps 1); T_MISS=$(summary_field gaps 2)
+T_PERR=$(summary_field "parse errors" 1)
 
 ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (b > 0) printf "%.2f", a / b; else print "n/a" }'; }
 {
@@ -130,12 +167,19 @@ ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (b > 0) printf "%.2f", a / b; else
   echo
   echo "telemetry (aero2ctl listen, loopback): received $T_RECV datagrams, seq gaps $T_GAPS, missing $T_MISS, parse errors $T_PERR"
   echo "recording: $REC_ROWS samples in run.csv, consecutive: $REC_CONSEC; aero2d says written $(jq '.record.written' "$F"), lost $(jq '.record.lost' "$F")"
+  if [ "$SCRAPE_HZ" != 0 ]; then
+    echo "metrics: GET /metrics at $SCRAPE_HZ Hz during the run: $(jq '.scrapes' "$OUT/scrapes.json") scrapes in" \
+      "$(jq '.seconds' "$OUT/scrapes.json") s, $(jq '.failed' "$OUT/scrapes.json") failed"
+  else
+    echo "metrics: endpoint off"
+  fi
 } | tee "$OUT/bench_rt.md"
+[ "$PHASE2" = 1 ] || exit 0
 
 # ---- Phase 2: set-reference 10 and SIGTERM -------------------------------------------------------------
 # The controlling shell runs at SCHED_FIFO 2 so that its own timing is not delayed by the load; aero2d is
 # started as SCHED_OTHER (its loop thread raises itself to SCHED_FIFO $PRIO).
-sed -i 's/start_profile: paper_80s/start_profile: ""/; s|record: {path: [^,]*,|record: {path: "",|' "$OUT/bench.yaml"
+sed -i 's/start_profile: paper_80s/start_profile: ""/; s|record: {path: [^,]*,|record: {path: "",|; /^metrics:/d' "$OUT/bench.yaml"
 chrt -f 2 bash -s -- "$BIN" "$OUT" "$SOCK" <<'PHASE2' | tee -a "$OUT/bench_rt.md"
 set -euo pipefail
 BIN=$1; OUT=$2; SOCK=$3

@@ -6,6 +6,7 @@ packages=(
   build-essential cmake pkg-config
   libeigen3-dev coinor-libipopt-dev libslicot-dev
   libusb-1.0-0-dev libspdlog-dev libyaml-cpp-dev catch2 libsystemd-dev nlohmann-json3-dev libcli11-dev
+  prometheus-cpp-dev curl
   libplplot-dev plplot-driver-cairo fonts-dejavu-core
   rt-tests stress-ng systemd iproute2 jq
   python3 python3-dev pybind11-dev python3-numpy python3-torch

@@ -15,6 +15,7 @@ void PlantService::latch_fault(const std::string& code, const std::string& messa
   (void)backend_->write(hal::Command{0.0});
   backend_->deactivate();
   latched_ = true;
+  ++faults_by_cause_[code];
   latched_fault_ = {{"code", code}, {"message", message}, {"at", utc_now_iso8601()}};
   run_state_->record_fault(code, message);
   spdlog::critical("fault: {}: {}", code, message);

@@ -156,6 +156,18 @@ StatusSnapshot PlantService::snapshot() const {
   return s;
 }
 
+MetricsSample PlantService::metrics_sample() const {
+  // The same snapshot as `status`, under the same lock (runner_ may be replaced by a reset or the first arm).
+  // Reads the loop's atomics and histograms only: the RT thread does no extra work for a scrape.
+  const std::lock_guard lock(lifecycle_mutex_);
+  MetricsSample m;
+  m.status = snapshot();
+  m.wakeup = latency_buckets(runner_->stats().wakeup,
+                             std::vector<double>(kWakeupBucketsUs.begin(), kWakeupBucketsUs.end()));
+  m.faults_by_cause = faults_by_cause_;
+  return m;
+}
+
 int PlantService::run(int signal_fd) {
   started_ = std::chrono::steady_clock::now();
   stop_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
@@ -176,6 +188,11 @@ int PlantService::run(int signal_fd) {
   // second daemon with the same configuration must leave the first one's recording, telemetry and device
   // alone. The server answers nobody until server_->start() below.
   server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
+  // The metrics endpoint binds here too, before anything is powered (a port in use ends the start), and on
+  // this thread after keep_off_cpu(): its HTTP thread inherits the affinity that keeps it off the loop's CPU.
+  // It answers with an empty body until serve() below.
+  if (params_.metrics.enabled)
+    metrics_ = std::make_unique<MetricsEndpoint>(params_.metrics.host, params_.metrics.port);
 
   backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
   physical_ = backend_->physical();
@@ -252,10 +269,13 @@ int PlantService::run(int signal_fd) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
   server_->start();
-  spdlog::info("running: backend {}, controller {}, period {:.3f} ms, control socket {}, telemetry {}{}",
-               backend_->name(), controllers_.names[selected_], config_.loop.base_period_s * 1e3,
-               params_.control_socket.path.string(), telemetry_ ? telemetry_->destination() : "off",
-               runner_->setup().degraded() ? " (real-time DEGRADED)" : "");
+  if (metrics_) metrics_->serve([this] { return metrics_sample(); });
+  spdlog::info(
+      "running: backend {}, controller {}, period {:.3f} ms, control socket {}, telemetry {}, metrics {}{}",
+      backend_->name(), controllers_.names[selected_], config_.loop.base_period_s * 1e3,
+      params_.control_socket.path.string(), telemetry_ ? telemetry_->destination() : "off",
+      metrics_ ? "http://" + metrics_->address() + "/metrics" : "off",
+      runner_->setup().degraded() ? " (real-time DEGRADED)" : "");
   notifier_.ready(status_line(snapshot()));
 
   // run: the main thread waits for a stop cause and feeds the systemd watchdog while the loop lives.
@@ -352,6 +372,10 @@ int PlantService::run(int signal_fd) {
   }
   if (exit == rt::RunnerExit::faulted) {
     run_state_->record_fault(hal::to_string(loop_->fault().code), loop_->fault().message());
+    {
+      const std::lock_guard lock(lifecycle_mutex_);
+      ++faults_by_cause_[hal::to_string(loop_->fault().code)];
+    }
     spdlog::critical("fault: {}: {}", hal::to_string(loop_->fault().code), loop_->fault().message());
     return shutdown("fault: " + std::string(loop_->fault().message()), kExitFault);
   }
@@ -376,6 +400,7 @@ int PlantService::shutdown(const std::string& cause, int code) {
     telemetry_->offer(closing, backend_->amplifiers_enabled());
   }
   server_->stop();
+  metrics_.reset();  // a scrape in progress ends first (it takes lifecycle_mutex_, not held here)
   if (telemetry_) telemetry_->stop();
   recorder_->stop();
 

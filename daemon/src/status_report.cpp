@@ -131,6 +131,15 @@ nlohmann::json status_json(const StatusSnapshot& st) {
   return j;
 }
 
+std::string shown_fault_code(const StatusSnapshot& st) {
+  // The same order as status_json's "fault": latched, then the ended loop's, then the last tick's.
+  const rt::Sample& s = st.latest.sample;
+  if (st.latched) return st.latched_fault.value("code", std::string("unknown"));
+  if (st.loop_finished && s.state == rt::LoopState::faulted) return st.loop_fault_code;
+  if (s.fault != hal::FaultCode::none) return hal::to_string(s.fault);
+  return "";
+}
+
 std::string status_line(const StatusSnapshot& st) {
   const rt::Sample& s = st.latest.sample;
   char text[256];

@@ -1,5 +1,7 @@
 #include "aero2/system/daemon_config.hpp"
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <charconv>
 #include <cstdlib>
@@ -95,6 +97,35 @@ RecordParams parse_record(const config::ConfigNode& node) {
   return p;
 }
 
+MetricsParams parse_metrics(const config::ConfigNode& node) {
+  MetricsParams p;
+  p.allow_remote = node.boolean("allow_remote", false);
+  if (!node.has("listen")) return p;  // off unless configured
+  const std::string listen = node.string("listen");
+  try {
+    parse_host_port(listen, p.host, p.port);
+  } catch (const std::invalid_argument& e) {
+    node.fail("listen", e.what());
+  }
+  in6_addr any{};
+  if (::inet_pton(AF_INET6, p.host.c_str(), &any) == 1) {
+    // mg_check_feature(8) is 0 for Debian 12's libcivetweb 1.15: an IPv6 address could never be bound.
+    node.fail("listen",
+              "IPv6 is not available: the exposer's HTTP server (Debian's civetweb) is built without "
+              "it; use an IPv4 address such as 127.0.0.1");
+  }
+  if (::inet_pton(AF_INET, p.host.c_str(), &any) != 1)
+    node.fail("listen", "expected an IPv4 address literal such as 127.0.0.1, got '" + p.host + "'");
+  if (!p.allow_remote && !is_loopback_address(p.host)) {
+    node.fail("listen",
+              "'" + p.host +
+                  "' is not a loopback address: the endpoint would expose the bench to the network; "
+                  "set metrics.allow_remote: true to allow it");
+  }
+  p.enabled = true;
+  return p;
+}
+
 StartParams parse_start(const config::ConfigNode& node, double limit_deg, bool physical_backend) {
   StartParams p;
   p.arm = node.boolean("arm_at_start", !physical_backend);
@@ -138,6 +169,7 @@ DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_li
   p.telemetry = parse_telemetry(root.child_or_empty("telemetry"));
   p.control_socket = parse_control_socket(root.child_or_empty("control_socket"), pitch_limit_deg);
   p.record = parse_record(root.child_or_empty("record"));
+  p.metrics = parse_metrics(root.child_or_empty("metrics"));
   const config::ConfigNode daemon = root.child_or_empty("daemon");
   p.start = parse_start(daemon, p.control_socket.max_reference_deg, physical_backend);
   const std::string state = daemon.string("state_directory", "");
@@ -146,6 +178,13 @@ DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_li
     p.state_directory = daemon.file_path().parent_path() / p.state_directory;
   p.commissioning = parse_commissioning(root.child_or_empty("commissioning"));
   return p;
+}
+
+bool is_loopback_address(const std::string& host) {
+  in_addr v4{};
+  if (::inet_pton(AF_INET, host.c_str(), &v4) == 1) return (ntohl(v4.s_addr) >> 24) == 127;
+  in6_addr v6{};
+  return ::inet_pton(AF_INET6, host.c_str(), &v6) == 1 && IN6_IS_ADDR_LOOPBACK(&v6);
 }
 
 void parse_host_port(const std::string& text, std::string& host, int& port) {

@@ -26,6 +26,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -34,6 +35,7 @@
 
 #include "aero2/daemon/commissioning.hpp"
 #include "aero2/daemon/control_socket_server.hpp"
+#include "aero2/daemon/metrics_endpoint.hpp"
 #include "aero2/daemon/observed_backend.hpp"
 #include "aero2/daemon/run_state_store.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
@@ -80,6 +82,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   void build_profiles();
   // Everything the status shows, copied; the caller holds lifecycle_mutex_ (or no other thread runs).
   StatusSnapshot snapshot() const;
+  // One Prometheus scrape's data: snapshot() plus the wake-up histogram and the fault counts. Takes
+  // lifecycle_mutex_ itself (the metrics endpoint's HTTP thread; never the RT thread).
+  MetricsSample metrics_sample() const;
   nlohmann::json handle_checked(const nlohmann::json& request);
   void reply_when_applied(AppliedCheck applied);
   int shutdown(const std::string& cause, int code);
@@ -129,6 +134,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::unique_ptr<SampleRecorder> recorder_;
   std::unique_ptr<rt::RealtimeRunner> runner_;
   std::unique_ptr<ControlSocketServer> server_;
+  std::unique_ptr<MetricsEndpoint> metrics_;  // metrics.listen; destroyed first (its scrapes read the rest)
 
   std::atomic<bool> stop_requested_{false};
   AppliedCheck pending_check_;  // set by handle_checked() for a reply that waits for the loop (server thread)
@@ -139,6 +145,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   bool physical_ = false;
   bool latched_ = false;  // physical backend: a fault is latched until `reset`
   nlohmann::json latched_fault_;
+  std::map<std::string, std::uint64_t> faults_by_cause_;  // every loop fault since start (aero2_faults_total)
   std::unique_ptr<RunStateStore> run_state_;
   nlohmann::json previous_run_;  // what the previous run left (null: none)
   // Records of a restarted loop thread continue the previous ones (on_tick). Written only while no loop

@@ -76,6 +76,8 @@ struct StatusSnapshot {
 
 // The `status` reply ({"ok": true, ...}).
 nlohmann::json status_json(const StatusSnapshot& s);
+// The code of the fault the status shows ("fault".code of status_json; "" for none).
+std::string shown_fault_code(const StatusSnapshot& s);
 // One line for systemd's STATUS= and the journal: state, controller, pitch, reference, voltage, latency.
 std::string status_line(const StatusSnapshot& s);
 

@@ -1,6 +1,6 @@
-// The aero2d sections of the configuration file: `rt:`, `telemetry:`, `control_socket:`, `record:` and
-// `daemon:`. Parsed by config::load_system_config() for every process, so an error in them is found by
-// aero2-eval as well as by aero2d, with file, line and key. Not real-time safe.
+// The aero2d sections of the configuration file: `rt:`, `telemetry:`, `control_socket:`, `record:`,
+// `metrics:` and `daemon:`. Parsed by config::load_system_config() for every process, so an error in them is
+// found by aero2-eval as well as by aero2d, with file, line and key. Not real-time safe.
 #pragma once
 
 #include <cstdint>
@@ -59,11 +59,24 @@ struct CommissioningParams {
   double watchdog_voltage = 1.0;  // held on both motors while the watchdog test stops reloading
 };
 
+// The Prometheus endpoint (docs/metrics.md). Off unless `metrics.listen` is set; a non-loopback address is
+// refused unless `metrics.allow_remote: true` (the default must not expose the bench to the network).
+struct MetricsParams {
+  bool enabled = false;
+  std::string host;  // an IPv4 literal (Debian 12 civetweb has no IPv6)
+  int port = 9871;
+  bool allow_remote = false;
+};
+
+// True for 127.0.0.0/8 and ::1 (literals only).
+bool is_loopback_address(const std::string& host);
+
 struct DaemonParams {
   rt::RealtimeParams rt;
   TelemetryParams telemetry;
   ControlSocketParams control_socket;
   RecordParams record;
+  MetricsParams metrics;
   StartParams start;
   // Where aero2d keeps what must survive a restart: the last fault, the run marker that tells a crash from a
   // clean stop, and the commissioning reports. Default: $STATE_DIRECTORY (systemd's StateDirectory=), else
