@@ -39,8 +39,8 @@ while [ $# -gt 0 ]; do
   esac
 done
 BIN=$(cd "$BUILD/bin" && pwd)
-awk -v hz="$SCRAPE_HZ" 'BEGIN { exit !(hz ~ /^[0-9]+([.][0-9]+)?$/ && hz <= 1000) }' ||
-  { echo "bench_rt: --scrape-hz expects 0..1000, got '$SCRAPE_HZ'" >&2; exit 2; }
+[[ "$SCRAPE_HZ" =~ ^[0-9]+$ ]] && [ "$SCRAPE_HZ" -le 100 ] ||
+  { echo "bench_rt: --scrape-hz expects a whole number 0..100, got '$SCRAPE_HZ'" >&2; exit 2; }
 TOOLS="cyclictest stress-ng jq awk chrt"
 [ "$SCRAPE_HZ" = 0 ] || TOOLS="$TOOLS curl"
 for tool in $TOOLS; do
@@ -67,18 +67,27 @@ YAML
 MPORT=$((PORT + 1))
 [ "$SCRAPE_HZ" = 0 ] || echo "metrics: {listen: 127.0.0.1:$MPORT}" >> "$OUT/bench.yaml"
 
-# GET /metrics HZ times a second (on a fixed time grid) until aero2d exits; counts scrapes and failures.
+# GET /metrics HZ times a second on a fixed time grid until aero2d exits (bash arithmetic: one curl and
+# one sleep per scrape, so the scraper keeps its rate on a loaded machine). A failure counts only while
+# aero2d still runs (the endpoint closes at its stop).
 scraper() {
-  local hz=$1 pid=$2 ok=0 failed=0 i=0 start next now
+  local hz=$1 pid=$2 ok=0 failed=0 i=0 start next now wait_ns failed_at=""
   start=$(date +%s%N)
   while kill -0 "$pid" 2>/dev/null; do
-    if curl -sf -o /dev/null --max-time 1 "http://127.0.0.1:$MPORT/metrics"; then ok=$((ok + 1)); else failed=$((failed + 1)); fi
+    if curl -sf -o /dev/null --max-time 1 "http://127.0.0.1:$MPORT/metrics"; then
+      ok=$((ok + 1))
+    elif kill -0 "$pid" 2>/dev/null; then
+      failed=$((failed + 1))
+      failed_at="$failed_at${failed_at:+, }$(( ($(date +%s%N) - start) / 1000000 ))"
+    fi
     i=$((i + 1))
-    next=$(awk -v s="$start" -v i="$i" -v hz="$hz" 'BEGIN { printf "%.0f", s + i * 1e9 / hz }')
+    next=$((start + i * 1000000000 / hz))
     now=$(date +%s%N)
-    [ "$next" -le "$now" ] || sleep "$(awk -v d=$((next - now)) 'BEGIN { printf "%.6f", d / 1e9 }')"
+    wait_ns=$((next - now))
+    [ "$wait_ns" -le 0 ] || sleep "$(printf '%d.%09d' $((wait_ns / 1000000000)) $((wait_ns % 1000000000)))"
   done
-  echo "{\"scrapes\": $ok, \"failed\": $failed, \"seconds\": $(( ($(date +%s%N) - start) / 1000000000 ))}"
+  echo "{\"scrapes\": $ok, \"failed\": $failed, \"failed_at_ms\": [$failed_at]," \
+    "\"seconds\": $(( ($(date +%s%N) - start) / 1000000000 ))}"
 }
 
 wait_ready() {
@@ -169,7 +178,8 @@ ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (b > 0) printf "%.2f", a / b; else
   echo "recording: $REC_ROWS samples in run.csv, consecutive: $REC_CONSEC; aero2d says written $(jq '.record.written' "$F"), lost $(jq '.record.lost' "$F")"
   if [ "$SCRAPE_HZ" != 0 ]; then
     echo "metrics: GET /metrics at $SCRAPE_HZ Hz during the run: $(jq '.scrapes' "$OUT/scrapes.json") scrapes in" \
-      "$(jq '.seconds' "$OUT/scrapes.json") s, $(jq '.failed' "$OUT/scrapes.json") failed"
+      "$(jq '.seconds' "$OUT/scrapes.json") s, $(jq '.failed' "$OUT/scrapes.json") failed" \
+      "(at $(jq -c '.failed_at_ms' "$OUT/scrapes.json") ms)"
   else
     echo "metrics: endpoint off"
   fi
