@@ -321,7 +321,8 @@ std::vector<std::uint8_t> encode_safetensors(const std::vector<TensorToWrite>& t
   std::memcpy(out.data() + 8, text.data(), text.size());
   std::uint8_t* p = out.data() + 8 + text.size();
   for (const auto& t : tensors) {
-    std::memcpy(p, t.values.data(), t.values.size() * 4);
+    // An empty tensor has no data pointer to copy from (memcpy from nullptr is undefined even for 0 bytes).
+    if (!t.values.empty()) std::memcpy(p, t.values.data(), t.values.size() * 4);
     p += t.values.size() * 4;
   }
   return out;

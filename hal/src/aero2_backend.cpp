@@ -468,9 +468,12 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
 }
 
 IoStatus Aero2Backend::write(const Command& command) noexcept {
-  const auto& f = lib_->fn();
+  // The library's functions only where it is loaded (active, configured): in the safe and closed states lib_
+  // may be null, and even naming lib_->fn() there would be a member call on a null pointer (UBSan, `make
+  // sanitize`).
   switch (state_) {
     case State::active: {
+      const auto& f = lib_->fn();
       if (!std::isfinite(command.voltage)) {
         return trip(FaultCode::invalid_command, "aero2: non-finite voltage command");
       }
@@ -504,6 +507,7 @@ IoStatus Aero2Backend::write(const Command& command) noexcept {
       if (command.voltage != 0.0) {
         return trip(FaultCode::invalid_command, "aero2: %.2f V commanded before activate()", command.voltage);
       }
+      const auto& f = lib_->fn();
       const double zero[2] = {0.0, 0.0};
       const hil::t_error rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr, 0,
                                       zero, nullptr, nullptr, nullptr);
