@@ -223,7 +223,7 @@ TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a r
   CHECK(first.rows[1].status == "ok");
   CHECK(first.rows[1].profile_error_deg > 1.0);
   CHECK(first.rows[1].profile_error_deg < 5.0);
-  const std::string md = read_text(out / "merged.md");
+  const std::string md = ::read_text(out / "merged.md");
   CHECK(md.find("lqi (**FAULTED**)") != std::string::npos);
   CHECK(fs::is_regular_file(out / "lines.png"));
   CHECK(fs::is_regular_file(out / "lines.svg"));
@@ -238,13 +238,13 @@ TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a r
   CHECK(s.failed == 1);
   CHECK_FALSE(task_finished(out, 1));
   CHECK(write_merge(out).missing == 1);
-  CHECK(read_text(out / "merged.md").find("lqi (not run)") != std::string::npos);
+  CHECK(::read_text(out / "merged.md").find("lqi (not run)") != std::string::npos);
   // With the real evaluator it finishes, and the merge is the first one, byte for byte.
   o.eval_program = kBin / "aero2-eval";
   s = run_local(out, plan, o);
   CHECK(s.done == 1);
   write_merge(out);
-  CHECK(read_text(out / "merged.md") == md);
+  CHECK(::read_text(out / "merged.md") == md);
 }
 
 TEST_CASE("aero2-sweep task refuses an index outside the sweep and a missing one", "[sweep][cli]") {
@@ -260,12 +260,12 @@ TEST_CASE("aero2-sweep task refuses an index outside the sweep and a missing one
                         out.string() + " --index 4 2>" + log)
                            .c_str());
   CHECK(WEXITSTATUS(rc) == 1);
-  CHECK(read_text(log).find("outside the sweep's 1 tasks") != std::string::npos);
+  CHECK(::read_text(log).find("outside the sweep's 1 tasks") != std::string::npos);
   rc = std::system(
       ("env -u SLURM_ARRAY_TASK_ID -u JOB_COMPLETION_INDEX " + bin + " task " + out.string() + " 2>" + log)
           .c_str());
   CHECK(WEXITSTATUS(rc) == 2);
-  CHECK(read_text(log).find("no index") != std::string::npos);
+  CHECK(::read_text(log).find("no index") != std::string::npos);
   rc = std::system(
       (bin + " expand " + tmp.path().string() + "/none.yaml --out " + out.string() + " 2>" + log).c_str());
   CHECK(WEXITSTATUS(rc) == 2);
@@ -304,10 +304,10 @@ TEST_CASE("the sweep figures are byte-identical for the same rows", "[sweep][plo
       const auto name = stem.filename().string() + ext;
       INFO(name);
       CHECK(fs::file_size(tmp.path() / "a" / name) > 1000);
-      CHECK(read_text(tmp.path() / "a" / name) == read_text(tmp.path() / "b" / name));
+      CHECK(::read_text(tmp.path() / "a" / name) == ::read_text(tmp.path() / "b" / name));
     }
   // The faulted cell is filled with the fault colour (SVG text is stored as character references).
-  CHECK(read_text(tmp.path() / "a" / "heatmap_profile_error.svg").find("#C00000") != std::string::npos);
+  CHECK(::read_text(tmp.path() / "a" / "heatmap_profile_error.svg").find("#C00000") != std::string::npos);
   // Three keys: no figure, and a reason.
   plan.keys.push_back("plant.seed");
   CHECK(write_sweep_figures(plan, rows, tmp.path() / "a", why).empty());
@@ -397,8 +397,8 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
   }
   // Two seeds, two policies: their results differ.
   CHECK(first.rows[0].profile_error_deg != first.rows[1].profile_error_deg);
-  const std::string md = read_text(out / "merged.md");
-  const std::string csv = read_text(out / "merged.csv");
+  const std::string md = ::read_text(out / "merged.md");
+  const std::string csv = ::read_text(out / "merged.csv");
   CHECK(csv.find(",train_steps,train_final_episode_reward,train_final_abs_error_deg,fault\n") !=
         std::string::npos);
   CHECK(fs::is_regular_file(out / "lines.svg"));
@@ -419,8 +419,8 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
   CHECK(marked.failed == 1);
   CHECK(marked.rows[1].status == "FAILED");
   CHECK(marked.rows[1].fault.find("loss is NaN") != std::string::npos);
-  CHECK(read_text(out / "merged.md").find("trained (**TRAINING FAILED**)") != std::string::npos);
-  CHECK(line_of(read_text(out / "merged.csv"), "1,2,trained,") ==
+  CHECK(::read_text(out / "merged.md").find("trained (**TRAINING FAILED**)") != std::string::npos);
+  CHECK(line_of(::read_text(out / "merged.csv"), "1,2,trained,") ==
         "1,2,trained,FAILED,,,,,,,,,,aero2-train: error: loss is NaN");
   // A trainer killed by a signal is not a result: the task fails and stays unfinished.
   fs::remove(task_dir(out, 1) / "status.json");
@@ -433,6 +433,6 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
   s = run_local(out, plan, o);
   CHECK(s.done == 1);
   write_merge(out);
-  CHECK(read_text(out / "merged.md") == md);
-  CHECK(read_text(out / "merged.csv") == csv);
+  CHECK(::read_text(out / "merged.md") == md);
+  CHECK(::read_text(out / "merged.csv") == csv);
 }

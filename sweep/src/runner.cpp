@@ -56,7 +56,8 @@ int exit_code(int status) {
   return 255;
 }
 
-std::string read_text(const fs::path& path) {
+// The file's bytes, or "" when it cannot be read (a task that failed before writing it).
+std::string read_text_or_empty(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
   std::ostringstream s;
   s << in.rdbuf();
@@ -67,7 +68,7 @@ std::string read_text(const fs::path& path) {
 bool summary_has_fault(const fs::path& summary) {
   std::error_code ec;
   if (!fs::is_regular_file(summary, ec)) return false;
-  const std::string text = read_text(summary);
+  const std::string text = read_text_or_empty(summary);
   if (base::json_nesting_depth(text) > 16) return false;
   const auto j = nlohmann::json::parse(text, nullptr, false);
   if (j.is_discarded() || !j.contains("controllers") || !j["controllers"].is_object()) return false;
@@ -169,7 +170,7 @@ int run_task(const fs::path& dir, std::size_t index, const fs::path& eval_progra
     status["training"] = {{"exit", rc}, {"steps", a.steps}, {"seed", a.seed}};
     if (rc == 1) {
       // The trainer ended with an error of its own (a non-finite loss, a refused value): a result, marked.
-      status["training"]["error"] = last_line(read_text(out / "train.log"));
+      status["training"]["error"] = last_line(read_text_or_empty(out / "train.log"));
       status["controllers"] = nlohmann::json::object();
       write_atomically(status_path(dir, index), status.dump(1) + "\n");
       return 0;

@@ -115,4 +115,7 @@ std::filesystem::path task_dir(const std::filesystem::path& dir, std::size_t ind
 // The text of a number that reads back as the same double (shortest round trip).
 std::string number_text(double v);
 
+// The whole file as bytes; throws std::runtime_error naming the file when it cannot be opened.
+std::string read_text(const std::filesystem::path& path);
+
 }  // namespace aero2::sweep
