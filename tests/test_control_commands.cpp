@@ -121,3 +121,51 @@ TEST_CASE("aero2ctl record into a folder the daemon cannot create names record.d
   double took = 0.0;
   CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
 }
+
+TEST_CASE("a select the loop refuses because the beam turns too fast is answered with that error",
+          "[control_socket][daemon][commands][switching]") {
+  // A guard of 5 deg/s (the default is 40) so that a 30° step on LQI is certainly faster than it for a while
+  // under the real clock: selects sent during the swing are refused with the rate and the key named, and
+  // the same select is taken once the beam has settled.
+  using namespace aero2::test;
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  DaemonYaml opt;
+  opt.extra = "loop: {switch_max_rate_deg_s: 5}\n";
+  DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), opt), {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  ControlClient c(socket);
+  const auto st = c.request(R"({"cmd":"status"})");
+  INFO(st.dump());
+  REQUIRE(st.at("state") == "armed");
+  REQUIRE(st.at("controllers").dump().find("\"mpc\"") != std::string::npos);
+  REQUIRE(c.request(R"({"cmd":"set_reference","deg":30})").at("ok") == true);
+  // Alternating selects (a refused one leaves the other controller in charge): the first while the beam
+  // has not started yet is taken, one during the swing is refused.
+  nlohmann::json refused;
+  std::string refused_name;
+  for (int i = 0; i < 100 && refused.is_null(); ++i) {
+    const std::string name = i % 2 == 0 ? "mpc" : "lqi";
+    const auto r = c.request(R"({"cmd":"select","controller":")" + name + R"(","id":7})");
+    if (r.at("ok") == false) {
+      refused = r;
+      refused_name = name;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  INFO(refused.dump());
+  REQUIRE(!refused.is_null());
+  const std::string error = refused.at("error").get<std::string>();
+  CHECK(error.find("select " + refused_name + " refused") != std::string::npos);
+  CHECK(error.find("loop.switch_max_rate_deg_s") != std::string::npos);
+  CHECK(refused.at("id") == 7);
+  CHECK(c.request(R"({"cmd":"status"})").at("select_refusals").get<int>() >= 1);
+  std::this_thread::sleep_for(std::chrono::seconds(4));  // settled at 30°
+  const auto r = c.request(R"({"cmd":"select","controller":")" + refused_name + R"("})");
+  INFO(r.dump());
+  CHECK(r.at("ok") == true);
+  CHECK(r.at("applied") == true);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+}

@@ -15,6 +15,7 @@
 #include <numbers>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "aero2/controllers/mpc_controller.hpp"
@@ -277,13 +278,24 @@ RunResult play(SwitchBench& b, const std::vector<Request>& seq, std::size_t alon
 struct TortureResult {
   RunResult switched;
   double envelope_deg = 0.0;  // max over the used controllers of their peak alone (0: not needed)
-  std::string envelope_by;    // the controller whose peak it is
+  std::string envelope_by;    // the controller whose peak it is, and on what ("schedule" or "step")
   bool envelope_run = false;  // the literal bound failed, so the envelope was measured
   double bound_deg = 0.0;     // max(envelope, max|r|) + margin
   bool alone_faulted = false;
 };
 
 constexpr double kMarginDeg = 5.0;
+
+// The largest |θ| slot produces alone on a step from rest at `from` to `to` (3 s to settle, 5 s after).
+double step_peak(std::size_t slot, double from_deg, double to_deg) {
+  SwitchBench b;
+  b.loop->request_arm(true);
+  b.loop->request_select(slot);
+  for (int i = 0; i < 1500; ++i) b.tick(from_deg);
+  double peak = 0.0;
+  for (int i = 0; i < 2500; ++i) peak = std::max(peak, b.tick(to_deg));
+  return peak;
+}
 
 TortureResult torture_sequence(std::uint32_t seed, bool with_ppo) {
   TortureResult t;
@@ -298,14 +310,35 @@ TortureResult torture_sequence(std::uint32_t seed, bool with_ppo) {
   // alone runs are only made when the literal bound is exceeded.
   if (!t.switched.faulted && t.switched.peak_deg <= t.bound_deg) return t;
   t.envelope_run = true;
+  // The references' range: the largest reference change the sequence can ask for is between its extremes.
+  double lo = 0.0;
+  double hi = 0.0;
+  for (const Request& q : seq) {
+    if (q.kind != Request::Kind::reference) continue;
+    lo = std::min(lo, q.reference_deg);
+    hi = std::max(hi, q.reference_deg);
+  }
   for (std::size_t slot = 0; slot < t.switched.used.size(); ++slot) {
     if (!t.switched.used[slot]) continue;
     SwitchBench b;
+    const std::string name(b.ptrs[slot]->name());
     const RunResult a = play(b, seq, slot);
     t.alone_faulted = t.alone_faulted || a.faulted;
     if (a.peak_deg > t.envelope_deg) {
       t.envelope_deg = a.peak_deg;
-      t.envelope_by = std::string(b.ptrs[slot]->name());
+      t.envelope_by = name + " on the schedule";
+    }
+    // The states a controller reaches by itself include those of the largest reference change of the
+    // sequence, which it may meet in the switched run after a takeover below the select guard's rate
+    // (seed 1400: the MPC takes over at −30°, −30°/s with r = −39.1° and overshoots by 5.9°, as it
+    // overshoots a 78° step by 7.8° alone).
+    for (const auto& [from, to] : {std::pair{lo, hi}, std::pair{hi, lo}}) {
+      const double p = step_peak(slot, from, to);
+      if (p > t.envelope_deg) {
+        t.envelope_deg = p;
+        t.envelope_by = name + " on a step " + std::to_string(std::lround(from)) + " -> " +
+                        std::to_string(std::lround(to)) + " deg";
+      }
     }
   }
   t.bound_deg = std::max(t.envelope_deg, t.switched.max_ref_deg) + kMarginDeg;
@@ -344,6 +377,61 @@ TEST_CASE("torture seeds 1009 and 1020: a takeover of a fast beam stays within m
     INFO("seed " << seed << ": peak " << r.peak_deg << " deg, max |r| " << r.max_ref_deg << " deg");
     CHECK_FALSE(r.faulted);
     CHECK(r.peak_deg <= r.max_ref_deg + kMarginDeg);
+  }
+}
+
+TEST_CASE("torture seed 1237: a select is refused while the beam turns faster than the guard allows",
+          "[switching][mpc]") {
+  // The paper PPO and the time-optimal controller drove the beam to 62°/s at 18° towards r = 38.1°, and the
+  // MPC took over at that rate: its soft braking (−14 V, where it brakes an 80° step of its own from
+  // 58.7°/s at most) carried the beam to 47.67° against 41.65° for the MPC alone on the same schedule
+  // (bound 46.65°). With the guard (loop.switch_max_rate_deg_s, 40°/s) that select is refused and the
+  // controller in charge finishes its manoeuvre: 43.8°.
+  SwitchBench b;
+  const double guard = b.config.loop.switch_max_rate_rad_s;
+  REQUIRE(guard > 0.0);
+  const RunResult r = play(b, make_sequence(b, 1237, true));
+  std::printf("seed 1237: peak %.2f deg, max |r| %.2f deg, %u selects refused\n", r.peak_deg, r.max_ref_deg,
+              b.loop->last().select_refusals);
+  CHECK_FALSE(r.faulted);
+  CHECK(b.loop->last().select_refusals > 0);
+  CHECK(r.peak_deg <= 41.65 + kMarginDeg);  // the MPC alone on this schedule + the margin
+  CHECK(b.loop->last().refused_select_rate_rad_s != 0.0);
+}
+
+TEST_CASE("the select guard refuses above its rate, takes the same select below it, and 0 turns it off",
+          "[switching]") {
+  for (const double guard_deg_s : {40.0, 0.0}) {
+    SwitchBench b;
+    b.config.loop.switch_max_rate_rad_s = guard_deg_s * kDeg;
+    b.loop = std::make_unique<rt::ControlLoop>(b.config.loop, *b.backend, b.ptrs, b.slot("lqi"));
+    b.loop->request_arm(true);
+    for (int i = 0; i < 1500; ++i) b.tick(-30.0);  // at rest at −30°
+    // A 60° step on LQI: it passes 0° at ≈ 55°/s (faster than 40°/s for ≈ 0.4 s).
+    double prev = b.loop->last().truth_pitch_rad;
+    double rate = 0.0;
+    int i = 0;
+    for (; i < 1000 && std::abs(rate) < 50.0 * kDeg; ++i) {
+      b.tick(30.0);
+      rate = (b.loop->last().truth_pitch_rad - prev) / b.config.loop.base_period_s;
+      prev = b.loop->last().truth_pitch_rad;
+    }
+    REQUIRE(std::abs(rate) >= 50.0 * kDeg);
+    b.loop->request_select(b.slot("mpc"));
+    b.tick(30.0);
+    if (guard_deg_s > 0.0) {
+      CHECK(b.loop->active_slot() == b.slot("lqi"));
+      CHECK(b.loop->last().select_refusals == 1);
+      CHECK(std::abs(b.loop->last().refused_select_rate_rad_s) > 40.0 * kDeg);
+      for (int k = 0; k < 1500; ++k) b.tick(30.0);  // settled: the same select is taken
+      b.loop->request_select(b.slot("mpc"));
+      b.tick(30.0);
+      CHECK(b.loop->active_slot() == b.slot("mpc"));
+      CHECK(b.loop->last().select_refusals == 1);
+    } else {
+      CHECK(b.loop->active_slot() == b.slot("mpc"));
+      CHECK(b.loop->last().select_refusals == 0);
+    }
   }
 }
 

@@ -241,10 +241,19 @@ void ControlSocketServer::handle_line(Client& c, std::string_view line) {
   queue_reply(c, reply);
 }
 
-void ControlSocketServer::finish_pending(Client& c, bool applied) noexcept {
+void ControlSocketServer::finish_pending(Client& c, bool applied, const std::string& refusal) noexcept {
   c.pending = nullptr;
   try {
-    c.pending_reply["applied"] = applied;
+    if (refusal.empty()) {
+      c.pending_reply["applied"] = applied;
+    } else {
+      // The loop refused it (the select guard): the reply is that error, with the request's id.
+      nlohmann::json error = error_reply(refusal);
+      const auto id = c.pending_reply.find("id");
+      if (id != c.pending_reply.end()) error["id"] = *id;
+      c.pending_reply = std::move(error);
+      rejected_.fetch_add(1, std::memory_order_relaxed);
+    }
   } catch (...) {
   }
   queue_reply(c, c.pending_reply);
@@ -378,11 +387,13 @@ void ControlSocketServer::run() noexcept {
     for (auto& c : clients_) {
       if (!c.pending) continue;
       bool applied = false;
+      std::string refusal;
       try {
-        applied = c.pending();
+        applied = c.pending(refusal);
       } catch (...) {
       }
-      if (applied || now - c.pending_since > kPendingLimit) finish_pending(c, applied);
+      if (applied || now - c.pending_since > kPendingLimit)
+        finish_pending(c, applied && refusal.empty(), refusal);
     }
     // This round's requests: at most one per client, stop/disarm first.
     lines.assign(clients_.size(), std::string());

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "aero2/daemon/control_commands.hpp"
@@ -52,9 +53,9 @@ void PlantService::reply_when_applied(AppliedCheck applied) {
   // The check runs later on the server thread, outside handle(): it reads runner_, which a `reset` or the
   // first `arm` on a physical backend replaces under lifecycle_mutex_. Take the lock without waiting; when
   // the main thread holds it (a loop restart), the request is simply not applied yet and asked again.
-  pending_check_ = [this, check = std::move(applied)] {
+  pending_check_ = [this, check = std::move(applied)](std::string& refusal) {
     const std::unique_lock lock(lifecycle_mutex_, std::try_to_lock);
-    return lock.owns_lock() && check();
+    return lock.owns_lock() && check(refusal);
   };
 }
 
@@ -105,7 +106,8 @@ nlohmann::json PlantService::set_reference(double deg) {
     return error_reply("reference must be within ±" + std::to_string(limit) + " deg");
   }
   if (!reference_->request_constant(deg * kDeg)) return error_reply("busy: too many pending requests");
-  reply_when_applied([this, deg] { return runner_->latest().sample.reference_rad == deg * kDeg; });
+  reply_when_applied(
+      [this, deg](std::string&) { return runner_->latest().sample.reference_rad == deg * kDeg; });
   return {{"ok", true}, {"reference_deg", deg}, {"applied", false}};
 }
 
@@ -118,7 +120,7 @@ nlohmann::json PlantService::run_profile(const std::string& name) {
   }
   if (!reference_->request_profile(*index)) return error_reply("busy: too many pending requests");
   const int wanted = static_cast<int>(*index);
-  reply_when_applied([this, wanted] { return reference_->status().profile == wanted; });
+  reply_when_applied([this, wanted](std::string&) { return reference_->status().profile == wanted; });
   return {{"ok", true},
           {"profile", reference_->profiles()[*index].name()},
           {"duration_s", reference_->profiles()[*index].duration_s()},
@@ -137,9 +139,24 @@ nlohmann::json PlantService::select(const std::string& name, bool forced) {
                        ": the switch is not bumpless (the voltage would jump); refused on a physical "
                        "backend unless the request has \"force\": true");
   }
+  const std::uint32_t refusals_before = runner_->latest().sample.select_refusals;
   loop_->request_select(*slot);
-  // The switch happens at the next tick; the reply says whether it took effect.
-  reply_when_applied([this, s = *slot] { return runner_->latest().sample.controller_slot == s; });
+  // The switch happens at the next tick; the reply says whether it took effect, or why the loop refused it
+  // (the beam turning faster than loop.switch_max_rate_deg_s: ControlLoop's select guard).
+  reply_when_applied([this, s = *slot, name, refusals_before](std::string& refusal) {
+    const rt::Sample& latest = runner_->latest().sample;
+    if (latest.controller_slot == s) return true;
+    if (latest.select_refusals == refusals_before) return false;
+    char text[256];
+    (void)std::snprintf(
+        text, sizeof text,
+        "select %s refused: the beam turns at %.0f deg/s, faster than the %.0f deg/s at which "
+        "a controller may take over (loop.switch_max_rate_deg_s); ask again when it is slower",
+        name.c_str(), std::abs(latest.refused_select_rate_rad_s) / kDeg,
+        loop_->config().switch_max_rate_rad_s / kDeg);
+    refusal = text;
+    return true;
+  });
   return {{"ok", true}, {"controller", name}, {"bumpless", c.bumpless()}, {"applied", false}};
 }
 

@@ -42,6 +42,12 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
   if (!(config_.base_period_s > 0.0)) throw std::invalid_argument("control loop: base period must be > 0");
   if (!(config_.switch_slew_v_per_s >= 0.0))
     throw std::invalid_argument("control loop: switch slew limit must be ≥ 0");
+  if (!(config_.switch_max_rate_rad_s >= 0.0))
+    throw std::invalid_argument("control loop: switch rate guard must be ≥ 0");
+  // 20 ms: long enough that the encoder's quantum (0.18° at 2,048 counts) is a few °/s of rate, short
+  // enough to follow the beam's fastest swings.
+  rate_window_ = std::clamp<std::size_t>(static_cast<std::size_t>(std::lround(0.02 / config_.base_period_s)),
+                                         1, kPitchHistory - 1);
   for (const auto* c : controllers_) {
     const double ratio = c->period_s() / config_.base_period_s;
     const auto n = static_cast<std::uint64_t>(std::llround(ratio));
@@ -68,8 +74,16 @@ void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {
 
 void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept {
   const int select = select_request_.exchange(-1, std::memory_order_acq_rel);
+  const bool guarded = config_.switch_max_rate_rad_s > 0.0 && state_ == LoopState::armed;
+  const double rate = guarded ? guard_rate_rad_s() : 0.0;
   if (select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
-      static_cast<std::size_t>(select) != active_) {
+      static_cast<std::size_t>(select) != active_ && guarded &&
+      std::abs(rate) > config_.switch_max_rate_rad_s) {
+    // Refused, not deferred: the client's reply says so and it asks again when the beam is slower.
+    ++select_refusals_;
+    refused_rate_rad_s_ = rate;
+  } else if (select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
+             static_cast<std::size_t>(select) != active_) {
     active_ = static_cast<std::size_t>(select);
     if (state_ == LoopState::armed) {
       // The new controller continues from the state it tracked (controller.hpp).
@@ -94,6 +108,22 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
     held_voltage_ = 0.0;
     slewing_ = false;
   }
+}
+
+void ControlLoop::remember_pitch(double pitch_rad) noexcept {
+  if (!std::isfinite(pitch_rad)) return;
+  pitch_history_[history_next_] = pitch_rad;
+  history_next_ = (history_next_ + 1) % kPitchHistory;
+  history_count_ = std::min(history_count_ + 1, kPitchHistory);
+}
+
+double ControlLoop::guard_rate_rad_s() const noexcept {
+  if (std::isfinite(meas_.pitch_rate_rad_s)) return meas_.pitch_rate_rad_s;
+  if (history_count_ <= rate_window_) return 0.0;
+  const std::size_t newest = (history_next_ + kPitchHistory - 1) % kPitchHistory;
+  const std::size_t oldest = (newest + kPitchHistory - rate_window_) % kPitchHistory;
+  return (pitch_history_[newest] - pitch_history_[oldest]) /
+         (static_cast<double>(rate_window_) * config_.base_period_s);
 }
 
 double ControlLoop::slew_limited(double target, bool& limited) noexcept {
@@ -145,6 +175,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
       enter_fault(hal::FaultCode::pitch_limit, text);
     }
   }
+
+  remember_pitch(meas_.pitch_rad);
 
   ctl::ControlInput in;
   in.time_s = now;
@@ -206,6 +238,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   s.voltage = command;
   s.controller_voltage = held_voltage_;
   s.controller_slot = static_cast<std::uint8_t>(active_);
+  s.select_refusals = select_refusals_;
+  s.refused_select_rate_rad_s = refused_rate_rad_s_;
   s.state = state_;
   s.fault = fault_.code;
   last_ = s;

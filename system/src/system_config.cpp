@@ -30,6 +30,8 @@ rt::LoopConfig parse_loop(const ConfigNode& node) {
   c.voltage_limit = node.number_in("voltage_limit", c.voltage_limit, 0.1, 24.0);
   c.pitch_limit_rad = node.number_in("pitch_limit_deg", c.pitch_limit_rad / kDeg, 1.0, 180.0) * kDeg;
   c.switch_slew_v_per_s = node.number_in("switch_slew_v_per_s", c.switch_slew_v_per_s, 0.0, 1e6);
+  c.switch_max_rate_rad_s =
+      node.number_in("switch_max_rate_deg_s", c.switch_max_rate_rad_s / kDeg, 0.0, 1e4) * kDeg;
   return c;
 }
 

@@ -31,16 +31,18 @@
 
 namespace aero2::daemon {
 
-// A reply that takes effect at the loop's next tick: true once the loop has applied it. Called on the server
-// thread (it reads the loop's published record), at most every millisecond, for at most 100 ms.
-using AppliedCheck = std::function<bool()>;
+// A reply that takes effect at the loop's next tick: true once the loop has settled it, applied or refused
+// (then `refusal` says why and the reply becomes that error). Called on the server thread (it reads the
+// loop's published record), at most every millisecond, for at most 100 ms.
+using AppliedCheck = std::function<bool(std::string& refusal)>;
 
 // What the server asks the daemon to do. Called on the server thread, one request at a time.
 class ControlRequestHandler {
  public:
   // request is a JSON object. Return {"ok": true, ...} or {"ok": false, "error": "..."}; must not throw.
-  // Setting `applied` defers the reply: the server sends it with "applied": true once applied() is, or with
-  // "applied": false after 100 ms, without blocking in between.
+  // Setting `applied` defers the reply: the server sends it with "applied": true once applied() is, the
+  // refusal as an error when the loop refused it, or "applied": false after 100 ms, without blocking in
+  // between.
   virtual nlohmann::json handle(const nlohmann::json& request, AppliedCheck& applied) noexcept = 0;
 
  protected:
@@ -94,7 +96,7 @@ class ControlSocketServer {
   bool next_line(Client& c, std::string& line);
   void write_client(Client& c) noexcept;
   void handle_line(Client& c, std::string_view line);
-  void finish_pending(Client& c, bool applied) noexcept;
+  void finish_pending(Client& c, bool applied, const std::string& refusal) noexcept;
   void queue_reply(Client& c, const nlohmann::json& reply) noexcept;
 
   ControlSocketParams params_;

@@ -7,6 +7,7 @@
 // the backend's own I/O. Everything is allocated in the constructor.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <span>
@@ -25,6 +26,12 @@ struct LoopConfig {
   // moves towards its output by at most this rate until it has caught up (then the limit is released).
   // 0: no limit.
   double switch_slew_v_per_s = 200.0;
+  // A `select` is taken only while the beam turns slower than this (measured over the last 20 ms); faster,
+  // the loop refuses it and counts the refusal (Sample::select_refusals). A controller taking over a beam
+  // faster than it ever drives it alone leaves the envelope it has alone: the paper MPC's braking is soft
+  // (it overshoots an 80° step by 7.8° from 58.7°/s) and, taking over at 62°/s from a time-optimal
+  // controller (issue 10 torture seed 1237), it overshot by 9.6°. 0: no guard. Arming is not guarded.
+  double switch_max_rate_rad_s = 40.0 * 0.017453292519943295;
 };
 
 enum class LoopState : std::uint8_t {
@@ -51,7 +58,9 @@ struct Sample {
   float write_us = 0.0F;    // compute time of backend.write()
   std::uint8_t controller_slot = 0;
   bool controller_ran = false;
-  bool slew_limited = false;  // the command was held back by the post-switch slew limit this tick
+  bool slew_limited = false;          // the command was held back by the post-switch slew limit this tick
+  std::uint32_t select_refusals = 0;  // selects refused so far by the rate guard (LoopConfig)
+  double refused_select_rate_rad_s = 0.0;  // the beam's rate at the last refusal
   ctl::UpdateStatus update_status = ctl::UpdateStatus::ok;
   LoopState state = LoopState::disarmed;
   hal::FaultCode fault = hal::FaultCode::none;
@@ -94,6 +103,10 @@ class ControlLoop {
   void hold_output(const ctl::ControlOutput& out, Sample& s) noexcept;
   void apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept;
   double slew_limited(double target, bool& limited) noexcept;
+  // The beam's rate for the select guard: the hardware rate channel when there is one, otherwise the
+  // difference of the measured pitch over rate_window_ ticks (0 until that much history exists).
+  void remember_pitch(double pitch_rad) noexcept;
+  double guard_rate_rad_s() const noexcept;
 
   LoopConfig config_;
   hal::Backend& backend_;
@@ -110,6 +123,13 @@ class ControlLoop {
   double applied_voltage_ = 0.0;
   bool slewing_ = false;  // after a switch, until the command has caught up with the controller's output
   std::uint64_t fallbacks_ = 0;
+  static constexpr std::size_t kPitchHistory = 64;
+  std::array<double, kPitchHistory> pitch_history_{};  // ring buffer of measured pitches
+  std::size_t history_next_ = 0;
+  std::size_t history_count_ = 0;
+  std::size_t rate_window_ = 1;  // ticks spanning ≈ 20 ms (≥ 1, < kPitchHistory)
+  std::uint32_t select_refusals_ = 0;
+  double refused_rate_rad_s_ = 0.0;
   std::atomic<int> arm_request_{-1};
   std::atomic<int> select_request_{-1};
   std::atomic<int> fault_request_{0};
