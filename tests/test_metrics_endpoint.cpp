@@ -196,9 +196,9 @@ TEST_CASE("aero2d's metrics endpoint parses and agrees with status and telemetry
     // Every family of docs/metrics.md is there, with HELP and TYPE.
     for (const char* name :
          {"aero2_build_info", "aero2_uptime_seconds", "aero2_state", "aero2_controller_active",
-          "aero2_controller_fallbacks_total", "aero2_pitch_degrees", "aero2_reference_degrees",
-          "aero2_voltage_volts", "aero2_motor_current_amperes", "aero2_loop_tick", "aero2_loop_ticks_total",
-          "aero2_loop_overruns_total", "aero2_loop_skipped_periods_total",
+          "aero2_controller_fallbacks_total", "aero2_select_refusals_total", "aero2_pitch_degrees",
+          "aero2_reference_degrees", "aero2_voltage_volts", "aero2_motor_current_amperes", "aero2_loop_tick",
+          "aero2_loop_ticks_total", "aero2_loop_overruns_total", "aero2_loop_skipped_periods_total",
           "aero2_loop_wakeup_latency_seconds", "aero2_fault", "aero2_faults_total",
           "aero2_amplifiers_enabled", "aero2_rt_degraded"}) {
       INFO(name);

@@ -39,6 +39,7 @@ TEST_CASE("the metric families of a latched fault serialize to a valid expositio
   st.latest.sample.controller_slot = 1;
   st.latest.sample.pitch_rad = 0.1;
   st.latest.sample.tick = 1234;
+  st.latest.sample.select_refusals = 5;
   st.latest.sample.motor_current_a = {2.1, 0.2};
   st.overruns = 3;
   st.period_s = 0.002;
@@ -64,6 +65,7 @@ TEST_CASE("the metric families of a latched fault serialize to a valid expositio
   CHECK(e.value("aero2_pitch_degrees") == Approx(0.1 * 180.0 / M_PI));
   CHECK(e.value("aero2_motor_current_amperes", {{"motor", "0"}}) == 2.1);
   CHECK(e.value("aero2_loop_tick") == 1234.0);
+  CHECK(e.value("aero2_select_refusals_total") == 5.0);
   CHECK(e.value("aero2_loop_overruns_total") == 3.0);
   CHECK(e.value("aero2_build_info", {{"version", "0.1.0"}, {"git", "0123456789ab"}}) == 1.0);
   // 40..49 µs: none below 20 µs, all below 50 µs; +Inf added by the serializer equals _count.

@@ -384,9 +384,9 @@ TEST_CASE("torture seed 1237: a select is refused while the beam turns faster th
           "[switching][mpc]") {
   // The paper PPO and the time-optimal controller drove the beam to 62°/s at 18° towards r = 38.1°, and the
   // MPC took over at that rate: its soft braking (−14 V, where it brakes an 80° step of its own from
-  // 58.7°/s at most) carried the beam to 47.67° against 41.65° for the MPC alone on the same schedule
-  // (bound 46.65°). With the guard (loop.switch_max_rate_deg_s, 40°/s) that select is refused and the
-  // controller in charge finishes its manoeuvre: 43.8°.
+  // 58.7°/s at most) carried the beam to 47.67° against 41.65°, the most any controller it used reaches alone
+  // on the same schedule (bound 46.65°). With the guard (loop.switch_max_rate_deg_s, 40°/s) that select is
+  // refused and the controller in charge finishes its manoeuvre: 43.8°.
   SwitchBench b;
   const double guard = b.config.loop.switch_max_rate_rad_s;
   REQUIRE(guard > 0.0);
@@ -395,7 +395,7 @@ TEST_CASE("torture seed 1237: a select is refused while the beam turns faster th
               b.loop->last().select_refusals);
   CHECK_FALSE(r.faulted);
   CHECK(b.loop->last().select_refusals > 0);
-  CHECK(r.peak_deg <= 41.65 + kMarginDeg);  // the MPC alone on this schedule + the margin
+  CHECK(r.peak_deg <= 41.65 + kMarginDeg);  // the schedule envelope (the PPO alone) + the margin
   CHECK(b.loop->last().refused_select_rate_rad_s != 0.0);
 }
 

@@ -97,6 +97,10 @@ std::vector<MetricFamily> metric_families(const MetricsSample& sample, const Bui
       family("aero2_controller_fallbacks_total",
              "Controller updates that applied a fallback law (MPC: solver late, failed or over budget).",
              MetricType::Counter, std::move(fallbacks)));
+  out.push_back(
+      family("aero2_select_refusals_total",
+             "Selects the loop refused because the beam turned faster than loop.switch_max_rate_deg_s.",
+             MetricType::Counter, {counter(static_cast<double>(s.select_refusals))}));
 
   out.push_back(family("aero2_pitch_degrees", "Measured beam pitch at the snapshot's tick.",
                        MetricType::Gauge, {gauge(s.pitch_rad / kDeg)}));
