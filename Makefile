@@ -30,14 +30,18 @@ test: build
 
 # The test suite built with ASan+UBSan (GCC) in its own folder; not part of `make test` (it takes much longer:
 # docs/reliability.md). Warnings stay warnings: the sanitizers' instrumentation trips GCC's flow analysis.
+# LeakSanitizer skips only the leaks listed in tests/sanitize/lsan.supp (process-lifetime caches inside
+# uninstrumented system libraries, each entry says why); the environment reaches every child process,
+# Slurm jobs included (sbatch exports it).
 SANITIZE_DIR ?= build-sanitize
 SANITIZE_FLAGS = -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 sanitize: deps
-	@cmake -S . -B $(SANITIZE_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAERO2_WERROR=OFF \
+	@cmake -S . -B $(SANITIZE_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAERO2_WERROR=OFF $(CCACHE_FLAG) \
 	  -DCMAKE_CXX_FLAGS="$(SANITIZE_FLAGS)" -DCMAKE_C_FLAGS="$(SANITIZE_FLAGS)" \
 	  -DCMAKE_EXE_LINKER_FLAGS="$(SANITIZE_FLAGS)" -DCMAKE_SHARED_LINKER_FLAGS="$(SANITIZE_FLAGS)" >/dev/null
 	@cmake --build $(SANITIZE_DIR) -j$(JOBS)
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+	  LSAN_OPTIONS=suppressions=$(CURDIR)/tests/sanitize/lsan.supp \
 	  ctest --test-dir $(SANITIZE_DIR) --output-on-failure -j$(JOBS)
 
 # libFuzzer on every parser of hostile input (clang); FUZZ_SECONDS per target.

@@ -42,11 +42,32 @@ if(AERO2_BUILD_TESTS)
   # Python tests (tests/python/test_*.py, unittest, Debian's python3). They import aero2 from the build
   # tree: a module that is missing or fails to import fails the test, it is never skipped.
   file(GLOB AERO2_PYTHON_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/python/test_*.py)
+  set(AERO2_PYTHON_TEST_ENV "PYTHONPATH=${AERO2_PYTHON_DIR};AERO2_SOURCE_DIR=${PROJECT_SOURCE_DIR};AERO2_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};AERO2_PYTHON=${Python_EXECUTABLE}")
+  # An AddressSanitizer build (`make sanitize`): the instrumented _core cannot load into Debian's
+  # uninstrumented python3 unless the ASan runtime is the first library of the process, so the tests preload
+  # it, and libstdc++ with it: python3 does not link libstdc++, so without it ASan finds no real __cxa_throw
+  # to forward to and the first C++ exception aborts ("CHECK failed … real___cxa_throw", google/sanitizers
+  # issue 934). Leak detection is off for these processes: at exit LeakSanitizer would report the interpreter's own
+  # allocations (CPython frees little at exit), which are not ours; every other ASan/UBSan check stays on,
+  # in _core and in the instrumented aero2 binaries the tests start (they inherit the environment). The
+  # plain build's tests are unchanged.
+  if(CMAKE_CXX_FLAGS MATCHES "-fsanitize=[^ ]*address")
+    set(AERO2_ASAN_PRELOAD)
+    foreach(lib libasan.so libstdc++.so)
+      execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=${lib} OUTPUT_VARIABLE path
+                      OUTPUT_STRIP_TRAILING_WHITESPACE)
+      if(NOT IS_ABSOLUTE "${path}" OR NOT EXISTS "${path}")
+        message(FATAL_ERROR "an ASan build, but ${CMAKE_CXX_COMPILER} -print-file-name=${lib} gave '${path}'")
+      endif()
+      list(APPEND AERO2_ASAN_PRELOAD ${path})
+    endforeach()
+    list(JOIN AERO2_ASAN_PRELOAD ":" AERO2_ASAN_PRELOAD)
+    list(APPEND AERO2_PYTHON_TEST_ENV "LD_PRELOAD=${AERO2_ASAN_PRELOAD}" "ASAN_OPTIONS=detect_leaks=0:abort_on_error=1")
+  endif()
   foreach(t IN LISTS AERO2_PYTHON_TESTS)
     get_filename_component(stem ${t} NAME_WE)
     add_test(NAME python.${stem} COMMAND ${Python_EXECUTABLE} -m unittest -v ${stem}
              WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}/tests/python)
-    set_tests_properties(python.${stem} PROPERTIES TIMEOUT 600
-      ENVIRONMENT "PYTHONPATH=${AERO2_PYTHON_DIR};AERO2_SOURCE_DIR=${PROJECT_SOURCE_DIR};AERO2_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};AERO2_PYTHON=${Python_EXECUTABLE}")
+    set_tests_properties(python.${stem} PROPERTIES TIMEOUT 600 ENVIRONMENT "${AERO2_PYTHON_TEST_ENV}")
   endforeach()
 endif()

@@ -172,7 +172,9 @@ TEST_CASE("YAML: text that is not printable UTF-8 is refused at its position (ya
   CHECK(error_for("a: 1\nb: \xc0\xaf\n") ==
         "test.yaml:2:4: not printable UTF-8 text (byte 8)");  // overlong '/'
   // fuzz/corpus/config/fuzz_control_chars_hang.yaml: valid UTF-8 with control characters (a timeout too).
-  CHECK(error_for(std::string(",gop: ${voltage\f\0\0_limit: 9999}\n", 35)) ==
+  // Sized by the literal itself (with its NULs): a hand-counted length once read 2 bytes past its end (ASan).
+  static constexpr char kControlChars[] = ",gop: ${voltage\f\0\0_limit: 9999}\n";
+  CHECK(error_for(std::string(kControlChars, sizeof kControlChars - 1)) ==
         "test.yaml:1:16: not printable UTF-8 text (byte 15)");
   CHECK(error_for("a: 1\tb\r\n") != "");  // tab and CR are fine (the error is the value, not the text)
   CHECK_THAT(error_for("a: 1\tb\r\n"), !Catch::Contains("printable"));
