@@ -37,6 +37,19 @@ std::string fair_yaml(const TempDir& dir, int telemetry_port, int max_clients,
   return y.str();
 }
 
+// The latency bounds below are the product's (issue 10: 20 ms). Under AddressSanitizer (`make sanitize`)
+// a `status` costs 6.7x what it costs in the plain build (scripts/bench_status.py, median of 3 runs of
+// 1000: 1134 us against 174 us), so the 8 flooders, paused on their full buffers within 0.1 s in the plain
+// build, are still being served a status per round when the operator connects, and its request waits
+// behind those rounds (docs/reliability.md "Sanitizers"). The latency bounds, and only they, scale by 6
+// there; the plain build keeps 20 ms, and the stop's 0 V within a tick is checked as is.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr double kLatencyScale = 6.0;
+#else
+constexpr double kLatencyScale = 1.0;
+#endif
+constexpr double kLatencyBoundMs = 20.0 * kLatencyScale;
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0.0 : v[v.size() / 2];
@@ -128,8 +141,8 @@ TEST_CASE(
   std::sort(status_ms.begin(), status_ms.end());
   std::printf("status after connect, %d attempts: median %.2f ms, max %.2f ms; stop reply median %.2f ms\n",
               kAttempts, median(status_ms), status_ms.back(), median(stop_ms));
-  CHECK(median(status_ms) <= 20.0);
-  CHECK(median(stop_ms) <= 20.0);
+  CHECK(median(status_ms) <= kLatencyBoundMs);
+  CHECK(median(stop_ms) <= kLatencyBoundMs);
   CHECK(stop_ok >= kAttempts / 2 + 1);
 }
 
