@@ -39,10 +39,10 @@ std::string fair_yaml(const TempDir& dir, int telemetry_port, int max_clients,
 
 // The latency bounds below are the product's (issue 10: 20 ms). Under AddressSanitizer (`make sanitize`)
 // a `status` costs 6.1x what it costs in the plain build (scripts/bench_status.py BIN_DIR 2000, median of 5
-// runs: 973 us against 160 us), so the 8 flooders, paused on their full buffers within 0.1 s in the plain
-// build, are still being served a status per round when the operator connects, and its request waits
-// behind those rounds (docs/reliability.md "Sanitizers"). The latency bounds, and only they, scale by 6
-// there; the plain build keeps 20 ms, and the stop's 0 V within a tick is checked as is.
+// runs: 973 us against 160 us); the 8 flooders, paused on their full buffers within 0.1 s in the plain
+// build, take 0.4-0.6 s to fill them, so the operator connects while they are still being served a status
+// per round or just after (docs/reliability.md "Sanitizers"). The latency bounds, and only they, scale by
+// 6 there; the plain build keeps 20 ms, and the stop's 0 V within a tick is checked as is.
 #if defined(__SANITIZE_ADDRESS__)
 constexpr double kLatencyScale = 6.0;
 #else
