@@ -1,6 +1,7 @@
 // The real-time runner in-process (no mlockall: it would lock the whole test process): timing histograms,
 // the seqlock snapshot, the reference player, skipping whole periods on an overrun, the stop tick's 0 V,
 // set-up reporting, and a bumpless controller switch under the real clock.
+#include <array>
 #include <catch2/catch.hpp>
 #include <chrono>
 #include <cmath>
@@ -101,6 +102,12 @@ TEST_CASE("TimingHistogram: percentiles as bucket floors with exact max and over
   CHECK(s.max_us == Approx(250.0));
   CHECK(s.mean_us == Approx((98 * 10.4 + 50.9 + 250.0) / 100.0));
   CHECK(h.quantile_us(1.0) == Approx(250.0));  // beyond the last bucket: the max
+  // One walk for several quantiles gives what one walk each gives.
+  const std::array<double, 5> qs{0.0, 0.5, 0.98, 0.99, 1.0};
+  std::array<double, 5> all{};
+  h.quantiles_us(qs, all);
+  for (std::size_t k = 0; k < qs.size(); ++k) CHECK(all[k] == h.quantile_us(qs[k]));
+  CHECK(all[2] == Approx(10.0));
   h.record(-5);
   CHECK(h.buckets()[0] == 1);  // negative counts as 0
 }
