@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <numbers>
@@ -269,8 +270,14 @@ void protocol_through_daemon(double duration_s) {
   CHECK(exit_code(status) == 0);
   const auto rec = read_recording(dir / "run.csv");
   // Ticks the loop skipped when it woke too late are missing from the record (the emulated plant then simply
-  // sees fewer control cycles: its clock counts cycles, not wall time).
-  REQUIRE(rec.last_tick + 2 >= static_cast<unsigned long long>(duration_s / kPeriod));
+  // sees fewer control cycles: its clock counts cycles, not wall time). A host stall just before the
+  // duration ends takes the last ticks with it: the tail may miss as many periods as the longest wake-up
+  // latency the daemon reports on its stop line ("max N us"; 10.3 ms seen under ASan beside a CI run).
+  const std::string err = d.err();
+  const auto at = err.find(" max ", err.find("wake-up latency"));
+  const double max_latency_us = at == std::string::npos ? 0.0 : std::atof(err.c_str() + at + 5);
+  const auto stall_ticks = static_cast<unsigned long long>(std::ceil(max_latency_us * 1e-6 / kPeriod));
+  REQUIRE(rec.last_tick + 2 + stall_ticks >= static_cast<unsigned long long>(duration_s / kPeriod));
   const double daemon_mae = eval::mean_abs_error(rec.pitch_deg, rec.reference_deg);
   const double sim_mae = sim_mean_abs_error_deg(sim_cfg, duration_s, rec.pitch_deg.size());
   std::printf(
