@@ -74,16 +74,16 @@ void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {
 
 void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t tick) noexcept {
   const int select = select_request_.exchange(-1, std::memory_order_acq_rel);
-  const bool guarded = config_.switch_max_rate_rad_s > 0.0 && state_ == LoopState::armed;
+  const bool switch_wanted = select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
+                             static_cast<std::size_t>(select) != active_;
+  // The guard applies to a takeover: armed, with the guard on (disarmed, the new controller starts at arm).
+  const bool guarded = switch_wanted && state_ == LoopState::armed && config_.switch_max_rate_rad_s > 0.0;
   const double rate = guarded ? guard_rate_rad_s() : 0.0;
-  if (select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
-      static_cast<std::size_t>(select) != active_ && guarded &&
-      std::abs(rate) > config_.switch_max_rate_rad_s) {
+  if (guarded && std::abs(rate) > config_.switch_max_rate_rad_s) {
     // Refused, not deferred: the client's reply says so and it asks again when the beam is slower.
     ++select_refusals_;
     refused_rate_rad_s_ = rate;
-  } else if (select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
-             static_cast<std::size_t>(select) != active_) {
+  } else if (switch_wanted) {
     active_ = static_cast<std::size_t>(select);
     if (state_ == LoopState::armed) {
       // The new controller continues from the state it tracked (controller.hpp).

@@ -41,6 +41,7 @@ void TimingHistogram::quantiles_us(std::span<const double> qs, std::span<double>
         std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::ceil(q * static_cast<double>(total))));
     out[k] = beyond;
   }
+  for (std::size_t k = m; k < n; ++k) out[k] = quantile_us(qs[k]);  // beyond 8: one walk each
   std::size_t left = m;
   std::uint64_t cumulative = 0;
   for (std::size_t i = 0; i < buckets_ && left > 0; ++i) {

@@ -48,7 +48,7 @@ class TimingHistogram {
   TimingSummary summary() const noexcept;
   // Quantile q in [0, 1] as the lower edge of its bucket, in µs (0 when empty). Beyond the last bucket: max.
   double quantile_us(double q) const noexcept;
-  // Several quantiles (up to 8; out[k] for qs[k], the rest left unset) in two passes over the buckets.
+  // out[k] = quantile_us(qs[k]) for every k: the first 8 in two passes over the buckets, the rest one each.
   void quantiles_us(std::span<const double> qs, std::span<double> out) const noexcept;
   // Bucket counts (for the benchmark's histogram dump). Not real-time safe.
   std::vector<std::uint64_t> buckets() const;
