@@ -169,3 +169,38 @@ TEST_CASE("a select the loop refuses because the beam turns too fast is answered
   double took = 0.0;
   CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
 }
+
+TEST_CASE("a select refused because the beam runs away from its reference names the away limit",
+          "[control_socket][daemon][commands][switching]") {
+  // The rate guard off and an away limit of 1 deg/s: the beam swings towards 30°, the reference is moved
+  // behind it (0°) and selects sent while the beam still runs on are refused with the away key named.
+  using namespace aero2::test;
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  DaemonYaml opt;
+  opt.extra = "loop: {switch_max_rate_deg_s: 0, switch_max_away_rate_deg_s: 1}\n";
+  DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), opt), {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  ControlClient c(socket);
+  REQUIRE(c.request(R"({"cmd":"status"})").at("state") == "armed");
+  nlohmann::json refused;
+  for (int attempt = 0; attempt < 5 && refused.is_null(); ++attempt) {
+    REQUIRE(c.request(R"({"cmd":"set_reference","deg":30})").at("ok") == true);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // mid-swing, moving up
+    REQUIRE(c.request(R"({"cmd":"set_reference","deg":0})").at("ok") == true);
+    for (int i = 0; i < 20 && refused.is_null(); ++i) {
+      const auto r = c.request(std::string(R"({"cmd":"select","controller":")") +
+                               (i % 2 == 0 ? "mpc" : "lqi") + R"("})");
+      if (r.at("ok") == false) refused = r;
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(3));
+  }
+  INFO(refused.dump());
+  REQUIRE(!refused.is_null());
+  const std::string error = refused.at("error").get<std::string>();
+  CHECK(error.find("away from its reference") != std::string::npos);
+  CHECK(error.find("loop.switch_max_away_rate_deg_s") != std::string::npos);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+}

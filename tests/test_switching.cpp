@@ -134,22 +134,26 @@ TEST_CASE("a switch into the paper PPO policy moves the voltage by at most the s
   CHECK(limited_switches > switches / 2);  // the policy does jump: the limit is what holds it
 }
 
-TEST_CASE("switch_slew_v_per_s: 0 disables the limit, a negative value names file, line and key",
+TEST_CASE("the switching keys: 0 disables each limit, a negative value names file, line and key",
           "[switching][config]") {
-  const std::string base = R"(controller: lqi
-loop:
-  base_period_ms: 2
-  switch_slew_v_per_s: )";
-  const auto off = config::load_system_config_string(base + "0\n", "off.yaml");
-  CHECK(off.loop.switch_slew_v_per_s == 0.0);
-  try {
-    (void)config::load_system_config_string(base + "-5\n", "bad.yaml");
-    FAIL("accepted a negative slew limit");
-  } catch (const std::exception& e) {
-    const std::string what = e.what();
-    INFO(what);
-    CHECK(what.find("bad.yaml:4") != std::string::npos);
-    CHECK(what.find("switch_slew_v_per_s") != std::string::npos);
+  const std::pair<const char*, double rt::LoopConfig::*> keys[] = {
+      {"switch_slew_v_per_s", &rt::LoopConfig::switch_slew_v_per_s},
+      {"switch_max_rate_deg_s", &rt::LoopConfig::switch_max_rate_rad_s},
+      {"switch_max_away_rate_deg_s", &rt::LoopConfig::switch_max_away_rate_rad_s}};
+  for (const auto& [key, member] : keys) {
+    INFO(key);
+    const std::string base = std::string("controller: lqi\nloop:\n  base_period_ms: 2\n  ") + key + ": ";
+    CHECK(config::load_system_config_string(base + "3\n", "on.yaml").loop.*member > 0.0);
+    CHECK(config::load_system_config_string(base + "0\n", "off.yaml").loop.*member == 0.0);
+    try {
+      (void)config::load_system_config_string(base + "-5\n", "bad.yaml");
+      FAIL("accepted a negative limit");
+    } catch (const std::exception& e) {
+      const std::string what = e.what();
+      INFO(what);
+      CHECK(what.find("bad.yaml:4") != std::string::npos);
+      CHECK(what.find(key) != std::string::npos);
+    }
   }
 }
 
@@ -432,6 +436,70 @@ TEST_CASE("the select guard refuses above its rate, takes the same select below 
       CHECK(b.loop->active_slot() == b.slot("mpc"));
       CHECK(b.loop->last().select_refusals == 0);
     }
+  }
+}
+
+TEST_CASE("torture seed 3114: a select is refused while the beam runs away from its reference",
+          "[switching][mpc]") {
+  // A disarm and re-arm on the paper PPO (its first output −24 V, whatever the state) carried the beam 4.6°
+  // past r = −32.7° and away from it at 25°/s, below the 40°/s guard. The MPC took over, braked at +6 V
+  // where the PPO in charge was braking at +24 V, and stopped at −43.87°: 1.8° beyond the bound, the MPC's
+  // own step 13° → −33° (37.09°) + 5°. The stricter limit moving away from the reference
+  // (loop.switch_max_away_rate_deg_s, 15°/s) refuses that takeover and the PPO stops the beam itself.
+  const TortureResult t = torture_sequence(3114, true);
+  std::printf("seed 3114: peak %.2f deg, bound %.2f deg\n", t.switched.peak_deg, t.bound_deg);
+  CHECK_FALSE(t.switched.faulted);
+  CHECK(t.switched.peak_deg <= t.bound_deg);
+  // The same sequence without the stricter limit reproduces the defect (the test can fail).
+  SwitchBench b;
+  b.config.loop.switch_max_away_rate_rad_s = 0.0;
+  b.loop = std::make_unique<rt::ControlLoop>(b.config.loop, *b.backend, b.ptrs, b.slot("lqi"));
+  const RunResult without = play(b, make_sequence(b, 3114, true));
+  std::printf("seed 3114 without the away limit: peak %.2f deg\n", without.peak_deg);
+  CHECK(without.peak_deg > t.bound_deg);
+}
+
+TEST_CASE("moving away from its reference the guard refuses at its stricter rate, towards it it does not",
+          "[switching]") {
+  // LQI swings the beam from −30° towards +30°; at 25–35°/s (slower than the 40°/s guard, faster than the
+  // 15°/s away limit) the MPC is selected in the tick the reference moves: towards +30° (taken), behind the
+  // beam to 10° below it (refused: the beam runs away from its reference), and behind it with the away
+  // limit off (taken).
+  struct Case {
+    double reference_offset_deg;  // the new reference relative to the beam (NaN: stays at +30°)
+    double away_limit_deg_s;
+    bool taken;
+    bool away;
+  };
+  for (const Case& c : {Case{std::nan(""), 15.0, true, false}, Case{-10.0, 15.0, false, true},
+                        Case{-10.0, 0.0, true, false}}) {
+    SwitchBench b;
+    b.config.loop.switch_max_away_rate_rad_s = c.away_limit_deg_s * kDeg;
+    b.loop = std::make_unique<rt::ControlLoop>(b.config.loop, *b.backend, b.ptrs, b.slot("lqi"));
+    b.loop->request_arm(true);
+    for (int i = 0; i < 1500; ++i) b.tick(-30.0);  // at rest at −30°
+    double rate = 0.0;
+    std::vector<double> pitch{b.loop->last().truth_pitch_rad};
+    const std::size_t window = 10;  // 20 ms, the guard's window
+    for (int i = 0; i < 1000 && rate < 25.0 * kDeg; ++i) {
+      b.tick(30.0);
+      pitch.push_back(b.loop->last().truth_pitch_rad);
+      if (pitch.size() > window) {
+        rate = (pitch.back() - pitch[pitch.size() - 1 - window]) /
+               (static_cast<double>(window) * b.config.loop.base_period_s);
+      }
+    }
+    INFO("offset " << c.reference_offset_deg << " deg, away limit " << c.away_limit_deg_s << " deg/s, rate "
+                   << rate / kDeg << " deg/s");
+    REQUIRE(rate >= 25.0 * kDeg);
+    REQUIRE(rate <= 35.0 * kDeg);
+    const double reference =
+        std::isnan(c.reference_offset_deg) ? 30.0 : pitch.back() / kDeg + c.reference_offset_deg;
+    b.loop->request_select(b.slot("mpc"));
+    b.tick(reference);
+    CHECK((b.loop->active_slot() == b.slot("mpc")) == c.taken);
+    CHECK(b.loop->last().select_refusals == (c.taken ? 0U : 1U));
+    CHECK(b.loop->last().refused_select_away == c.away);
   }
 }
 
