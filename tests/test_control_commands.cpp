@@ -25,6 +25,23 @@ std::string checked(const std::string& line) {
   return daemon::check_fields(*spec, request);
 }
 
+// aero2d on the simulated plant (LQI, armed) with `loop_yaml` as its loop section, once its control socket
+// answers (the select guard's daemon tests).
+struct LoopDaemon {
+  explicit LoopDaemon(const std::string& loop_yaml) : daemon(dir, {yaml(loop_yaml), {}, false, {}}) {
+    REQUIRE(daemon.wait_ready(socket));
+  }
+  std::string yaml(const std::string& loop_yaml) const {
+    test::DaemonYaml opt;
+    opt.extra = "loop: " + loop_yaml + "\n";
+    return test::daemon_yaml(dir, rx.port(), opt);
+  }
+  test::TempDir dir;
+  test::TelemetryReceiver rx;
+  std::filesystem::path socket = dir.path() / "ctl.sock";
+  test::DaemonProcess daemon;
+};
+
 }  // namespace
 
 TEST_CASE("the command table refuses unknown commands, unknown fields and wrong types with an error",
@@ -127,15 +144,8 @@ TEST_CASE("a select the loop refuses because the beam turns too fast is answered
   // A guard of 5 deg/s (the default is 40) so that a 30° step on LQI is certainly faster than it for a while
   // under the real clock: selects sent during the swing are refused with the rate and the key named, and
   // the same select is taken once the beam has settled.
-  using namespace aero2::test;
-  TempDir dir;
-  TelemetryReceiver rx;
-  const auto socket = dir.path() / "ctl.sock";
-  DaemonYaml opt;
-  opt.extra = "loop: {switch_max_rate_deg_s: 5}\n";
-  DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), opt), {}, false, {}});
-  REQUIRE(d.wait_ready(socket));
-  ControlClient c(socket);
+  LoopDaemon d("{switch_max_rate_deg_s: 5}");
+  test::ControlClient c(d.socket);
   const auto st = c.request(R"({"cmd":"status"})");
   INFO(st.dump());
   REQUIRE(st.at("state") == "armed");
@@ -167,22 +177,15 @@ TEST_CASE("a select the loop refuses because the beam turns too fast is answered
   CHECK(r.at("ok") == true);
   CHECK(r.at("applied") == true);
   double took = 0.0;
-  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+  CHECK(d.daemon.terminate(SIGTERM, 10.0, took) == 0);
 }
 
 TEST_CASE("a select refused because the beam runs away from its reference names the away limit",
           "[control_socket][daemon][commands][switching]") {
   // The rate guard off and an away limit of 1 deg/s: the beam swings towards 30°, the reference is moved
   // behind it (0°) and selects sent while the beam still runs on are refused with the away key named.
-  using namespace aero2::test;
-  TempDir dir;
-  TelemetryReceiver rx;
-  const auto socket = dir.path() / "ctl.sock";
-  DaemonYaml opt;
-  opt.extra = "loop: {switch_max_rate_deg_s: 0, switch_max_away_rate_deg_s: 1}\n";
-  DaemonProcess d(dir, {daemon_yaml(dir, rx.port(), opt), {}, false, {}});
-  REQUIRE(d.wait_ready(socket));
-  ControlClient c(socket);
+  LoopDaemon d("{switch_max_rate_deg_s: 0, switch_max_away_rate_deg_s: 1}");
+  test::ControlClient c(d.socket);
   REQUIRE(c.request(R"({"cmd":"status"})").at("state") == "armed");
   nlohmann::json refused;
   for (int attempt = 0; attempt < 5 && refused.is_null(); ++attempt) {
@@ -202,5 +205,5 @@ TEST_CASE("a select refused because the beam runs away from its reference names 
   CHECK(error.find("away from its reference") != std::string::npos);
   CHECK(error.find("loop.switch_max_away_rate_deg_s") != std::string::npos);
   double took = 0.0;
-  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+  CHECK(d.daemon.terminate(SIGTERM, 10.0, took) == 0);
 }
