@@ -180,30 +180,46 @@ TEST_CASE("a select the loop refuses because the beam turns too fast is answered
   CHECK(d.daemon.terminate(SIGTERM, 10.0, took) == 0);
 }
 
-TEST_CASE("a select refused because the beam runs away from its reference names the away limit",
+TEST_CASE("a select refused because the controller in charge brakes at the limit names the braking limit",
           "[control_socket][daemon][commands][switching]") {
-  // The rate guard off and an away limit of 1 deg/s: the beam swings towards 30°, the reference is moved
-  // behind it (0°) and selects sent while the beam still runs on are refused with the away key named.
-  LoopDaemon d("{switch_max_rate_deg_s: 0, switch_max_away_rate_deg_s: 1}");
+  // The rate guard off and a braking limit of 1 deg/s. The paper PPO policy (bang-bang) swings the beam
+  // between ±30°; once status shows it braking at −24/+24 V against the beam's motion, a select of LQI is
+  // refused with the braking key named.
+  LoopDaemon d("{switch_max_rate_deg_s: 0, switch_max_braking_rate_deg_s: 1}\ncontrollers: {ppo: {policy: " +
+               std::string(AERO2_SOURCE_DIR) + "/policies/ppo_paper.safetensors, period_ms: 100}}");
   test::ControlClient c(d.socket);
   REQUIRE(c.request(R"({"cmd":"status"})").at("state") == "armed");
   nlohmann::json refused;
-  for (int attempt = 0; attempt < 5 && refused.is_null(); ++attempt) {
-    REQUIRE(c.request(R"({"cmd":"set_reference","deg":30})").at("ok") == true);
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // mid-swing, moving up
-    REQUIRE(c.request(R"({"cmd":"set_reference","deg":0})").at("ok") == true);
-    for (int i = 0; i < 20 && refused.is_null(); ++i) {
-      const auto r = c.request(std::string(R"({"cmd":"select","controller":")") +
-                               (i % 2 == 0 ? "mpc" : "lqi") + R"("})");
+  for (int attempt = 0; attempt < 6 && refused.is_null(); ++attempt) {
+    const auto selected = c.request(R"({"cmd":"select","controller":"ppo"})");
+    INFO(selected.dump());
+    REQUIRE(
+        c.request(std::string(R"({"cmd":"set_reference","deg":)") + (attempt % 2 == 0 ? "30" : "-30") + "}")
+            .at("ok") == true);
+    double previous = c.request(R"({"cmd":"status"})").at("pitch_deg").get<double>();
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+    while (refused.is_null() && std::chrono::steady_clock::now() < until) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      const auto st = c.request(R"({"cmd":"status"})");
+      const double pitch = st.at("pitch_deg").get<double>();
+      const double voltage = st.at("voltage").get<double>();
+      const double moved = pitch - previous;
+      previous = pitch;
+      if (st.at("controller") != "ppo" || std::abs(voltage) < 23.9 || voltage * moved >= 0.0 ||
+          std::abs(moved) < 0.1) {
+        continue;
+      }
+      const auto r = c.request(R"({"cmd":"select","controller":"lqi"})");
       if (r.at("ok") == false) refused = r;
+      break;  // taken (the braking ended in between): the next attempt selects the PPO again
     }
-    std::this_thread::sleep_for(std::chrono::seconds(3));
+    std::this_thread::sleep_for(std::chrono::seconds(1));
   }
   INFO(refused.dump());
   REQUIRE(!refused.is_null());
   const std::string error = refused.at("error").get<std::string>();
-  CHECK(error.find("away from its reference") != std::string::npos);
-  CHECK(error.find("loop.switch_max_away_rate_deg_s") != std::string::npos);
+  CHECK(error.find("braked at the voltage limit") != std::string::npos);
+  CHECK(error.find("loop.switch_max_braking_rate_deg_s") != std::string::npos);
   double took = 0.0;
   CHECK(d.daemon.terminate(SIGTERM, 10.0, took) == 0);
 }

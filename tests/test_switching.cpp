@@ -139,7 +139,7 @@ TEST_CASE("the switching keys: 0 disables each limit, a negative value names fil
   const std::pair<const char*, double rt::LoopConfig::*> keys[] = {
       {"switch_slew_v_per_s", &rt::LoopConfig::switch_slew_v_per_s},
       {"switch_max_rate_deg_s", &rt::LoopConfig::switch_max_rate_rad_s},
-      {"switch_max_away_rate_deg_s", &rt::LoopConfig::switch_max_away_rate_rad_s}};
+      {"switch_max_braking_rate_deg_s", &rt::LoopConfig::switch_max_braking_rate_rad_s}};
   for (const auto& [key, member] : keys) {
     INFO(key);
     const std::string base = std::string("controller: lqi\nloop:\n  base_period_ms: 2\n  ") + key + ": ";
@@ -439,67 +439,70 @@ TEST_CASE("the select guard refuses above its rate, takes the same select below 
   }
 }
 
-TEST_CASE("torture seed 3114: a select is refused while the beam runs away from its reference",
+TEST_CASE("torture seed 3114: a select is refused while the controller in charge brakes at the limit",
           "[switching][mpc]") {
   // A disarm and re-arm on the paper PPO (its first output −24 V, whatever the state) carried the beam 4.6°
   // past r = −32.7° and away from it at 25°/s, below the 40°/s guard. The MPC took over, braked at +6 V
   // where the PPO in charge was braking at +24 V, and stopped at −43.87°: 1.8° beyond the bound, the MPC's
-  // own step 13° → −33° (37.09°) + 5°. The stricter limit moving away from the reference
-  // (loop.switch_max_away_rate_deg_s, 15°/s) refuses that takeover and the PPO stops the beam itself.
+  // own step 13° → −33° (37.09°) + 5°. No controller can brake harder than at the voltage limit, so the
+  // stricter limit while the one in charge does (loop.switch_max_braking_rate_deg_s, 15°/s) refuses that
+  // takeover and the PPO stops the beam itself.
   const TortureResult t = torture_sequence(3114, true);
   std::printf("seed 3114: peak %.2f deg, bound %.2f deg\n", t.switched.peak_deg, t.bound_deg);
   CHECK_FALSE(t.switched.faulted);
   CHECK(t.switched.peak_deg <= t.bound_deg);
   // The same sequence without the stricter limit reproduces the defect (the test can fail).
   SwitchBench b;
-  b.config.loop.switch_max_away_rate_rad_s = 0.0;
+  b.config.loop.switch_max_braking_rate_rad_s = 0.0;
   b.loop = std::make_unique<rt::ControlLoop>(b.config.loop, *b.backend, b.ptrs, b.slot("lqi"));
   const RunResult without = play(b, make_sequence(b, 3114, true));
-  std::printf("seed 3114 without the away limit: peak %.2f deg\n", without.peak_deg);
+  std::printf("seed 3114 without the braking limit: peak %.2f deg\n", without.peak_deg);
   CHECK(without.peak_deg > t.bound_deg);
 }
 
-TEST_CASE("moving away from its reference the guard refuses at its stricter rate, towards it it does not",
+TEST_CASE("while the controller in charge brakes at the voltage limit the guard refuses at its stricter rate",
           "[switching]") {
-  // LQI swings the beam from −30° towards +30°; at 25–35°/s (slower than the 40°/s guard, faster than the
-  // 15°/s away limit) the MPC is selected in the tick the reference moves: towards +30° (taken), behind the
-  // beam to 10° below it (refused: the beam runs away from its reference), and behind it with the away
-  // limit off (taken).
+  // The paper PPO policy (bang-bang) swings the beam from −30° to +30°: it accelerates at +24 V, then brakes
+  // at −24 V. At 20–35°/s (slower than the 40°/s guard, faster than the 15°/s braking limit) the MPC is
+  // selected: while the PPO accelerates (taken), while it brakes at the limit (refused), and while it brakes
+  // with the braking limit off (taken).
   struct Case {
-    double reference_offset_deg;  // the new reference relative to the beam (NaN: stays at +30°)
-    double away_limit_deg_s;
+    bool braking;  // select while the PPO brakes (else while it accelerates)
+    double braking_limit_deg_s;
     bool taken;
-    bool away;
   };
-  for (const Case& c : {Case{std::nan(""), 15.0, true, false}, Case{-10.0, 15.0, false, true},
-                        Case{-10.0, 0.0, true, false}}) {
+  for (const Case& c : {Case{false, 15.0, true}, Case{true, 15.0, false}, Case{true, 0.0, true}}) {
     SwitchBench b;
-    b.config.loop.switch_max_away_rate_rad_s = c.away_limit_deg_s * kDeg;
+    b.config.loop.switch_max_braking_rate_rad_s = c.braking_limit_deg_s * kDeg;
     b.loop = std::make_unique<rt::ControlLoop>(b.config.loop, *b.backend, b.ptrs, b.slot("lqi"));
     b.loop->request_arm(true);
-    for (int i = 0; i < 1500; ++i) b.tick(-30.0);  // at rest at −30°
-    double rate = 0.0;
+    for (int i = 0; i < 1500; ++i) b.tick(-30.0);  // at rest at −30° on LQI
+    b.loop->request_select(b.slot("ppo"));
+    for (int i = 0; i < 500; ++i) b.tick(-30.0);  // the paper PPO holds it (after the slew limit)
+    REQUIRE(b.loop->active_slot() == b.slot("ppo"));
     std::vector<double> pitch{b.loop->last().truth_pitch_rad};
     const std::size_t window = 10;  // 20 ms, the guard's window
-    for (int i = 0; i < 1000 && rate < 25.0 * kDeg; ++i) {
+    bool found = false;
+    double rate = 0.0;
+    for (int i = 0; i < 1500 && !found; ++i) {
       b.tick(30.0);
       pitch.push_back(b.loop->last().truth_pitch_rad);
-      if (pitch.size() > window) {
-        rate = (pitch.back() - pitch[pitch.size() - 1 - window]) /
-               (static_cast<double>(window) * b.config.loop.base_period_s);
-      }
+      if (pitch.size() <= window) continue;
+      rate = (pitch.back() - pitch[pitch.size() - 1 - window]) /
+             (static_cast<double>(window) * b.config.loop.base_period_s);
+      const double u = b.loop->last().voltage;
+      const bool at_limit = std::abs(u) >= 0.999 * b.config.loop.voltage_limit;
+      const bool brakes = u * rate < 0.0;
+      found = rate >= 20.0 * kDeg && rate <= 35.0 * kDeg && at_limit && brakes == c.braking;
     }
-    INFO("offset " << c.reference_offset_deg << " deg, away limit " << c.away_limit_deg_s << " deg/s, rate "
-                   << rate / kDeg << " deg/s");
-    REQUIRE(rate >= 25.0 * kDeg);
-    REQUIRE(rate <= 35.0 * kDeg);
-    const double reference =
-        std::isnan(c.reference_offset_deg) ? 30.0 : pitch.back() / kDeg + c.reference_offset_deg;
+    INFO((c.braking ? "braking" : "accelerating")
+         << ", braking limit " << c.braking_limit_deg_s << " deg/s, rate " << rate / kDeg << " deg/s");
+    REQUIRE(found);
     b.loop->request_select(b.slot("mpc"));
-    b.tick(reference);
+    b.tick(30.0);
     CHECK((b.loop->active_slot() == b.slot("mpc")) == c.taken);
     CHECK(b.loop->last().select_refusals == (c.taken ? 0U : 1U));
-    CHECK(b.loop->last().refused_select_away == c.away);
+    CHECK(b.loop->last().refused_select_braking == !c.taken);
   }
 }
 

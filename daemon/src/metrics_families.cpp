@@ -100,7 +100,7 @@ std::vector<MetricFamily> metric_families(const MetricsSample& sample, const Bui
   out.push_back(
       family("aero2_select_refusals_total",
              "Selects the loop refused because the beam turned too fast (loop.switch_max_rate_deg_s, "
-             "loop.switch_max_away_rate_deg_s).",
+             "loop.switch_max_braking_rate_deg_s).",
              MetricType::Counter, {counter(static_cast<double>(s.select_refusals))}));
 
   out.push_back(family("aero2_pitch_degrees", "Measured beam pitch at the snapshot's tick.",

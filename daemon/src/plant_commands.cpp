@@ -147,7 +147,7 @@ nlohmann::json PlantService::select(const std::string& name, bool forced) {
     const rt::Sample& latest = runner_->latest().sample;
     if (latest.controller_slot == s) return true;
     if (latest.select_refusals == refusals_before) return false;
-    const bool away = latest.refused_select_away;
+    const bool braking = latest.refused_select_braking;
     const rt::LoopConfig& config = loop_->config();
     char text[320];
     (void)std::snprintf(
@@ -155,9 +155,9 @@ nlohmann::json PlantService::select(const std::string& name, bool forced) {
         "select %s refused: the beam turns at %.0f deg/s%s, faster than the %.0f deg/s at which "
         "a controller may take over (loop.%s); ask again when it is slower",
         name.c_str(), std::abs(latest.refused_select_rate_rad_s) / kDeg,
-        away ? " away from its reference" : "",
-        (away ? config.switch_max_away_rate_rad_s : config.switch_max_rate_rad_s) / kDeg,
-        away ? "switch_max_away_rate_deg_s" : "switch_max_rate_deg_s");
+        braking ? " braked at the voltage limit" : "",
+        (braking ? config.switch_max_braking_rate_rad_s : config.switch_max_rate_rad_s) / kDeg,
+        braking ? "switch_max_braking_rate_deg_s" : "switch_max_rate_deg_s");
     refusal = text;
     return true;
   });

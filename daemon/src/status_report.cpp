@@ -49,7 +49,7 @@ nlohmann::json status_json(const StatusSnapshot& st) {
     if (!st.conditions[i].empty()) conditions[st.controllers[i]] = st.conditions[i];
   j["conditions"] = conditions;
   // Selects the loop refused because the beam turned too fast (loop.switch_max_rate_deg_s and
-  // loop.switch_max_away_rate_deg_s).
+  // loop.switch_max_braking_rate_deg_s).
   j["select_refusals"] = s.select_refusals;
   j["state"] = rt::to_string(s.state);
   j["backend"] = st.backend;

@@ -44,8 +44,8 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
     throw std::invalid_argument("control loop: switch slew limit must be ≥ 0");
   if (!(config_.switch_max_rate_rad_s >= 0.0))
     throw std::invalid_argument("control loop: switch rate guard must be ≥ 0");
-  if (!(config_.switch_max_away_rate_rad_s >= 0.0))
-    throw std::invalid_argument("control loop: switch away-rate guard must be ≥ 0");
+  if (!(config_.switch_max_braking_rate_rad_s >= 0.0))
+    throw std::invalid_argument("control loop: switch braking-rate guard must be ≥ 0");
   // 20 ms: long enough that the encoder's quantum (0.18° at 2,048 counts) is a few °/s of rate, short
   // enough to follow the beam's fastest swings.
   rate_window_ = std::clamp<std::size_t>(static_cast<std::size_t>(std::lround(0.02 / config_.base_period_s)),
@@ -82,15 +82,16 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
   const bool guarded = switch_wanted && state_ == LoopState::armed;
   const double rate = guarded ? guard_rate_rad_s() : 0.0;
   const bool too_fast = config_.switch_max_rate_rad_s > 0.0 && std::abs(rate) > config_.switch_max_rate_rad_s;
-  // Away: the beam is past the reference (or short of it) and its rate increases the error.
-  const bool away = (input.pitch_rad - input.reference_rad) * rate > 0.0;
-  const bool too_fast_away =
-      away && config_.switch_max_away_rate_rad_s > 0.0 && std::abs(rate) > config_.switch_max_away_rate_rad_s;
-  if (guarded && (too_fast || too_fast_away)) {
+  // Braking at the voltage limit: no controller can brake harder, a takeover can only brake less.
+  const bool braking_at_limit = input.applied_voltage * rate < 0.0 &&
+                                std::abs(input.applied_voltage) >= kSaturatedFraction * config_.voltage_limit;
+  const bool too_fast_braking = braking_at_limit && config_.switch_max_braking_rate_rad_s > 0.0 &&
+                                std::abs(rate) > config_.switch_max_braking_rate_rad_s;
+  if (guarded && (too_fast || too_fast_braking)) {
     // Refused, not deferred: the client's reply says so and it asks again when the beam is slower.
     ++select_refusals_;
     refused_rate_rad_s_ = rate;
-    refused_away_ = !too_fast;
+    refused_braking_ = !too_fast;
   } else if (switch_wanted) {
     active_ = static_cast<std::size_t>(select);
     if (state_ == LoopState::armed) {
@@ -248,7 +249,7 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   s.controller_slot = static_cast<std::uint8_t>(active_);
   s.select_refusals = select_refusals_;
   s.refused_select_rate_rad_s = refused_rate_rad_s_;
-  s.refused_select_away = refused_away_;
+  s.refused_select_braking = refused_braking_;
   s.state = state_;
   s.fault = fault_.code;
   last_ = s;

@@ -32,8 +32,9 @@ rt::LoopConfig parse_loop(const ConfigNode& node) {
   c.switch_slew_v_per_s = node.number_in("switch_slew_v_per_s", c.switch_slew_v_per_s, 0.0, 1e6);
   c.switch_max_rate_rad_s =
       node.number_in("switch_max_rate_deg_s", c.switch_max_rate_rad_s / kDeg, 0.0, 1e4) * kDeg;
-  c.switch_max_away_rate_rad_s =
-      node.number_in("switch_max_away_rate_deg_s", c.switch_max_away_rate_rad_s / kDeg, 0.0, 1e4) * kDeg;
+  c.switch_max_braking_rate_rad_s =
+      node.number_in("switch_max_braking_rate_deg_s", c.switch_max_braking_rate_rad_s / kDeg, 0.0, 1e4) *
+      kDeg;
   return c;
 }
 

@@ -32,13 +32,12 @@ struct LoopConfig {
   // (it overshoots an 80° step by 7.8° from 58.7°/s) and, taking over at 62°/s from a time-optimal
   // controller (issue 10 torture seed 1237), it overshot by 9.6°. 0: no guard. Arming is not guarded.
   double switch_max_rate_rad_s = 40.0 * 0.017453292519943295;
-  // Moving away from the reference the guard is stricter: the beam past its reference and running away is
-  // the state in which a soft-braking controller overshoots most (issue 10 torture seed 3114: the paper
-  // MPC took over at 25°/s, 4.6° past the reference, braked at +6 V where the paper PPO in charge was
-  // braking at +24 V, and stopped 11.1° past it, 1.8° beyond the envelope of the controllers alone).
-  // 15°/s is about two encoder quanta over the 20 ms window (0.18° each), so a beam at rest is never
-  // refused. 0: no stricter limit.
-  double switch_max_away_rate_rad_s = 15.0 * 0.017453292519943295;
+  // While the controller in charge brakes the beam at the voltage limit the guard is stricter: no controller
+  // can brake harder, so a takeover can only weaken the braking (issue 10 torture seed 3114: the paper PPO
+  // braked at +24 V a beam 4.6° past its reference and running away at 25°/s; the paper MPC took over, braked
+  // at +6 V and stopped the beam 11.1° past it, 1.8° beyond the envelope of the controllers alone). 15°/s
+  // is about two encoder quanta over the 20 ms window (0.18° each). 0: no stricter limit.
+  double switch_max_braking_rate_rad_s = 15.0 * 0.017453292519943295;
 };
 
 enum class LoopState : std::uint8_t {
@@ -68,7 +67,7 @@ struct Sample {
   bool slew_limited = false;          // the command was held back by the post-switch slew limit this tick
   std::uint32_t select_refusals = 0;  // selects refused so far by the rate guard (LoopConfig)
   double refused_select_rate_rad_s = 0.0;  // the beam's rate at the last refusal
-  bool refused_select_away = false;        // the last refusal was the away-from-the-reference limit's
+  bool refused_select_braking = false;     // the last refusal was the braking limit's
   ctl::UpdateStatus update_status = ctl::UpdateStatus::ok;
   LoopState state = LoopState::disarmed;
   hal::FaultCode fault = hal::FaultCode::none;
@@ -132,13 +131,15 @@ class ControlLoop {
   bool slewing_ = false;  // after a switch, until the command has caught up with the controller's output
   std::uint64_t fallbacks_ = 0;
   static constexpr std::size_t kPitchHistory = 64;
+  // |applied voltage| at or above this fraction of LoopConfig::voltage_limit counts as at the limit.
+  static constexpr double kSaturatedFraction = 0.99;
   std::array<double, kPitchHistory> pitch_history_{};  // ring buffer of measured pitches
   std::size_t history_next_ = 0;
   std::size_t history_count_ = 0;
   std::size_t rate_window_ = 1;  // ticks spanning ≈ 20 ms (≥ 1, < kPitchHistory)
   std::uint32_t select_refusals_ = 0;
   double refused_rate_rad_s_ = 0.0;
-  bool refused_away_ = false;
+  bool refused_braking_ = false;
   std::atomic<int> arm_request_{-1};
   std::atomic<int> select_request_{-1};
   std::atomic<int> fault_request_{0};
