@@ -215,6 +215,12 @@ struct RunResult {
   int requests = 0;
   std::vector<bool> used;            // per slot: ran while armed at some tick
   double mpc_disturbance_deg = 0.0;  // largest |d̂| of the MPC's observer (tracking or running)
+  // Who made the peak: the controller in charge at its tick, the tick it took over (or was first armed)
+  // and the tick of the last arm before the peak (diagnosis of a sequence beyond its bound).
+  std::string peak_controller;
+  int peak_tick = 0;
+  int peak_owner_since = 0;
+  int peak_last_arm = 0;
 };
 
 constexpr std::size_t kSwitched = static_cast<std::size_t>(-1);
@@ -232,6 +238,10 @@ RunResult play(SwitchBench& b, const std::vector<Request>& seq, std::size_t alon
   const auto* mpc = dynamic_cast<const ctl::MpcController*>(b.ptrs[b.slot("mpc")]);
   for (int i = 0; i < kSettleTicks; ++i) b.tick(r);  // the daemon starts at 0°
   std::size_t next = 0;
+  std::size_t owner = b.loop->last().controller_slot;
+  int owner_since = 0;
+  int last_arm = 0;
+  bool was_armed = true;
   for (int i = 0; i < kSequenceTicks; ++i) {
     for (; next < seq.size() && seq[next].tick == i; ++next) {
       const Request& q = seq[next];
@@ -266,7 +276,19 @@ RunResult play(SwitchBench& b, const std::vector<Request>& seq, std::size_t alon
                     x(2) / kDeg);
       }
     }
-    res.peak_deg = std::max(res.peak_deg, pitch);
+    if (smp.controller_slot != owner) {
+      owner = smp.controller_slot;
+      owner_since = i;
+    }
+    if (smp.state == rt::LoopState::armed && !was_armed) last_arm = i;
+    was_armed = smp.state == rt::LoopState::armed;
+    if (pitch > res.peak_deg) {
+      res.peak_deg = pitch;
+      res.peak_tick = i;
+      res.peak_controller = b.ptrs[owner]->name();
+      res.peak_owner_since = owner_since;
+      res.peak_last_arm = last_arm;
+    }
     if (mpc != nullptr)
       res.mpc_disturbance_deg = std::max(res.mpc_disturbance_deg, std::abs(mpc->state_estimate()(2)) / kDeg);
     if (b.loop->state() == rt::LoopState::faulted) {
@@ -517,7 +539,11 @@ TEST_CASE("switching torture: trace one seed", "[.switch_trace]") {
   const auto seq = make_sequence(b, static_cast<std::uint32_t>(std::atoi(env)), with_ppo);
   const char* alone = std::getenv("AERO2_SWITCH_ALONE");
   const auto r = play(b, seq, alone != nullptr ? b.slot(alone) : kSwitched, true);
-  std::printf("peak %.2f deg, max |r| %.2f deg, faulted %d\n", r.peak_deg, r.max_ref_deg, r.faulted ? 1 : 0);
+  std::printf(
+      "peak %.2f deg, max |r| %.2f deg, faulted %d; at the peak (tick %d) %s in charge since tick %d, "
+      "last armed at tick %d\n",
+      r.peak_deg, r.max_ref_deg, r.faulted ? 1 : 0, r.peak_tick, r.peak_controller.c_str(),
+      r.peak_owner_since, r.peak_last_arm);
 }
 
 int env_int(const char* name, int fallback) {
@@ -567,7 +593,10 @@ void run_torture(bool with_ppo) {
       FAIL_CHECK("seed " << seed << ": switched peak " << t.switched.peak_deg << " deg, max |r| "
                          << t.switched.max_ref_deg << " deg, envelope (alone) " << t.envelope_deg << " deg ("
                          << t.envelope_by << "), bound " << t.bound_deg << " deg, faulted "
-                         << t.switched.faulted);
+                         << t.switched.faulted << "; at the peak (tick " << t.switched.peak_tick << ") "
+                         << t.switched.peak_controller << " in charge since tick "
+                         << t.switched.peak_owner_since << ", last armed at tick "
+                         << t.switched.peak_last_arm);
     } else if (t.envelope_run) {
       ++enveloped;
     }
