@@ -111,6 +111,7 @@ TEST_CASE("a switch into the paper PPO policy moves the voltage by at most the s
     for (int i = 0; i < 300; ++i) {
       b.tick(r);
       const auto& smp = b.loop->last();
+      if (i == 0) REQUIRE(b.loop->active_slot() == b.slot("ppo"));  // at rest on LQI: never refused
       const double du = std::abs(smp.voltage - before);
       if (i == 0)
         worst_unlimited_jump = std::max(worst_unlimited_jump, std::abs(smp.controller_voltage - before));
@@ -124,7 +125,13 @@ TEST_CASE("a switch into the paper PPO policy moves the voltage by at most the s
     }
     ++switches;
     if (limited_any) ++limited_switches;
-    b.loop->request_select(b.slot("lqi"));
+    // Back to LQI, asked again while the select guard refuses it (the PPO braking at the limit in a swing),
+    // so that every round is a switch from LQI.
+    for (int i = 0; i < 2000 && b.loop->active_slot() != b.slot("lqi"); ++i) {
+      b.loop->request_select(b.slot("lqi"));
+      b.tick(r);
+    }
+    REQUIRE(b.loop->active_slot() == b.slot("lqi"));
   }
   std::printf(
       "%d switches into ppo: %d slew-limited, largest step %.3f V (limit %.3f V/tick), largest "
