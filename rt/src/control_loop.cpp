@@ -78,7 +78,7 @@ void ControlLoop::apply_requests(const ctl::ControlInput& input, std::uint64_t t
   const int select = select_request_.exchange(-1, std::memory_order_acq_rel);
   const bool switch_wanted = select >= 0 && static_cast<std::size_t>(select) < controllers_.size() &&
                              static_cast<std::size_t>(select) != active_;
-  // The guard applies to a takeover: armed, with the guard on (disarmed, the new controller starts at arm).
+  // The guard applies to a takeover: armed (disarmed, the new controller starts at arm).
   const bool guarded = switch_wanted && state_ == LoopState::armed;
   const double rate = guarded ? guard_rate_rad_s() : 0.0;
   const bool too_fast = config_.switch_max_rate_rad_s > 0.0 && std::abs(rate) > config_.switch_max_rate_rad_s;
