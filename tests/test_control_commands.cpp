@@ -25,15 +25,16 @@ std::string checked(const std::string& line) {
   return daemon::check_fields(*spec, request);
 }
 
-// aero2d on the simulated plant (LQI, armed) with `loop_yaml` as its loop section, once its control socket
-// answers (the select guard's daemon tests).
+// aero2d on the simulated plant (LQI, armed) with `loop_yaml` as its loop section and `more_yaml` as further
+// top-level sections, once its control socket answers (the select guard's daemon tests).
 struct LoopDaemon {
-  explicit LoopDaemon(const std::string& loop_yaml) : daemon(dir, {yaml(loop_yaml), {}, false, {}}) {
+  explicit LoopDaemon(const std::string& loop_yaml, const std::string& more_yaml = "")
+      : daemon(dir, {yaml(loop_yaml, more_yaml), {}, false, {}}) {
     REQUIRE(daemon.wait_ready(socket));
   }
-  std::string yaml(const std::string& loop_yaml) const {
+  std::string yaml(const std::string& loop_yaml, const std::string& more_yaml) const {
     test::DaemonYaml opt;
-    opt.extra = "loop: " + loop_yaml + "\n";
+    opt.extra = "loop: " + loop_yaml + "\n" + more_yaml;
     return test::daemon_yaml(dir, rx.port(), opt);
   }
   test::TempDir dir;
@@ -185,8 +186,9 @@ TEST_CASE("a select refused because the controller in charge brakes at the limit
   // The rate guard off and a braking limit of 1 deg/s. The paper PPO policy (bang-bang) swings the beam
   // between ±30°; once status shows it braking at −24/+24 V against the beam's motion, a select of LQI is
   // refused with the braking key named.
-  LoopDaemon d("{switch_max_rate_deg_s: 0, switch_max_braking_rate_deg_s: 1}\ncontrollers: {ppo: {policy: " +
-               std::string(AERO2_SOURCE_DIR) + "/policies/ppo_paper.safetensors, period_ms: 100}}");
+  LoopDaemon d("{switch_max_rate_deg_s: 0, switch_max_braking_rate_deg_s: 1}",
+               "controllers: {ppo: {policy: " + std::string(AERO2_SOURCE_DIR) +
+                   "/policies/ppo_paper.safetensors, period_ms: 100}}\n");
   test::ControlClient c(d.socket);
   REQUIRE(c.request(R"({"cmd":"status"})").at("state") == "armed");
   nlohmann::json refused;
