@@ -22,7 +22,9 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD_DIR) -j$(JOBS)
 
-run: build
+# `make run` builds only the program it runs (the test suite is half of the objects: make test builds it).
+run: configure
+	@cmake --build $(BUILD_DIR) -j$(JOBS) --target aero2-eval
 	$(BUILD_DIR)/bin/aero2-eval --config $(CONFIG) --controller all --out $(OUT)
 
 test: build

@@ -7,8 +7,11 @@
 #include <unistd.h>
 
 #include <catch2/catch.hpp>
+#include <cmath>
+#include <cstdio>
 #include <string>
 
+#include "aero2/base/display_number.hpp"
 #include "aero2/base/log.hpp"
 #include "aero2/base/rt_thread.hpp"
 #include "aero2/config/config_node.hpp"
@@ -119,4 +122,21 @@ TEST_CASE("rt_thread: names are cut to the kernel's 15 characters, refusals are 
 
   CHECK_FALSE(aero2::base::keep_off_cpu(pthread_self(), -1).has_value());    // no loop CPU: nothing to do
   CHECK_FALSE(aero2::base::keep_off_cpu(pthread_self(), 4000).has_value());  // not online: the loop says so
+}
+
+TEST_CASE("display_number: what rounds to zero at the decimals shown is shown as 0, never -0", "[base]") {
+  char text[32];
+  const auto shown = [&](double v, int decimals) {
+    (void)std::snprintf(text, sizeof text, "%.*f", decimals, aero2::display_number(v, decimals));
+    return std::string(text);
+  };
+  CHECK(shown(-0.001, 2) == "0.00");  // issue 25 item 12: "-0.00" in the table, status and metrics
+  CHECK(shown(-0.0, 2) == "0.00");
+  CHECK(shown(-0.004999, 2) == "0.00");
+  CHECK(shown(-0.006, 2) == "-0.01");
+  CHECK(shown(0.001, 2) == "0.00");
+  CHECK(shown(-0.4, 0) == "0");
+  CHECK(std::signbit(aero2::display_number(-0.0)) == false);
+  CHECK(aero2::display_number(-1e-9) == -1e-9);  // %g shows it: only the zero's sign goes
+  CHECK(std::isnan(aero2::display_number(std::nan(""), 2)));
 }

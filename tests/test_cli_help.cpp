@@ -96,6 +96,41 @@ TEST_CASE("every program prints its version and refuses a bad option with exit c
   }
 }
 
+// Issue 25 item 8: CLI11 reports what it checks first — "--config is required" for `--conifg FILE`, "A
+// subcommand is required" for `staus` — and the typo that caused it goes unnamed. Every program names the
+// first unknown word, with the nearest valid one when it is a likely typo.
+TEST_CASE("a mistyped option or command is named, with the nearest valid word", "[cli]") {
+  const std::string bin = AERO2_BIN_DIR "/";
+  const auto first_line = [](const std::string& s) { return s.substr(0, s.find('\n')); };
+  for (const auto& p : kPrograms) {
+    // Below: aero2ctl's and aero2-sweep's options follow a command (and aero2-sweep has no --config).
+    if (std::string(p.program) == "aero2ctl" || std::string(p.program) == "aero2-sweep") continue;
+    INFO(p.program);
+    const Output typo = run(bin + p.program + " --conifg x.yaml 2>&1 >/dev/null");
+    CHECK(typo.status == 2);
+    CHECK(first_line(typo.out) ==
+          std::string(p.program) + ": unknown option '--conifg' (did you mean '--config'?)");
+  }
+  const Output command = run(bin + "aero2ctl staus 2>&1 >/dev/null");
+  CHECK(command.status == 2);
+  CHECK(first_line(command.out) == "aero2ctl: unknown command 'staus' (did you mean 'status'?)");
+  const Output sweep = run(bin + "aero2-sweep expnd --out x 2>&1 >/dev/null");
+  CHECK(sweep.status == 2);
+  CHECK(first_line(sweep.out) == "aero2-sweep: unknown command 'expnd' (did you mean 'expand'?)");
+  // An option of the program after the command, a negative number as a value, an option's value that looks
+  // like a command: all known, so the typo found is the real one.
+  const Output late = run(bin + "aero2ctl set-reference -5 --socket status --jsno 2>&1 >/dev/null");
+  CHECK(late.status == 2);
+  CHECK(first_line(late.out) == "aero2ctl: unknown option '--jsno' (did you mean '--json'?)");
+  // Far from every valid word: named, with no guess.
+  const Output far = run(bin + "aero2-eval --config x.yaml --frobnicate 2>&1 >/dev/null");
+  CHECK(first_line(far.out) == "aero2-eval: unknown option '--frobnicate'");
+  // Every word valid: CLI11's own message stands (here a missing required option).
+  const Output missing = run(bin + "aero2-eval --controller lqi 2>&1 >/dev/null");
+  CHECK(missing.status == 2);
+  CHECK(first_line(missing.out) == "aero2-eval: --config is required");
+}
+
 TEST_CASE("log: a program logs on stderr at the chosen level, the configuration's or --log-level", "[log]") {
   const std::string bin = AERO2_BIN_DIR "/aero2-eval";
   const auto dir = std::filesystem::temp_directory_path() / ("aero2_log_test_" + std::to_string(::getpid()));

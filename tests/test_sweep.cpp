@@ -320,6 +320,28 @@ const std::string kTrainBase = AERO2_SOURCE_DIR "/tests/sweep/tiny_train.yaml";
 const fs::path kTrainSweep = AERO2_SOURCE_DIR "/tests/sweep/train-small.yaml";
 }  // namespace
 
+// Issue 25 item 9: each panel had its own colour range, so LQI's 0.02° cell was as dark as the PPO's 2.20°.
+TEST_CASE("the heatmaps share one colour scale, logarithmic across orders of magnitude", "[sweep][plot]") {
+  using aero2::sweep::HeatmapScale;
+  const auto scale = HeatmapScale::of({0.02, 0.03, 2.0, 2.2, std::nan("")});
+  CHECK(scale.log);
+  CHECK(scale.lo == 0.02);
+  CHECK(scale.hi == 2.2);
+  CHECK(scale.shade(0.02) == 0.0);
+  CHECK(scale.shade(2.2) == 1.0);
+  // LQI's largest error stays light, the PPO's smallest dark: a decade apart is a third of the bar apart.
+  CHECK(scale.shade(0.03) < 0.1);
+  CHECK(scale.shade(2.0) > 0.95);
+  CHECK(scale.shade(0.2) == Approx(std::log10(10.0) / std::log10(110.0)).margin(1e-12));
+  // Within one decade, or with a zero, the scale is linear.
+  const auto linear = HeatmapScale::of({2.64, 3.75});
+  CHECK_FALSE(linear.log);
+  CHECK(linear.shade(3.195) == Approx(0.5));
+  CHECK_FALSE(HeatmapScale::of({0.0, 5.0}).log);
+  // Nothing to scale: 0 … 1.
+  CHECK(HeatmapScale::of({}).shade(0.5) == 0.5);
+}
+
 TEST_CASE("a training sweep: seed and steps go to aero2-train, other keys into the training file",
           "[sweep]") {
   TempDir tmp;

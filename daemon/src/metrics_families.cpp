@@ -4,6 +4,8 @@
 #include <numbers>
 #include <utility>
 
+#include "aero2/base/display_number.hpp"
+
 #ifndef AERO2_DAEMON_VERSION
 #error "AERO2_DAEMON_VERSION comes from daemon/CMakeLists.txt"
 #endif
@@ -24,7 +26,7 @@ using prometheus::MetricType;
 ClientMetric gauge(double v, std::vector<ClientMetric::Label> labels = {}) {
   ClientMetric m;
   m.label = std::move(labels);
-  m.gauge.value = v;
+  m.gauge.value = display_number(v);  // never "-0"
   return m;
 }
 

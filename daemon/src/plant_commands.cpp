@@ -103,7 +103,9 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
 nlohmann::json PlantService::set_reference(double deg) {
   const double limit = params_.control_socket.max_reference_deg;
   if (!std::isfinite(deg) || std::abs(deg) > limit) {
-    return error_reply("reference must be within ±" + std::to_string(limit) + " deg");
+    char text[64];
+    (void)std::snprintf(text, sizeof text, "reference must be within ±%g deg", limit);
+    return error_reply(text);
   }
   if (!reference_->request_constant(deg * kDeg)) return error_reply("busy: too many pending requests");
   reply_when_applied(
@@ -129,8 +131,16 @@ nlohmann::json PlantService::run_profile(const std::string& name) {
 
 nlohmann::json PlantService::select(const std::string& name, bool forced) {
   const auto slot = controllers_.slot_of(name);
-  if (!slot)
+  if (!slot) {
+    // A registered controller this configuration leaves out says why, as status does.
+    for (const auto& left : controllers_.left_out) {
+      if (left.name == name) {
+        return error_reply("controller '" + name + "': " + left.reason +
+                           " (available: " + joined(controllers_.names) + ")");
+      }
+    }
     return error_reply("unknown controller '" + name + "' (available: " + joined(controllers_.names) + ")");
+  }
   const ctl::Controller& c = *controllers_.slots[*slot];
   // A switch that is not bumpless moves the voltage at once (a mechanical shock on a real motor): on a
   // physical backend it happens only when the request says so. The slew limit applies either way.

@@ -6,6 +6,8 @@
 #include <utility>
 #include <vector>
 
+#include "aero2/base/display_number.hpp"
+
 namespace aero2::daemon {
 
 namespace {
@@ -14,7 +16,7 @@ using Lines = std::vector<std::pair<std::string, std::string>>;
 
 std::string number(double v, int decimals) {
   char text[64];
-  std::snprintf(text, sizeof text, "%.*f", decimals, v);
+  std::snprintf(text, sizeof text, "%.*f", decimals, display_number(v, decimals));
   return text;
 }
 
@@ -26,7 +28,7 @@ std::string plain(const nlohmann::json& v) {
   if (v.is_number_float()) {
     const double d = v.get<double>();
     char text[64];
-    std::snprintf(text, sizeof text, "%.6g", d);
+    std::snprintf(text, sizeof text, "%.6g", display_number(d));
     return text;
   }
   if (v.is_null()) return "none";

@@ -4,6 +4,8 @@
 #include <cstdio>
 #include <numbers>
 
+#include "aero2/base/display_number.hpp"
+
 namespace aero2::daemon {
 
 namespace {
@@ -148,8 +150,9 @@ std::string status_line(const StatusSnapshot& st) {
   char text[256];
   std::snprintf(text, sizeof text,
                 "%s %s pitch %.2f deg ref %.2f deg u %.2f V | p99 %.0f us max %.0f us overruns %llu%s",
-                rt::to_string(s.state), controller_at(st, s.controller_slot).c_str(), s.pitch_rad / kDeg,
-                s.reference_rad / kDeg, s.voltage, st.wakeup.p99_us, st.wakeup.max_us,
+                rt::to_string(s.state), controller_at(st, s.controller_slot).c_str(),
+                display_number(s.pitch_rad / kDeg, 2), display_number(s.reference_rad / kDeg, 2),
+                display_number(s.voltage, 2), st.wakeup.p99_us, st.wakeup.max_us,
                 static_cast<unsigned long long>(st.overruns), st.setup.degraded() ? " | RT DEGRADED" : "");
   return text;
 }

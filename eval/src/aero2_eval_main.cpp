@@ -39,8 +39,14 @@ int main(int argc, char** argv) {
       "summary.json, table.md, a CSV per run and the figures (PNG and SVG) to DIR.",
       "aero2-eval"};
   aero2::cli::configure(app);
+  app.footer(
+      "Exit codes: 0 done, 1 a run faulted or an I/O error, 2 usage or configuration, 3 a regression "
+      "against\n"
+      "--baseline beyond its tolerances.");
   app.add_option("--config", config_path, "System configuration (YAML)")->type_name("FILE")->required();
-  app.add_option("--controller", controller, "lqi, mpc, ppo or all (every configured one)")
+  std::string registered;
+  for (const auto& n : aero2::config::controller_names()) registered += n + ", ";
+  app.add_option("--controller", controller, registered + "or all (every configured one)")
       ->type_name("NAME")
       ->capture_default_str();
   app.add_option("--out", out_dir, "Output folder (created if needed)")

@@ -253,7 +253,7 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
 int main(int argc, char** argv) {
   aero2::log::init("aero2-mpc-bench");
   std::string log_level;
-  std::string config_path = "configs/sim.yaml";
+  std::string config_path;
   std::string formulation = "config";
   std::string linear_solver = "config";
   std::string model = "config";
@@ -265,9 +265,8 @@ int main(int argc, char** argv) {
       "How long the MPC's Ipopt solves take, and what the 2-ms tick costs while MPC runs (docs/mpc.md).",
       "aero2-mpc-bench"};
   aero2::cli::configure(app);
-  app.add_option("--config", config_path, "System configuration (YAML)")
-      ->type_name("FILE")
-      ->capture_default_str();
+  app.footer("Exit codes: 0 done, 1 an error, 2 usage or configuration.");
+  aero2::cli::add_config_option(app, config_path);
   app.add_option("--formulation", formulation, "config, condensed, sparse or both")
       ->type_name("NAME")
       ->check(CLI::IsMember({"config", "condensed", "sparse", "both"}).description(""))

@@ -14,6 +14,7 @@
 #include <string>
 #include <thread>
 
+#include "aero2/base/display_number.hpp"
 #include "aero2/eval/plot.hpp"
 #include "aero2/eval/result_bounds.hpp"
 
@@ -68,7 +69,8 @@ constexpr Unit kTarget{0, "°", true};
 std::string fmt(const Unit& unit, double v) {
   if (!std::isfinite(v)) return "n/a";
   char buf[64];
-  std::snprintf(buf, sizeof buf, unit.sign ? "%+.*f%s" : "%.*f%s", unit.decimals, v, unit.suffix);
+  std::snprintf(buf, sizeof buf, unit.sign ? "%+.*f%s" : "%.*f%s", unit.decimals,
+                display_number(v, unit.decimals), unit.suffix);
   return buf;
 }
 

@@ -50,6 +50,9 @@ int main(int argc, char** argv) {
   CLI::App app{"The simulated Aero 2 as a node on a CAN bus or a seqpacket socket (docs/can.md).",
                "aero2-plant"};
   cli::configure(app);
+  app.footer(
+      "Exit codes: 0 stopped by SIGINT/SIGTERM or after --duration, 1 a link error, 2 usage or "
+      "configuration.");
   app.add_option("--config", config_file, "System configuration (YAML): plant, model and can sections")
       ->type_name("FILE")
       ->required();

@@ -57,6 +57,9 @@ int main(int argc, char** argv) {
       "its variant and aero2-eval on the policy it trained.",
       "aero2-sweep"};
   aero2::cli::configure(app);
+  app.footer(
+      "Exit codes: 0 done (faulted runs are results), 1 a task failed, tasks missing at a merge or an I/O\n"
+      "error, 2 usage or configuration (before any task runs).");
   app.require_subcommand(1);
   const std::string eval_help = "The aero2-eval to run (default: the one beside aero2-sweep)";
   const std::string train_help = "The aero2-train of a training sweep (default: the one beside aero2-sweep)";

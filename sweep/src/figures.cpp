@@ -110,7 +110,10 @@ bool parse_number(const std::string& s, double& v) {
 
 std::string cell_text(double v) {
   char buf[32];
-  std::snprintf(buf, sizeof buf, std::abs(v) >= 100 ? "%.0f" : (std::abs(v) >= 10 ? "%.1f" : "%.2f"), v);
+  const double a = std::abs(v);
+  // Below 0.01 two significant digits (LQI's e∞ is 0.0007°, not "0.00").
+  std::snprintf(buf, sizeof buf,
+                a >= 100 ? "%.0f" : (a >= 10 ? "%.1f" : (a >= 0.01 || a == 0 ? "%.2f" : "%.2g")), v);
   return buf;
 }
 
@@ -124,34 +127,57 @@ void page_title(plstream& pls, double H, const std::string& title, const std::st
   pls.ptex(0.5, 1.0 - 56.0 / H, 1.0, 0.0, 0.5, subtitle.c_str());
 }
 
-// Two keys: x the first, y the second; one panel per controller, each with its own colour range (the
-// controllers' errors differ by orders of magnitude; the numbers are written in the cells).
+HeatmapScale colour_scale(const std::vector<Row>& rows, const Metric& m) {
+  std::vector<double> values;
+  for (const auto& r : rows)
+    if (r.status == "ok") values.push_back(r.*m.value);
+  return HeatmapScale::of(values);
+}
+
+// The colour bar right of the panels: the ramp and its numbers, from the same scale as the cells.
+void colour_bar(plstream& pls, const HeatmapScale& scale, double x0, double W, double y0, double y1,
+                double H) {
+  constexpr double kBarPx = 22.0;
+  pls.vpor(x0 / W, (x0 + kBarPx) / W, y0 / H, y1 / H);
+  const double a = scale.axis(scale.lo), b = scale.axis(scale.hi);
+  pls.wind(0.0, 1.0, a, b);
+  constexpr int kSteps = 64;
+  for (int k = 0; k < kSteps; ++k) {
+    const double f0 = static_cast<double>(k) / kSteps, f1 = static_cast<double>(k + 1) / kSteps;
+    PLFLT cx[] = {0.0, 1.0, 1.0, 0.0},
+          cy[] = {a + f0 * (b - a), a + f0 * (b - a), a + f1 * (b - a), a + f1 * (b - a)};
+    pls.col1((f0 + f1) / 2.0);
+    pls.fill(4, cx, cy);
+  }
+  pls.col0(kInk);
+  pls.schr(kCharMm, 0.55);
+  pls.box("bc", 0.0, 0, scale.log ? "bcmstvl" : "bcmstv", 0.0, 0);
+}
+
+// Two keys: x the first, y the second; one panel per controller, all on one colour scale with its bar (the
+// numbers are also written in the cells).
 void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, const fs::path& stem) {
   const auto xs = distinct(rows, 0), ys = distinct(rows, 1);
   const auto& ctrls = plan.controllers;
-  constexpr double kPanelPx = 400.0, kLeft = 130.0, kGap = 150.0, kTop = 110.0, kBottom = 90.0;
+  const HeatmapScale scale = colour_scale(rows, m);
+  constexpr double kPanelPx = 400.0, kLeft = 130.0, kGap = 150.0, kTop = 110.0, kBottom = 90.0, kBar = 130.0;
   const double cell_w = std::max(40.0, kPanelPx / static_cast<double>(xs.size()));
   const double cell_h = std::max(34.0, 320.0 / static_cast<double>(ys.size()));
   const double pw = cell_w * static_cast<double>(xs.size()), ph = cell_h * static_cast<double>(ys.size());
   const double natural =
-      kLeft + static_cast<double>(ctrls.size()) * pw + static_cast<double>(ctrls.size() - 1) * kGap + 40.0;
+      kLeft + static_cast<double>(ctrls.size()) * pw + static_cast<double>(ctrls.size() - 1) * kGap + kBar;
   // At least as wide as the subtitle (one panel: a training sweep's), the panels centred in it.
   const int width = static_cast<int>(std::max(natural, 760.0));
   const double left = kLeft + (static_cast<double>(width) - natural) / 2.0;
   const int height = static_cast<int>(kTop + ph + kBottom);
   write_both(stem, width, height, ctrls.size(), [&](plstream& pls, double W, double H) {
     page_title(pls, H, m.title,
-               "colour scale per panel (light: low); hatched FAULT: the run faulted; blank: not run");
+               std::string("one colour scale for every panel") + (scale.log ? " (logarithmic)" : "") +
+                   ", light: low; hatched FAULT: the run faulted; blank: not run");
     for (std::size_t c = 0; c < ctrls.size(); ++c) {
       const double x0 = left + static_cast<double>(c) * (pw + kGap);
       pls.vpor(x0 / W, (x0 + pw) / W, kBottom / H, (kBottom + ph) / H);
       pls.wind(0.0, static_cast<double>(xs.size()), 0.0, static_cast<double>(ys.size()));
-      double lo = std::numeric_limits<double>::infinity(), hi = -lo;
-      for (const auto& r : rows) {
-        if (r.controller != ctrls[c] || r.status != "ok") continue;
-        lo = std::min(lo, r.*m.value);
-        hi = std::max(hi, r.*m.value);
-      }
       for (const auto& r : rows) {
         if (r.controller != ctrls[c]) continue;
         const auto i = static_cast<double>(std::find(xs.begin(), xs.end(), r.values[0]) - xs.begin());
@@ -169,7 +195,7 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
           continue;
         }
         const double v = r.*m.value;
-        const double u = hi > lo ? (v - lo) / (hi - lo) : 0.0;
+        const double u = scale.shade(v);
         if (r.status == "FAULTED") {
           pls.col0(kFault);
           pls.psty(3);
@@ -199,6 +225,9 @@ void heatmap(const Plan& plan, const std::vector<Row>& rows, const Metric& m, co
       pls.schr(kCharMm, 0.8);
       pls.mtex("t", 0.8, 0.5, 0.5, ctrls[c].c_str());
     }
+    const double bar_x =
+        left + static_cast<double>(ctrls.size()) * pw + static_cast<double>(ctrls.size() - 1) * kGap + 30.0;
+    colour_bar(pls, scale, bar_x, W, kBottom, kBottom + ph, H);
   });
 }
 
@@ -306,6 +335,30 @@ void lines(const Plan& plan, const std::vector<Row>& rows, const fs::path& stem)
 }
 
 }  // namespace
+
+HeatmapScale HeatmapScale::of(const std::vector<double>& values) {
+  HeatmapScale s;
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  for (const double v : values) {
+    if (!std::isfinite(v)) continue;
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  if (!(lo <= hi)) return s;
+  s.lo = lo;
+  s.hi = hi > lo ? hi : lo + 1.0;
+  s.log = lo > 0.0 && hi / lo > 10.0;
+  return s;
+}
+
+double HeatmapScale::axis(double v) const {
+  return log ? std::log10(std::max(v, lo)) : v;
+}
+
+double HeatmapScale::shade(double v) const {
+  const double a = axis(lo), b = axis(hi);
+  return b > a ? std::clamp((axis(v) - a) / (b - a), 0.0, 1.0) : 0.0;
+}
 
 std::vector<fs::path> write_sweep_figures(const Plan& plan, const std::vector<Row>& rows, const fs::path& dir,
                                           std::string& why) {

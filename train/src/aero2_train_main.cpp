@@ -138,12 +138,15 @@ int main(int argc, char** argv) {
       "Trains PPO (Stable-Baselines3 defaults) on the simulated plant and writes a safetensors policy.",
       "aero2-train"};
   aero2::cli::configure(app);
+  app.footer("Exit codes: 0 done, 1 an error while training, 2 usage or configuration.");
   app.add_option("--config", config_path, "Training configuration (YAML)")->type_name("FILE")->required();
   app.add_option("--steps", steps, "Environment steps to train to")
       ->type_name("N")
       ->required()
       ->check(CLI::PositiveNumber.description(""));
-  app.add_option("--seed", seed, "Seed of every random stream of the run")->type_name("S")->required();
+  app.add_option("--seed", seed, "Seed of every random stream of the run")
+      ->type_name("S")
+      ->capture_default_str();
   app.add_option("--out", out_path, "Where the policy goes (safetensors)")->type_name("POLICY")->required();
   app.add_option("--summary", summary_path, "Also write a JSON summary here")->type_name("JSON");
   app.add_option("--threads", threads, "Worker threads; the result does not depend on T")
