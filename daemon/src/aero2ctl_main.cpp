@@ -24,6 +24,7 @@
 #include <thread>
 #include <vector>
 
+#include "aero2/base/display_number.hpp"
 #include "aero2/base/json_depth.hpp"
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
@@ -218,9 +219,30 @@ int watch(const std::string& socket, int interval_ms, long count) {
   return kExitOk;
 }
 
+// One telemetry datagram as a line of the terminal reader (`listen --print N`), under print_header()'s names.
+void print_datagram(const nlohmann::json& j) {
+  const auto& a = j["aero2"];
+  const auto number = [&](const char* key) {
+    const auto it = a.find(key);
+    return it != a.end() && it->is_number() ? it->get<double>() : std::nan("");
+  };
+  std::printf("%9.3f %9lld %-9s %-10s %8.2f %8.2f %7.2f %s\n", j["timestamp"].get<double>(),
+              a.value("seq", -1LL), a.value("state", "?").c_str(), a.value("controller", "?").c_str(),
+              aero2::display_number(number("reference_deg"), 2),
+              aero2::display_number(number("pitch_deg"), 2), aero2::display_number(number("voltage"), 2),
+              a.value("fault", "none").c_str());
+  std::fflush(stdout);
+}
+
+void print_header() {
+  std::printf("%9s %9s %-9s %-10s %8s %8s %7s %s\n", "t_s", "seq", "state", "controller", "ref_deg",
+              "pitch_deg", "volts", "fault");
+}
+
 // Receives telemetry datagrams, parses each one and checks the sequence: the acceptance check for
-// "telemetry at every tick arrives with no seq gaps".
-int listen(const std::string& where, double duration_s) {
+// "telemetry at every tick arrives with no seq gaps". print_every > 0: also a line per print_every-th
+// datagram (and the closing one) in the terminal, the summary after them.
+int listen(const std::string& where, double duration_s, std::uint64_t print_every) {
   std::string host = "127.0.0.1";
   std::string port = where;
   const auto colon = where.rfind(':');
@@ -281,6 +303,10 @@ int listen(const std::string& where, double duration_s) {
     if (seq > last_seq) last_seq = seq;
     // The daemon's closing datagram: final, amplifiers off.
     if (a.value("final", 0) == 1 && a.value("amplifiers", 1) == 0) closing_seen = true;
+    if (print_every > 0 && !g_json) {
+      if (received == 1) print_header();
+      if ((received - 1) % print_every == 0 || closing_seen) print_datagram(j);
+    }
     last = std::move(j);
   }
   ::close(fd);
@@ -408,6 +434,12 @@ int main(int argc, char** argv) {
   listen_cmd->add_option("--duration", duration, "Stop after S seconds (0: at the closing datagram)")
       ->type_name("S")
       ->check(CLI::NonNegativeNumber.description(""));
+  std::uint64_t print_every = 0;
+  listen_cmd
+      ->add_option("--print", print_every,
+                   "Also print every N-th datagram as a line: time, state, controller, r, pitch, volts")
+      ->type_name("N")
+      ->check(CLI::Range(std::uint64_t{1}, std::uint64_t{1} << 32).description(""));
 
   std::vector<std::string> args = with_negative_values(argc, argv);
   std::vector<char*> argv2{argv[0]};
@@ -415,7 +447,7 @@ int main(int argc, char** argv) {
   if (const auto code = aero2::cli::parse(app, static_cast<int>(argv2.size()), argv2.data())) return *code;
 
   try {
-    if (listen_cmd->parsed()) return listen(where, duration);
+    if (listen_cmd->parsed()) return listen(where, duration, print_every);
     if (commission_cmd->parsed()) return commission(socket, yes);
     if (watch_cmd->parsed()) return watch(socket, interval_ms, count);
     Connection c(socket);

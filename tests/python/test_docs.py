@@ -1,4 +1,4 @@
-"""The examples of docs/python.md and docs/ppo.md run as written.
+"""The examples of docs/python.md, docs/ppo.md and docs/telemetry.md run as written.
 
 docs/python.md: every ```python block, in order, in one namespace (later blocks may use earlier names), from
 the repository's top folder. ```py blocks are illustrations that need software these machines lack (e.g.
@@ -46,6 +46,23 @@ class Docs(unittest.TestCase):
         finally:
             os.chdir(cwd)
         self.assertFalse(namespace["pd"]["faulted"])
+
+    def test_telemetry_md_terminal_example_runs(self):
+        """docs/telemetry.md "In a terminal": the daemon and aero2ctl listen --print, as written."""
+        code = blocks("docs/telemetry.md", "sh", "## In a terminal")
+        self.assertEqual(len(code), 1)
+        r = subprocess.run(["bash", "-euo", "pipefail", "-c", code[0]], cwd=SRC, capture_output=True,
+                           text=True, timeout=60)
+        print(f"\n--- docs/telemetry.md sh block:\n{r.stdout}{r.stderr}", end="")
+        self.assertEqual(r.returncode, 0)
+        lines = r.stdout.splitlines()
+        self.assertTrue(lines[0].split()[:4] == ["t_s", "seq", "state", "controller"], lines[0])
+        rows = [l for l in lines[1:] if l[:1] == " " and len(l.split()) == 8]
+        # Three seconds at 2 ms, a line per 250 datagrams and the closing one: 5 to 7 lines.
+        self.assertGreaterEqual(len(rows), 5)
+        self.assertLessEqual(len(rows), 7)
+        self.assertIn("disarmed", rows[-1])  # the closing datagram: the daemon stopped
+        self.assertIn("closing datagram: seen", r.stdout)
 
     def test_ppo_md_import_example_runs(self):
         code = blocks("docs/ppo.md", "sh", "## Importing a Stable-Baselines3 model")
