@@ -1,12 +1,15 @@
 // Every class of configuration error is one ConfigError naming the file, the line and the key.
 #include <stdlib.h>
+#include <unistd.h>
 
 #include <catch2/catch.hpp>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <string>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
 
 using aero2::config::ConfigError;
@@ -135,4 +138,51 @@ TEST_CASE("a relative file path falls back to the installed share folder, leadin
   std::filesystem::remove(shares[0], ec);
   std::filesystem::remove(shares[0].parent_path(), ec);
   std::filesystem::remove_all(prefix);
+}
+
+// Issue 25 item 5: `cp configs/sim.yaml /tmp/x.yaml; aero2-eval --config /tmp/x.yaml --controller lqi` failed
+// with "controllers.ppo.policy: file not found" (the relative policy path no longer resolves), a message with
+// no fix in it that also hid a misspelt key further down. The policy's error now waits for whoever builds
+// the PPO: LQI runs, a later typo is reported, and the PPO — alone, in "all" and in aero2d's set — still
+// stops on it, with its file:line and the fix.
+TEST_CASE("a copied configuration runs the controllers whose files it does not need", "[config]") {
+  const auto dir = std::filesystem::temp_directory_path() / ("aero2_copied_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto copy = dir / "x.yaml";
+  std::filesystem::copy_file(AERO2_SOURCE_DIR "/configs/sim.yaml", copy,
+                             std::filesystem::copy_options::overwrite_existing);
+  const auto config = load_system_config(copy);
+  CHECK(config.ppo.policy == nullptr);
+  CHECK(config.ppo.load_error.find(copy.string() + ":") == 0);
+  CHECK(config.ppo.load_error.find("controllers.ppo.policy: file not found") != std::string::npos);
+  CHECK(config.ppo.load_error.find("give an absolute path") != std::string::npos);
+  CHECK(aero2::config::make_controller(config, "lqi") != nullptr);
+  using aero2::config::ControllerChoice;
+  CHECK_THROWS_WITH(aero2::config::make_controller(config, "ppo"), Catch::Contains("file not found"));
+  CHECK_THROWS_WITH(aero2::config::build_controller_set(config, ControllerChoice::named("all"),
+                                                        aero2::ctl::ExecutionMode::virtual_clock),
+                    Catch::Contains("controllers.ppo.policy: file not found"));
+  // aero2d's set skips controllers that fail to build, but not a configuration error.
+  CHECK_THROWS_WITH(aero2::config::build_controller_set(config, {"all", "lqi", true},
+                                                        aero2::ctl::ExecutionMode::virtual_clock),
+                    Catch::Contains("controllers.ppo.policy: file not found"));
+  // A misspelt key below the policy is reported, not hidden by it.
+  std::string text;
+  {
+    std::ifstream in(copy);
+    std::ostringstream all;
+    all << in.rdbuf();
+    text = all.str();
+  }
+  const std::string key = "\n  imbalance:";
+  const auto at = text.find(key);
+  REQUIRE(at != std::string::npos);
+  text.replace(at, key.size(), "\n  imbalence:");
+  std::ofstream(copy) << text;
+  CHECK_THROWS_WITH(load_system_config(copy), Catch::Contains("plant.imbalence: unknown key"));
+  // Selected as `controller: ppo`, the missing file stops the load itself.
+  CHECK_THROWS_WITH(load_system_config_string("controller: ppo\ncontrollers:\n  ppo:\n    policy: nope.bin\n",
+                                              (dir / "p.yaml").string()),
+                    Catch::Contains("controllers.ppo.policy: file not found"));
+  std::filesystem::remove_all(dir);
 }

@@ -280,7 +280,9 @@ TEST_CASE("controllers.ppo is parsed strictly: missing file, period mismatch, vo
   REQUIRE(ok.ppo.policy);
   CHECK(ok.ppo.period_s == Approx(0.1));
   CHECK(aero2::config::make_controller(ok, "ppo")->name() == "ppo");
-  CHECK_THROWS_WITH(load("    policy: missing.safetensors\n"),
+  // A missing or bad file is reported, at its key, by whoever builds the PPO (a program that runs another
+  // controller does not need the file: test_config.cpp, "a copied configuration ...").
+  CHECK_THROWS_WITH(aero2::config::make_controller(load("    policy: missing.safetensors\n"), "ppo"),
                     Catch::Contains("test.yaml:4") && Catch::Contains("controllers.ppo.policy") &&
                         Catch::Contains("file not found"));
   CHECK_THROWS_WITH(
@@ -294,7 +296,7 @@ TEST_CASE("controllers.ppo is parsed strictly: missing file, period mismatch, vo
     std::ofstream bad(dir / "bad.safetensors", std::ios::binary);
     bad << "garbage";
   }
-  CHECK_THROWS_WITH(load("    policy: bad.safetensors\n"),
+  CHECK_THROWS_WITH(aero2::config::make_controller(load("    policy: bad.safetensors\n"), "ppo"),
                     Catch::Contains("controllers.ppo.policy") && Catch::Contains("too short"));
   // Without the section there is no ppo controller, and selecting it is an error at start-up.
   const auto none = aero2::config::load_system_config_string("", dir / "none.yaml");

@@ -488,7 +488,9 @@ std::filesystem::path ConfigNode::file(std::string_view key, std::string_view fa
     }
     tried += (tried.empty() ? "" : ", ") + c.string();
   }
-  fail(key, "file not found: " + raw + " (tried " + tried + ")");
+  fail(key, "file not found: " + raw + " (tried " + tried +
+                "; a relative path is read from the configuration file's folder: give an absolute path, or "
+                "copy the file to where the path points)");
 }
 
 std::filesystem::path ConfigNode::file(std::string_view key, bool must_exist) const {

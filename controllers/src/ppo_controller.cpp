@@ -8,11 +8,21 @@ namespace aero2::ctl {
 
 PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit) {
   PpoParams p;
-  p.policy_file = node.file("policy", true);
   try {
-    p.policy = std::make_shared<const PpoPolicy>(PpoPolicy::load(p.policy_file));
-  } catch (const std::exception& e) {  // PolicyError, SafetensorsError, bad_alloc on an absurd file
-    node.fail("policy", e.what());
+    p.policy_file = node.file("policy", true);
+    try {
+      p.policy = std::make_shared<const PpoPolicy>(PpoPolicy::load(p.policy_file));
+    } catch (const std::exception& e) {  // PolicyError, SafetensorsError, bad_alloc on an absurd file
+      node.fail("policy", e.what());
+    }
+  } catch (const config::ConfigError& e) {
+    // Deferred to whoever builds the controller: a copied configuration whose policy path no longer
+    // resolves still runs `aero2-eval --controller lqi`, and a misspelt key further down is still reported
+    // (issue 25 item 5). The section's other keys are read so that the strict check knows them.
+    p.load_error = e.what();
+    (void)node.number_in("period_ms", 100.0, 0.1, 10000.0);
+    (void)node.boolean("allow_clamping", false);
+    return p;
   }
   const auto& m = p.policy->metadata();
   p.period_s = node.number_in("period_ms", m.period_s * 1e3, 0.1, 10000.0) * 1e-3;

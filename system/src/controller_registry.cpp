@@ -38,12 +38,13 @@ std::vector<ControllerEntry> builtin_controllers() {
       {"ppo",
        "PPO policy network, 100 ms; needs controllers.ppo.policy (docs/ppo.md)",
        [](const SystemConfig& c) -> std::unique_ptr<Controller> {
+         if (!c.ppo.load_error.empty()) throw ConfigError(c.ppo.load_error);
          if (!c.ppo.policy) {
            throw ConfigError(c.file.string() + ": controllers.ppo: not configured (needs policy: FILE)");
          }
          return std::make_unique<ctl::PpoController>(c.ppo);
        },
-       [](const SystemConfig& c) { return c.ppo.policy != nullptr; },
+       [](const SystemConfig& c) { return c.ppo.policy != nullptr || !c.ppo.load_error.empty(); },
        {},
        false},
       {"fast",
@@ -176,6 +177,8 @@ ControllerSet build_controller_set(const SystemConfig& config, const ControllerC
     }
     try {
       add(e);
+    } catch (const ConfigError&) {
+      throw;  // a configuration error (a policy file not found) stops every program before anything runs
     } catch (const std::exception& err) {
       if (!choice.skip_failures || e.name == choice.required) throw;
       set.left_out.push_back({e.name, err.what(), true});

@@ -64,6 +64,7 @@ SystemConfig parse(const ConfigDocument& doc) {
     c.external = ctl::parse_external(*ext, c.lqi, c.loop.base_period_s, c.loop.voltage_limit);
   if (c.controller == "external" && !c.external)
     root.fail("controller", "external needs a controllers.external section (socket: PATH)");
+  if (c.controller == "ppo" && !c.ppo.load_error.empty()) throw ConfigError(c.ppo.load_error);
   if (c.controller == "ppo" && !c.ppo.policy)
     root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg, c.backend != "sim");

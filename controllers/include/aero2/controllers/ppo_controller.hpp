@@ -32,10 +32,15 @@ struct PpoParams {
   std::filesystem::path policy_file;
   std::shared_ptr<const PpoPolicy> policy;  // loaded once at configuration; shared by every instance
   double period_s = 0.1;
+  // The policy file could not be found or loaded: the error at its key (file:line:column: key: why). The
+  // controller counts as configured, and building it throws this (aero2d and `--controller all` stop on it);
+  // a program that runs another controller does not need the file.
+  std::string load_error;
 };
 
-// Loads the policy named by `policy:`; a bad file fails with the loader's message at the key. A missing
-// `controllers.ppo` section leaves the controller unconfigured (make_controller then says so).
+// Loads the policy named by `policy:`; a missing or bad file is kept as load_error (the section's other
+// keys are still checked). A missing `controllers.ppo` section leaves the controller unconfigured
+// (make_controller then says so).
 PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit);
 
 class PpoController final : public Controller {
