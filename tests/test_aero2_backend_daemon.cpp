@@ -19,6 +19,7 @@
 #include <sstream>
 #include <thread>
 
+#include "aero2/daemon/run_state_store.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/reference_profile.hpp"
@@ -568,13 +569,15 @@ TEST_CASE("aero2d restarted after a crash starts disarmed and shows the previous
   CHECK(st["state"] == "disarmed");
   CHECK(st["amplifiers"] == false);
   CHECK(st["previous_run"]["state"] == "running");  // it never reached its clean stop
+  CHECK_THAT(st["not_moving"].get<std::string>(), Catch::Contains("previous run ended without a clean stop"));
   CHECK_THAT(second.err(),
              Catch::Contains("ended without a clean stop") && Catch::Contains("starting disarmed"));
   CHECK_FALSE(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
   second.signal(SIGTERM);
   REQUIRE(second.wait(20.0) != -1);
   // A clean stop is remembered: the next start is not warned about.
-  const auto saved = nlohmann::json::parse(slurp(dir / "last_run.json"));
+  const auto saved = nlohmann::json::parse(
+      slurp(dir / aero2::daemon::RunStateStore::file_name((dir / "aero2d.sock").string())));
   CHECK(saved["state"] == "stopped");
 }
 

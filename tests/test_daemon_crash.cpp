@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 #include <random>
 
+#include "aero2/daemon/run_state_store.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "test_daemon_harness.hpp"
 
@@ -134,4 +135,70 @@ TEST_CASE("aero2d exits 2 naming file, line and key for a mapping used as a YAML
   INFO(err);
   CHECK(code == 2);  // before: 1, a yaml-cpp conversion exception without file or key
   CHECK_THAT(err, Catch::Contains("aero2d.yaml:2:5: loop: a mapping used as a key"));
+}
+
+// Issue 25 item 1: every daemon on a host kept /var/lib/aero2/last_run.json, so a second simulated daemon
+// (its own control socket) read the first one's "running", warned that a run "ended without a clean stop" and
+// started disarmed; set-reference then answered applied while nothing moved, and status gave no reason.
+// Each daemon now keeps the file of its control socket, and only a physical backend turns a previous crash
+// into a disarmed start (test_aero2_backend_daemon.cpp); status says first why nothing moves.
+TEST_CASE("daemons on one host keep their own run state; a crashed sim run does not disarm the next",
+          "[daemon]") {
+  TempDir state;
+  TempDir a;
+  TempDir b;
+  TelemetryReceiver rx;
+  DaemonYaml y;
+  y.extra = "daemon: {state_directory: " + state.path().string() + "}\n";
+  DaemonProcess first(a, {daemon_yaml(a, rx.port(), y), {}, false, {}});
+  REQUIRE(first.wait_ready(a.path() / "ctl.sock"));
+  // A second daemon beside the first, sharing the state folder: it starts armed, warned of nothing.
+  DaemonProcess second(b, {daemon_yaml(b, rx.port(), y), {}, false, {}});
+  REQUIRE(second.wait_ready(b.path() / "ctl.sock"));
+  ControlClient client(b.path() / "ctl.sock");
+  auto st = client.request(R"({"cmd":"status"})");
+  INFO(second.stderr_text());
+  CHECK(st["state"] == "armed");
+  CHECK(st["previous_run"].is_null());
+  CHECK(st["not_moving"].is_null());
+  CHECK_THAT(second.stderr_text(), !Catch::Contains("ended without a clean stop"));
+  double took = 0.0;
+  CHECK(second.terminate(SIGTERM, 30.0, took) == 0);
+  // The first one crashes; its restart knows (previous_run, a warning) but a simulated plant starts afresh.
+  first.terminate(SIGKILL, 30.0, took);
+  std::filesystem::remove(a.path() /
+                          "ctl.sock");  // what a crash leaves (systemd's RuntimeDirectory clears it)
+  TempDir a2;
+  std::string yaml = daemon_yaml(a, rx.port(), y);  // the same control socket as the crashed one
+  DaemonProcess restarted(a2, {yaml, {}, false, {}});
+  REQUIRE(restarted.wait_ready(a.path() / "ctl.sock"));
+  ControlClient c2(a.path() / "ctl.sock");
+  st = c2.request(R"({"cmd":"status"})");
+  INFO(restarted.stderr_text());
+  CHECK(st["previous_run"]["state"] == "running");
+  CHECK_THAT(restarted.stderr_text(),
+             Catch::Contains("ended without a clean stop") && !Catch::Contains("starting disarmed"));
+  CHECK(st["state"] == "armed");
+  // Disarmed by a person: status says so first, in its text too.
+  REQUIRE(c2.request(R"({"cmd":"disarm"})")["ok"] == true);
+  for (int i = 0; i < 100 && st["state"] != "disarmed"; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    st = c2.request(R"({"cmd":"status"})");
+  }
+  CHECK(st["state"] == "disarmed");
+  CHECK(st["not_moving"] == "disarmed: the loop writes 0 V until `aero2ctl arm`");
+  CHECK(std::filesystem::exists(state.path() /
+                                aero2::daemon::RunStateStore::file_name((a.path() / "ctl.sock").string())));
+  CHECK(std::filesystem::exists(state.path() /
+                                aero2::daemon::RunStateStore::file_name((b.path() / "ctl.sock").string())));
+  CHECK_FALSE(std::filesystem::exists(state.path() / "last_run.json"));
+  CHECK(restarted.terminate(SIGTERM, 30.0, took) == 0);
+}
+
+TEST_CASE("the run-state file is named after the control socket, readable and unique", "[daemon]") {
+  using aero2::daemon::RunStateStore;
+  CHECK(RunStateStore::file_name("/run/aero2/aero2d.sock").rfind("last_run-run-aero2-aero2d.sock-", 0) == 0);
+  CHECK(RunStateStore::file_name("/tmp/a-b") != RunStateStore::file_name("/tmp/a/b"));
+  CHECK(RunStateStore::file_name("/tmp/x y").find(' ') == std::string::npos);
+  CHECK(RunStateStore::file_name(std::string(300, 'x')).size() < 130);
 }

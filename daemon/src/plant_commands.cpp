@@ -183,6 +183,7 @@ nlohmann::json PlantService::arm(bool arm) {
   }
   if (runner_->latest().sample.state == rt::LoopState::faulted)
     return error_reply("faulted: the loop cannot be armed");
+  if (arm) disarmed_cause_.clear();  // a person armed: whatever kept the start disarmed is answered
   // A physical backend starts with the amplifiers off: the first `arm` enables them (activate()).
   if (arm && physical_ && !backend_->amplifiers_enabled()) return arm_physical();
   loop_->request_arm(arm);

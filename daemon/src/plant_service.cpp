@@ -121,6 +121,7 @@ StatusSnapshot PlantService::snapshot() const {
     s.loop_fault_message = loop_->fault().message();
   }
   s.previous_run = previous_run_;
+  s.disarmed_cause = disarmed_cause_;
   if (commissioning_) {
     s.commissioning = StatusSnapshot::Commissioning{
         commissioning_->results(), commissioning_->max_abs_voltage(), commissioning_->max_abs_pitch_deg()};
@@ -196,18 +197,23 @@ int PlantService::run(int signal_fd) {
 
   backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
   physical_ = backend_->physical();
-  run_state_ = std::make_unique<RunStateStore>(params_.state_directory);
+  run_state_ = std::make_unique<RunStateStore>(params_.state_directory, params_.control_socket.path.string());
   previous_run_ = run_state_->begin_run(std::string(backend_->name()), config_.file.string());
   bool arm_at_start = params_.start.arm;
   if (RunStateStore::ended_uncleanly(previous_run_)) {
-    // The previous aero2d died without its stop path (crash, SIGKILL, systemd's watchdog): whatever it was
-    // doing, this start does not drive the plant until a person arms it.
+    // The previous aero2d died without its stop path (crash, SIGKILL, systemd's watchdog): on a physical
+    // bench, whatever it was doing, this start does not drive the plant until a person arms it. A simulated
+    // plant starts afresh: nothing carries over from the crashed run but its record in status.
     const bool had_fault = previous_run_["fault"].is_object();
-    spdlog::warn("the previous run (pid {}, started {}) ended without a clean stop{}{}; starting disarmed",
+    spdlog::warn("the previous run (pid {}, started {}) ended without a clean stop{}{}{}",
                  previous_run_.value("pid", 0L), previous_run_.value("started_at", std::string("?")),
                  had_fault ? "; its last fault: " : "",
-                 had_fault ? previous_run_["fault"].value("message", std::string()) : std::string());
-    arm_at_start = false;
+                 had_fault ? previous_run_["fault"].value("message", std::string()) : std::string(),
+                 physical_ ? "; starting disarmed" : "");
+    if (physical_) {
+      arm_at_start = false;
+      disarmed_cause_ = "the previous run ended without a clean stop: check the bench, then `aero2ctl arm`";
+    }
   }
   if (physical_ && arm_at_start) {
     spdlog::warn(

@@ -95,6 +95,9 @@ std::string status_text(const nlohmann::json& s) {
   Lines l;
   l.reserve(32);  // also keeps GCC 12 from a false -Warray-bounds in emplace_back
   l.emplace_back("state", str(s, "state") + (s.value("stopping", false) ? " (stopping)" : ""));
+  // First, why nothing moves: the question a person asks when set-reference seems to do nothing.
+  if (s.contains("not_moving") && s["not_moving"].is_string())
+    l.emplace_back("not moving", str(s, "not_moving"));
   std::string controller = str(s, "controller");
   if (s.contains("controllers")) controller += " (selectable: " + plain(s["controllers"]) + ")";
   l.emplace_back("controller", controller);

@@ -3,6 +3,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <system_error>
@@ -20,8 +21,31 @@ std::string utc_now_iso8601() {
   return text;
 }
 
-RunStateStore::RunStateStore(std::filesystem::path directory)
-    : directory_(std::move(directory)), path_(directory_ / kFileName) {}
+std::string RunStateStore::file_name(std::string_view control_socket) {
+  std::string readable;
+  for (const char c : control_socket) {
+    const bool plain = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                       c == '.' || c == '_' || c == '-';
+    if (c == '/') {
+      if (!readable.empty()) readable += '-';
+    } else {
+      readable += plain ? c : '_';
+    }
+  }
+  if (readable.size() > 100) readable.erase(0, readable.size() - 100);  // the end says most
+  // FNV-1a of the whole path: "/tmp/a-b" and "/tmp/a/b" read alike but are two daemons.
+  std::uint32_t hash = 2166136261U;
+  for (const char c : control_socket) {
+    hash ^= static_cast<unsigned char>(c);
+    hash *= 16777619U;
+  }
+  char suffix[16];
+  (void)std::snprintf(suffix, sizeof suffix, "-%08x", hash);
+  return "last_run-" + readable + suffix + ".json";
+}
+
+RunStateStore::RunStateStore(std::filesystem::path directory, std::string_view control_socket)
+    : directory_(std::move(directory)), path_(directory_ / file_name(control_socket)) {}
 
 nlohmann::json RunStateStore::begin_run(const std::string& backend, const std::string& config_file) {
   nlohmann::json previous = nullptr;

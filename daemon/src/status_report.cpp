@@ -73,6 +73,8 @@ nlohmann::json status_json(const StatusSnapshot& st) {
   j["physical"] = st.physical;
   j["latched"] = st.latched;
   j["previous_run"] = st.previous_run;
+  const std::string why = not_moving(st);
+  j["not_moving"] = why.empty() ? nlohmann::json(nullptr) : nlohmann::json(why);
   if (st.commissioning) {
     nlohmann::json checks = nlohmann::json::array();
     for (const auto& c : st.commissioning->checks) checks.push_back(to_json(c));
@@ -142,6 +144,25 @@ std::string shown_fault_code(const StatusSnapshot& st) {
   if (st.latched) return st.latched_fault.value("code", std::string("unknown"));
   if (st.loop_finished && s.state == rt::LoopState::faulted) return st.loop_fault_code;
   if (s.fault != hal::FaultCode::none) return hal::to_string(s.fault);
+  return "";
+}
+
+std::string not_moving(const StatusSnapshot& st) {
+  const rt::Sample& s = st.latest.sample;
+  if (st.stopping) return "stopping: the daemon is shutting down (0 V, amplifiers off)";
+  if (const std::string code = shown_fault_code(st); !code.empty()) {
+    std::string why = "fault " + code;
+    const std::string message = st.latched ? st.latched_fault.value("message", std::string())
+                                           : (st.loop_finished ? st.loop_fault_message : std::string());
+    if (!message.empty()) why += ": " + message;
+    return why + (st.latched ? " (latched: check the bench, `aero2ctl reset`, then `aero2ctl arm`)" : "");
+  }
+  if (st.commissioning) return "commissioning runs its checks (`aero2ctl commission`)";
+  if (s.state == rt::LoopState::disarmed) {
+    if (!st.disarmed_cause.empty()) return "disarmed: " + st.disarmed_cause;
+    return st.physical ? "disarmed: nobody armed the bench yet (`aero2ctl arm`)"
+                       : "disarmed: the loop writes 0 V until `aero2ctl arm`";
+  }
   return "";
 }
 

@@ -148,6 +148,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::map<std::string, std::uint64_t> faults_by_cause_;  // every loop fault since start (aero2_faults_total)
   std::unique_ptr<RunStateStore> run_state_;
   nlohmann::json previous_run_;  // what the previous run left (null: none)
+  // Why the loop started disarmed when it is not the plain "nobody armed it yet" (status's not_moving);
+  // cleared by the first arm. Main thread.
+  std::string disarmed_cause_;
   // Records of a restarted loop thread continue the previous ones (on_tick). Written only while no loop
   // thread runs (the next thread's start orders them before its first tick).
   std::uint64_t seq_offset_ = 0;

@@ -2,7 +2,8 @@
 // (daemon.state_directory, systemd's StateDirectory=): whether the previous run ended with a clean stop, and
 // the last fault it latched. A run marks the file "running" at start and "stopped" at a clean exit, so a run
 // that finds "running" knows its predecessor crashed, hung (systemd's watchdog killed it) or was killed:
-// such a start is always disarmed and its status shows the previous fault (docs/daemon.md).
+// on a physical backend such a start is always disarmed; on any backend its status shows the previous run and
+// its fault (docs/daemon.md). Each daemon keeps its own file, keyed by its control socket.
 //
 // Writes go to a temporary file renamed over the old one (a crash mid-write leaves the previous version).
 // An unwritable folder is a warning, never a reason not to start. Not real-time safe (main and control
@@ -12,14 +13,19 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <string_view>
 
 namespace aero2::daemon {
 
 class RunStateStore {
  public:
-  static constexpr const char* kFileName = "last_run.json";
+  // The file of the daemon that owns `control_socket` (its instance: two daemons on one host never share a
+  // socket): last_run-<socket path, '/' as '-'>-<hash of the path>.json, e.g.
+  // last_run-run-aero2-aero2d.sock-8d3f2a1c.json. One file for all daemons let a second simulated daemon
+  // read the first one's "running" and start disarmed (issue 25 item 1).
+  static std::string file_name(std::string_view control_socket);
 
-  explicit RunStateStore(std::filesystem::path directory);
+  RunStateStore(std::filesystem::path directory, std::string_view control_socket);
 
   // Reads what the previous run left (null when there was none, or the file is unreadable or not JSON),
   // then marks this run as running. Returns the previous record.

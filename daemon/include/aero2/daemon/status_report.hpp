@@ -39,6 +39,7 @@ struct StatusSnapshot {
   std::string loop_fault_code, loop_fault_message;
 
   nlohmann::json previous_run;  // RunStateStore's record of the previous run, null for none
+  std::string disarmed_cause;   // why the start was disarmed beyond "nobody armed it yet" ("" for none)
   struct Commissioning {
     std::vector<CommissioningCheck> checks;
     double max_abs_voltage = 0.0;
@@ -73,6 +74,10 @@ struct StatusSnapshot {
   std::string control_socket;
   std::size_t clients = 0;
 };
+
+// Why the loop is not moving the beam, in a person's words, or "" when it is (armed, no fault): stopping,
+// the fault shown (latched or not), commissioning, disarmed (and why). status_json's "not_moving".
+std::string not_moving(const StatusSnapshot& s);
 
 // The `status` reply ({"ok": true, ...}).
 nlohmann::json status_json(const StatusSnapshot& s);
