@@ -44,6 +44,11 @@ set_tests_properties(sweep.slurm_matches_local PROPERTIES TIMEOUT 900 LABELS slu
 add_test(NAME examples.external_pd_in_aero2_eval
          COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim-external.yaml --controller external --out ${CMAKE_BINARY_DIR}/example-external --no-figures --runs-in thread --quiet && grep -q '\"external\"' ${CMAKE_BINARY_DIR}/example-external/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+# Issue 25 item 7: the unit's command run by hand as another user, the socket's folder still root's, said a
+# bare "Permission denied". The error names the user, the folder and the two ways out.
+add_test(NAME aero2d_names_an_unwritable_socket_folder
+         COMMAND bash -c "d=${CMAKE_BINARY_DIR}/root-only-run && mkdir -p $d && chmod 755 $d && ! runuser -u nobody -- $<TARGET_FILE:aero2d> --config ${PROJECT_SOURCE_DIR}/configs/sim.yaml --control-socket $d/aero2d.sock --duration 1 2>$d/err.txt; grep 'cannot bind' $d/err.txt | grep -q 'user 65534 may not create files in '$d'; under systemd RuntimeDirectory=aero2'"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 add_test(NAME examples.policy_beside_the_shipped_ones
          COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller mine --policy mine=policies/ppo_integral.safetensors --out ${CMAKE_BINARY_DIR}/example-policy --no-figures --quiet && grep -q '\"mine\"' ${CMAKE_BINARY_DIR}/example-policy/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})

@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -147,4 +148,19 @@ TEST_CASE("SampleRecorder writes the binary format and reports lost samples", "[
   CHECK(file.records[10].voltage == Approx(1.5));
   CHECK(file.records[10].wakeup_latency_us == Approx(12.5F));
   CHECK(std::isnan(file.records[10].truth_pitch_rad));
+}
+
+// Issue 25 item 7: record.directory stayed /var/lib/aero2/recordings when systemd's $STATE_DIRECTORY said
+// otherwise; the run state followed it, the recordings did not.
+TEST_CASE("record.directory follows $STATE_DIRECTORY like the run state", "[daemon]") {
+  const char* old = std::getenv("STATE_DIRECTORY");
+  const std::string saved = old != nullptr ? old : "";
+  ::setenv("STATE_DIRECTORY", "/srv/bench-state:/var/lib/other", 1);
+  const auto c = load("");
+  CHECK(c.daemon.state_directory == "/srv/bench-state");
+  CHECK(c.daemon.record.directory == "/srv/bench-state/recordings");
+  ::unsetenv("STATE_DIRECTORY");
+  CHECK(load("").daemon.record.directory == "/var/lib/aero2/recordings");
+  CHECK(load("record: {directory: /data/rec}\n").daemon.record.directory == "/data/rec");
+  if (old != nullptr) ::setenv("STATE_DIRECTORY", saved.c_str(), 1);
 }

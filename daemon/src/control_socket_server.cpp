@@ -124,8 +124,16 @@ ControlSocketServer::ControlSocketServer(const ControlSocketParams& params, Cont
   ::umask(old_mask);
   if (rc != 0) {
     ::close(listen_fd_);
+    std::string hint;
+    if (bind_errno == EACCES || bind_errno == EPERM) {
+      // Issue 25 item 7: the unit's command run by hand as its user, /run/aero2 still root's.
+      hint = " (user " + std::to_string(::geteuid()) + " may not create files in " + parent.string() +
+             "; under systemd RuntimeDirectory=aero2 makes it the service user's; by hand: install -d -o "
+             "aero2 -g aero2 " +
+             parent.string() + ", or give another control_socket.path / --control-socket)";
+    }
     throw std::runtime_error("control socket: cannot bind " + params_.path.string() + ": " +
-                             std::strerror(bind_errno));
+                             std::strerror(bind_errno) + hint);
   }
   if (::chmod(addr.sun_path, params_.mode) != 0 || ::listen(listen_fd_, 64) != 0) {
     const int err = errno;

@@ -83,13 +83,24 @@ ControlSocketParams parse_control_socket(const config::ConfigNode& node, double 
   return p;
 }
 
+std::filesystem::path default_state_directory() {
+  const char* env = std::getenv("STATE_DIRECTORY");  // systemd: StateDirectory=aero2 (may list several)
+  if (env != nullptr && *env != '\0') {
+    const std::string all(env);
+    return all.substr(0, all.find(':'));
+  }
+  return "/var/lib/aero2";
+}
+
 RecordParams parse_record(const config::ConfigNode& node) {
   RecordParams p;
   // An empty path (the default) records nothing until the `record` command.
   if (!node.string("path", "").empty()) p.path = node.file("path", false);
   const std::string format = node.choice("format", "csv", {"csv", "binary"});
   p.format = format == "csv" ? RecordFormat::csv : RecordFormat::binary;
-  const std::string dir = node.string("directory", p.directory.string());
+  // Beside the run state: under systemd's StateDirectory= wherever it points (issue 25 item 7: the default
+  // stayed /var/lib/aero2/recordings when $STATE_DIRECTORY said otherwise).
+  const std::string dir = node.string("directory", (default_state_directory() / "recordings").string());
   if (dir.empty()) node.fail("directory", "must name a folder");
   p.directory = dir;
   if (p.directory.is_relative()) p.directory = node.file_path().parent_path() / p.directory;
@@ -149,15 +160,6 @@ CommissioningParams parse_commissioning(const config::ConfigNode& node) {
   p.watchdog_voltage = node.number_in("watchdog_voltage", p.watchdog_voltage, 0.1, 6.0);
   if (p.watchdog_voltage > p.pulse_voltage) node.fail("watchdog_voltage", "must not exceed pulse_voltage");
   return p;
-}
-
-std::filesystem::path default_state_directory() {
-  const char* env = std::getenv("STATE_DIRECTORY");  // systemd: StateDirectory=aero2 (may list several)
-  if (env != nullptr && *env != '\0') {
-    const std::string all(env);
-    return all.substr(0, all.find(':'));
-  }
-  return "/var/lib/aero2";
 }
 
 }  // namespace

@@ -35,7 +35,8 @@ enum class RecordFormat : std::uint8_t { csv, binary };
 struct RecordParams {
   std::filesystem::path path;  // empty: no recording at start
   RecordFormat format = RecordFormat::csv;
-  std::filesystem::path directory = "/var/lib/aero2/recordings";  // where the `record` command writes
+  // Where the `record` command writes; parse_record's default is $STATE_DIRECTORY/recordings, else this.
+  std::filesystem::path directory = "/var/lib/aero2/recordings";
   int queue_capacity = 16384;  // records between the RT thread and the writer (32 s at 500 Hz)
 };
 
