@@ -51,7 +51,10 @@ const CommandSpec* check_command(const nlohmann::json& request, std::string& err
     error = "unknown command '" + name + "'";
     return nullptr;
   }
-  for (const auto& [key, value] : request.items()) {
+  for (const auto& item : request.items()) {
+    // A named reference, not a structured binding: clang 14 (the fuzz build) refuses a lambda that captures
+    // a structured binding (C++20 allows it; clang implements that from version 16).
+    const std::string& key = item.key();
     if (key == "cmd" || key == "id") continue;
     const bool known = std::any_of(spec->fields.begin(), spec->fields.end(),
                                    [&](const FieldSpec& f) { return f.name == key; });
