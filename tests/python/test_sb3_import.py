@@ -9,8 +9,11 @@ import io
 import json
 import os
 import pickle
+import resource
 import subprocess
+import sys
 import tempfile
+import time
 import unittest
 import zipfile
 
@@ -22,6 +25,9 @@ SRC = os.environ["AERO2_SOURCE_DIR"]
 PYTHON = os.environ.get("AERO2_PYTHON", "/usr/bin/python3")
 IMPORTER = os.path.join(SRC, "scripts/aero2-import-sb3")
 FIXTURES = os.path.join(SRC, "tests/data/sb3")
+HOSTILE = os.path.join(FIXTURES, "hostile")  # written by hostile/make_hostile.py
+sys.path.insert(0, HOSTILE)
+import make_hostile  # noqa: E402 (the corpus generator's pickle assembler)
 
 
 def _load_importer():
@@ -228,6 +234,71 @@ class ImportSb3(unittest.TestCase):
                 z.writestr(n, b)
         self.refused(doctored(good, self.out("short_storage.zip"), members={"policy.pth": buf.getvalue()}),
                      "bytes, expected")
+
+    def test_hostile_corpus_is_refused_under_a_memory_cap(self):
+        """Issue 30 cases 5 and 6 and the rest of tests/data/sb3/hostile/: each file, run as a program under
+        `ulimit -v 1000000` (RLIMIT_AS), exits 2 with one line naming its reason (expected.json), in under 5 s,
+        without a signal, a traceback or the backstop's "unexpected". Before the fix: 2 segfaults, 8 tracebacks,
+        a 16-KB read before a storage, and the nested zip took 39 s and 3.2 GB."""
+        with open(os.path.join(HOSTILE, "expected.json")) as f:
+            expected = json.load(f)
+        files = sorted(n for n in os.listdir(HOSTILE) if n.endswith(".zip"))
+        self.assertEqual(files, sorted(expected))
+        self.assertGreaterEqual(len(files), 30)
+        # The importer is pure Python and numpy: a sanitizer runtime preloaded by `make sanitize` would not start
+        # under the address-space cap, and has nothing to instrument here.
+        env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+
+        def cap():
+            resource.setrlimit(resource.RLIMIT_AS, (1_000_000 * 1024, 1_000_000 * 1024))
+
+        slowest = (0.0, "")
+        for name in files:
+            with self.subTest(name):
+                path, out = os.path.join(HOSTILE, name), self.out("hostile.safetensors")
+                start = time.monotonic()
+                r = subprocess.run([PYTHON, IMPORTER, path, out], capture_output=True, text=True, env=env,
+                                   preexec_fn=cap, timeout=60)
+                elapsed = time.monotonic() - start
+                slowest = max(slowest, (elapsed, name))
+                self.assertEqual(r.returncode, 2, r.stderr)  # a signal would be negative
+                self.assertNotIn("Traceback", r.stderr)
+                self.assertNotIn("unexpected", r.stderr)
+                self.assertTrue(r.stderr.startswith(f"aero2-import-sb3: {path}: "), r.stderr)
+                self.assertEqual(r.stderr.count("\n"), 1, r.stderr)
+                self.assertIn(expected[name], r.stderr)
+                self.assertLess(elapsed, 5.0)
+                self.assertFalse(os.path.exists(out))
+        print(f"\n{len(files)} hostile files refused; slowest {slowest[1]} {slowest[0]:.2f} s")
+
+    def test_tensors_are_gathered_by_index_from_checked_parts(self):
+        """A transposed view, a slice with an offset and a stride-0 tensor over shared storages come out as
+        torch would build them; nothing reads past a storage."""
+        h = make_hostile
+        pkl = h.state_dict(("t", h.tensor("0", 6, 0, (3, 2), (1, 3))), ("s", h.tensor("0", 6, 1, (2,), (2,))),
+                           ("z", h.tensor("1", 1, 0, (4,), (0,))), ("e", h.tensor("1", 1, 1, (0, 3), (3, 1))))
+        storages = {"0": np.arange(6, dtype="<f4").tobytes(), "1": np.array([7.5], dtype="<f4").tobytes()}
+        sd = IMPORT_SB3.read_torch_state_dict(h.torch_zip(pkl, storages), IMPORT_SB3.ReadBudget())
+        np.testing.assert_array_equal(sd["t"], [[0, 3], [1, 4], [2, 5]])
+        np.testing.assert_array_equal(sd["s"], [1, 3])
+        np.testing.assert_array_equal(sd["z"], [7.5] * 4)
+        self.assertEqual(sd["e"].shape, (0, 3))
+        self.assertTrue(all(v.flags.c_contiguous and v.dtype == np.float32 for v in sd.values()))
+        # Two tensors that disagree about one storage's size are refused.
+        pkl = h.state_dict(("a", h.tensor("0", 6, 0, (6,))), ("b", h.tensor("0", 5, 0, (5,))))
+        with self.assertRaisesRegex(IMPORT_SB3.Refused, "two types or sizes"):
+            IMPORT_SB3.read_torch_state_dict(h.torch_zip(pkl, storages), IMPORT_SB3.ReadBudget())
+
+    def test_an_unexpected_exception_is_a_refusal_not_a_traceback(self):
+        # The backstop: a bug in a check still ends in exit 2 and one line.
+        original = IMPORT_SB3.convert
+        IMPORT_SB3.convert = lambda *a: {}["no such key"]
+        try:
+            r = convert(os.path.join(FIXTURES, "tanh_64_64.zip"), self.out("backstop.safetensors"))
+        finally:
+            IMPORT_SB3.convert = original
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("refused: unexpected KeyError", r.stderr)
 
     def test_policy_without_activation_is_refused_by_the_loader(self):
         # The one-line safetensors export (no activation entry) of a ReLU policy used to load as tanh.
