@@ -237,8 +237,8 @@ class ImportSb3(unittest.TestCase):
 
     def test_hostile_corpus_is_refused_under_a_memory_cap(self):
         """Issue 30 cases 5 and 6 and the rest of tests/data/sb3/hostile/: each file, run as a program under
-        `ulimit -v 1000000` (RLIMIT_AS), exits 2 with one line naming its reason (expected.json), in under 5 s,
-        without a signal, a traceback or the backstop's "unexpected". Before the fix: 2 segfaults, 8 tracebacks,
+        `ulimit -v 1000000` (RLIMIT_AS), exits 2 with one line naming its reason (expected.json), in under 5 s
+        of CPU, without a signal, a traceback or the backstop's "unexpected". Before the fix: 2 segfaults, 8 tracebacks,
         a 16-KB read before a storage, and the nested zip took 39 s and 3.2 GB."""
         with open(os.path.join(HOSTILE, "expected.json")) as f:
             expected = json.load(f)
@@ -252,24 +252,29 @@ class ImportSb3(unittest.TestCase):
         def cap():
             resource.setrlimit(resource.RLIMIT_AS, (1_000_000 * 1024, 1_000_000 * 1024))
 
-        slowest = (0.0, "")
+        slowest, most_cpu = (0.0, ""), (0.0, "")
         for name in files:
             with self.subTest(name):
                 path, out = os.path.join(HOSTILE, name), self.out("hostile.safetensors")
-                start = time.monotonic()
+                before, start = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
                 r = subprocess.run([PYTHON, IMPORTER, path, out], capture_output=True, text=True, env=env,
                                    preexec_fn=cap, timeout=60)
-                elapsed = time.monotonic() - start
-                slowest = max(slowest, (elapsed, name))
+                elapsed, after = time.monotonic() - start, resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+                slowest, most_cpu = max(slowest, (elapsed, name)), max(most_cpu, (cpu, name))
                 self.assertEqual(r.returncode, 2, r.stderr)  # a signal would be negative
                 self.assertNotIn("Traceback", r.stderr)
                 self.assertNotIn("unexpected", r.stderr)
                 self.assertTrue(r.stderr.startswith(f"aero2-import-sb3: {path}: "), r.stderr)
                 self.assertEqual(r.stderr.count("\n"), 1, r.stderr)
                 self.assertIn(expected[name], r.stderr)
-                self.assertLess(elapsed, 5.0)
+                # 5 s of CPU per file (what the file costs); the wall clock gets room for a shared machine,
+                # where starting Python and numpy alone took 2 s at a load average of 12 on 2 cores.
+                self.assertLess(cpu, 5.0)
+                self.assertLess(elapsed, 20.0)
                 self.assertFalse(os.path.exists(out))
-        print(f"\n{len(files)} hostile files refused; slowest {slowest[1]} {slowest[0]:.2f} s")
+        print(f"\n{len(files)} hostile files refused; slowest {slowest[1]} {slowest[0]:.2f} s wall, most CPU "
+              f"{most_cpu[1]} {most_cpu[0]:.2f} s")
 
     def test_tensors_are_gathered_by_index_from_checked_parts(self):
         """A transposed view, a slice with an offset and a stride-0 tensor over shared storages come out as

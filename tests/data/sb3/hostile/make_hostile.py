@@ -214,6 +214,10 @@ def main(out):
     case("pickle_marks_100000_deep.zip", "nest",
          torch_zip(PROTO2 + MARK * 100_000 + TUPLE * 100_000 + STOP, compress=zipfile.ZIP_DEFLATED))
     case("json_100000_deep.zip", "nest", small, data=b"[" * 100_000 + b"]" * 100_000)
+    case("json_33_deep.zip", "nest", small, data=b'{"a": ' + b"[" * 32 + b"]" * 32 + b"}")
+    # One string that never closes, of 10^6 escaped quotes: a regex that strips strings before counting
+    # brackets (this importer's first nesting check) takes quadratic time on it (40 KB: 129 s).
+    case("json_escaped_quotes.zip", "not JSON", small, data=b'"' + b'\\"' * 1_000_000)
     # A memo index of 2^32 − 16 (LONG_BINPUT): the C unpickler grows its memo table to twice that (the
     # importer's memo is a dict: this pickle is an empty state dict, refused for its missing tensors).
     case("memo_index_4g.zip", "missing action_net.weight",
