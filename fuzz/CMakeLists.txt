@@ -26,4 +26,10 @@ if(AERO2_BUILD_TESTS)
     add_test(NAME fuzz_replay_${target}
              COMMAND aero2_fuzz_replay ${target} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${target} ${seeds_${target}})
   endforeach()
+  # The harnesses themselves, built with clang (libFuzzer) in a tree of their own, so that code only clang
+  # refuses cannot break `make fuzz` unnoticed again (issue 30; cost in docs/reliability.md "Fuzzing").
+  add_test(NAME fuzz_harnesses_build_with_clang
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/clang_build_check.sh ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_BINARY_DIR}/fuzz-clang-check)
+  set_tests_properties(fuzz_harnesses_build_with_clang PROPERTIES TIMEOUT 1800 PROCESSORS 1)
 endif()

@@ -11,6 +11,7 @@ packages=(
   rt-tests stress-ng systemd iproute2 jq
   python3 python3-dev pybind11-dev python3-numpy python3-torch
   munge slurm-wlm
+  clang-14 libclang-rt-14-dev  # the fuzz harnesses (libFuzzer): built in make test, run by scripts/fuzz.sh
 )
 missing=()
 for p in "${packages[@]}"; do
