@@ -38,6 +38,11 @@ add_test(NAME sweep.slurm_matches_local
 # Both sweeps of tests/sweep/ (the evaluation and the training sweep) run on the one cluster; the lock keeps
 # any other test that brings up a cluster from running at the same time.
 set_tests_properties(sweep.slurm_matches_local PROPERTIES TIMEOUT 900 LABELS slurm RESOURCE_LOCK slurm_cluster)
+# The generated Slurm scripts with a hostile --out under a stub sbatch (issue 30 case 7; docs/sweeps.md).
+add_test(NAME sweep.slurm_scripts_quote_hostile_out
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/sweep/hostile_out_test.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(sweep.slurm_scripts_quote_hostile_out PROPERTIES TIMEOUT 300)
 
 # The runnable examples of docs/external.md and docs/evaluation.md (--policy): aero2-eval in lockstep with the
 # Python PD (configs/sim-external.yaml), and a second PPO policy as one more controller of the table.

@@ -158,6 +158,66 @@ TEST_CASE("a bad sweep file or a bad variant is a config error naming file, line
              Catch::Contains("nowhere.yaml"));
 }
 
+TEST_CASE("a value that cannot be written safely is refused with the sweep file's line", "[sweep]") {
+  // Issue 30 case 7: a newline in a value broke out of the variant's header comment, and the variant gained a
+  // metrics section that passed the strict check. Before the fix: "no error", and the variant had the
+  // section.
+  TempDir tmp;
+  auto error_of = [&](const std::string& body) { return config_error_of(tmp.path(), body); };
+  const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
+  const std::string inject = R"("0\nmetrics: {listen: 0.0.0.0:9999, allow_remote: true}")";
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [" + inject + "]\n"),
+             Catch::Contains("bad.yaml:4") && Catch::Contains("grid.plant.imbalance") &&
+                 Catch::Contains("line break"));
+  CHECK_FALSE(fs::exists(tmp.path() / "bad-out" / "variants" / "task-0000.yaml"));
+  CHECK_THAT(error_of(head + "set:\n  plant.seed: " + inject + "\ngrid:\n  plant.imbalance: [0]\n"),
+             Catch::Contains("bad.yaml:4") && Catch::Contains("set.plant.seed"));
+  CHECK_THAT(error_of(head + "grid:\n  \"plant.imbalance\\nmetrics.listen\": [0]\n"),
+             Catch::Contains("bad.yaml:4") && Catch::Contains("line break"));
+  // Other control characters and the Unicode line separators (YAML 1.1 readers break lines at them).
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [\"0\\r\"]\n"), Catch::Contains("U+000D"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [\"0\\t1\"]\n"), Catch::Contains("U+0009"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [\"0\\u2028x\"]\n"), Catch::Contains("U+2028"));
+  CHECK_THAT(error_of(head + "grid:\n  plant.imbalance: [\"0\\x85x\"]\n"), Catch::Contains("U+0085"));
+  // What a value may hold is still written as a YAML string, quoted by the emitter, in a two-line header.
+  const auto file = write(tmp.path() / "ok.yaml", head + "grid:\n  plant.imbalance: [\"0 # x: 'y'\"]\n");
+  const SweepSpec spec = load_sweep(file);
+  const Plan plan = expand(spec);
+  const std::string variant = variant_yaml(spec, plan, plan.tasks[0]);
+  CHECK(variant.rfind("# aero2-sweep task-0000: plant.imbalance=0 # x: 'y'\n# base: ", 0) == 0);
+  CHECK(variant.find("\nmetrics") == std::string::npos);
+}
+
+TEST_CASE("Slurm options that cannot be written safely are refused", "[sweep]") {
+  // Issue 30 case 7: newlines in --out, --time or --sbatch became shell lines of array.sbatch.
+  SlurmOptions o;
+  o.self = "/opt/aero2/bin/aero2-sweep";
+  o.eval_program = "/opt/aero2/bin/aero2-eval";
+  CHECK_NOTHROW(check_slurm_options("/shared/study", o));
+  CHECK_THROWS_WITH(check_slurm_options("/shared/x\ntouch /tmp/pwned\n", o),
+                    Catch::Contains("--out") && Catch::Contains("line break"));
+  o.time_limit = "01:00:00\ntouch /tmp/pwned";
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o), Catch::Contains("--time"));
+  o.time_limit = "1:00:00; rm -rf ~";
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o),
+                    Catch::Contains("--time") && Catch::Contains("Slurm"));
+  for (const std::string t : {"30", "30:00", "01:00:00", "2-00", "2-12:30", "2-12:30:00", "UNLIMITED"}) {
+    o.time_limit = t;
+    CHECK_NOTHROW(check_slurm_options("/shared/study", o));
+  }
+  o.sbatch_lines = {"--mem=1G\ntouch /tmp/pwned"};
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o), Catch::Contains("--sbatch"));
+  o.sbatch_lines = {"partition=short"};
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o),
+                    Catch::Contains("--sbatch") && Catch::Contains("--"));
+  o.sbatch_lines = {"-p short"};
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o), Catch::Contains("--sbatch"));
+  o.sbatch_lines = {"--comment=it's #1 $(x)", "--exclusive"};
+  CHECK_NOTHROW(check_slurm_options("/shared/study", o));
+  o.self = "/opt/ae\nro2/bin/aero2-sweep";
+  CHECK_THROWS_WITH(check_slurm_options("/shared/study", o), Catch::Contains("aero2-sweep"));
+}
+
 TEST_CASE("the scheduler's task index comes from SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX", "[sweep]") {
   ::unsetenv("SLURM_ARRAY_TASK_ID");
   ::unsetenv("JOB_COMPLETION_INDEX");
@@ -185,14 +245,25 @@ TEST_CASE("the Slurm scripts: a job array over the variants and a merge after it
   o.eval_program = "/opt/aero2/bin/aero2-eval";
   const std::string array = array_script("/shared/study", plan, o);
   CHECK(array.find("#SBATCH --array=0-8%4\n") != std::string::npos);
-  CHECK(array.find("#SBATCH --partition=short\n") != std::string::npos);
-  CHECK(array.find("#SBATCH --output=/shared/study/slurm/task-%a.out\n") != std::string::npos);
+  CHECK(array.find("#SBATCH --partition='short'\n") != std::string::npos);
+  CHECK(array.find("#SBATCH --time='01:00:00'\n") != std::string::npos);
+  CHECK(array.find("#SBATCH --output='/shared/study/slurm/task-%a.out'\n") != std::string::npos);
   CHECK(array.find(
             "exec '/opt/aero2/bin/aero2-sweep' task '/shared/study' --eval '/opt/aero2/bin/aero2-eval'\n") !=
         std::string::npos);
   CHECK(merge_script("/shared/study", o).find("exec '/opt/aero2/bin/aero2-sweep' merge '/shared/study'\n") !=
         std::string::npos);
   CHECK(submit_script("/shared/study").find("--dependency=afterok:${array}") != std::string::npos);
+  // Every path and option quoted, for the shell and for sbatch's own reading of #SBATCH lines (which strips
+  // quotes and honours backslashes like the shell, and ends the line at an unquoted #); a % of the folder is
+  // doubled so that Slurm's --output patterns (%j, %a) do not expand it.
+  const std::string odd = "/shared/a b'c\\d #e %j";
+  o.sbatch_lines = {"--comment=it's #1"};
+  const std::string hostile = array_script(odd, plan, o);
+  CHECK(hostile.find(R"(#SBATCH --output='/shared/a b'\''c'\\'d #e %%j/slurm/task-%a.out')") !=
+        std::string::npos);
+  CHECK(hostile.find(R"(#SBATCH --comment='it'\''s #1')") != std::string::npos);
+  CHECK(hostile.find(R"( task '/shared/a b'\''c'\\'d #e %j' --eval )") != std::string::npos);
   // A training sweep's array tasks also get the trainer.
   plan.train = TrainingSpec{"4096", "1", {}};
   o.train_program = "/opt/aero2/bin/aero2-train";

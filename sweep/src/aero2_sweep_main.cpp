@@ -115,6 +115,11 @@ int main(int argc, char** argv) {
     const fs::path train =
         train_program.empty() ? self.parent_path() / "aero2-train" : fs::absolute(train_program);
     const fs::path out = fs::absolute(dir);
+    // DIR goes into plan.json, the logs and the Slurm scripts: a line break there is refused, never written.
+    if (const auto why = unwritable_reason(out.string()); !why.empty())
+      throw aero2::config::ConfigError((*task_cmd || *merge_cmd ? "DIR" : "--out") +
+                                       std::string(": the path has ") + why +
+                                       " (it cannot be written safely into the sweep's files and scripts)");
     if (*expand_cmd) {
       const Plan plan = expand_into(sweep_file, out, train);
       std::printf("%zu tasks (0..%zu) in %s\n", plan.tasks.size(), plan.tasks.size() - 1, out.c_str());
@@ -140,10 +145,12 @@ int main(int argc, char** argv) {
       return run_task(out, *index, eval, train);
     }
     if (*slurm_cmd) {
-      const Plan plan = expand_into(sweep_file, out, train);
       slurm.self = self;
       slurm.eval_program = eval;
-      slurm.train_program = plan.train ? train : fs::path();
+      slurm.train_program = train;
+      check_slurm_options(out, slurm);  // before anything is written
+      const Plan plan = expand_into(sweep_file, out, train);
+      if (!plan.train) slurm.train_program.clear();
       const auto scripts = write_slurm_scripts(out, plan, slurm);
       std::printf("%s\n%s\n%s\n", scripts.array.c_str(), scripts.merge.c_str(), scripts.submit.c_str());
       if (submit) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -47,6 +48,15 @@ bool valid_key(const std::string& key) {
 
 void check_key(const ConfigNode& node, const std::string& key) {
   if (!valid_key(key)) node.fail(key, "a sweep key is a dotted configuration path such as plant.imbalance");
+  if (const auto why = unwritable_reason(key); !why.empty())
+    node.fail(key, "the key has " + why + ": it cannot be written into the variant's header comment");
+}
+
+// A value goes into the variant's header comment (`# aero2-sweep task-0003: key=value`) as written: a line
+// break there would end the comment and make the rest of the value YAML of the variant (issue 30).
+void check_value(const ConfigNode& node, const std::string& key, const std::string& value) {
+  if (const auto why = unwritable_reason(value); !why.empty())
+    node.fail(key, "a value has " + why + ": it cannot be written into the variant's header comment");
 }
 
 // SplitMix64 (Steele, Lea, Flood 2014): a fixed, portable stream, unlike the standard distributions whose
@@ -184,6 +194,32 @@ void check_training_variant(const fs::path& train_program, const fs::path& varia
 
 }  // namespace
 
+std::string unwritable_reason(std::string_view text) {
+  const auto at = [](std::size_t i) { return " at byte " + std::to_string(i); };
+  const auto code = [](unsigned cp) {
+    char buf[16];
+    std::snprintf(buf, sizeof buf, "U+%04X", cp);
+    return std::string(buf);
+  };
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    unsigned cp = 0x110000;  // none
+    if (c < 0x20 || c == 0x7F) {
+      cp = c;
+    } else if (c == 0xC2 && i + 1 < text.size()) {  // U+0080..U+009F, the C1 controls (NEL is U+0085)
+      const auto d = static_cast<unsigned char>(text[i + 1]);
+      if (d >= 0x80 && d <= 0x9F) cp = d;
+    } else if (c == 0xE2 && i + 2 < text.size() && static_cast<unsigned char>(text[i + 1]) == 0x80) {
+      const auto d = static_cast<unsigned char>(text[i + 2]);
+      if (d == 0xA8 || d == 0xA9) cp = 0x2000U + d - 0x80U;  // U+2028 line, U+2029 paragraph separator
+    }
+    if (cp == 0x110000) continue;
+    const bool line_break = cp == '\n' || cp == '\r' || cp == 0x85 || cp == 0x2028 || cp == 0x2029;
+    return std::string(line_break ? "a line break (" : "a control character (") + code(cp) + ")" + at(i);
+  }
+  return {};
+}
+
 std::string number_text(double v) {
   char buf[64];
   const auto r = std::to_chars(buf, buf + sizeof buf, v);
@@ -210,6 +246,8 @@ SweepSpec load_sweep(const fs::path& file) {
   SweepSpec spec;
   spec.file = file;
   spec.base = fs::weakly_canonical(root.file("base", true));
+  if (const auto why = unwritable_reason(spec.base.string()); !why.empty())
+    root.fail("base", "the path has " + why + ": it cannot be written into the variant's header comment");
   const auto train = root.optional_child("train");
   if (train) {
     // A training sweep: the base is an aero2-train configuration; each task trains, then evaluates its
@@ -242,6 +280,7 @@ SweepSpec load_sweep(const fs::path& file) {
     for (const auto& k : set->keys()) {
       check_key(*set, k);
       spec.set.emplace_back(k, set->string(k));
+      check_value(*set, k, spec.set.back().second);
     }
   }
   const auto grid = root.optional_child("grid");
@@ -254,6 +293,7 @@ SweepSpec load_sweep(const fs::path& file) {
       check_key(*grid, k);
       GridAxis axis{k, grid->strings(k, {})};
       if (axis.values.empty()) grid->fail(k, "expected a non-empty list of values");
+      for (const auto& v : axis.values) check_value(*grid, k, v);
       if (is_train_argument(k))
         for (const auto& v : axis.values)
           if (!is_whole(v) || (k == kTrainStepsKey && std::stoull(v) == 0))

@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace aero2::sweep {
@@ -111,6 +112,13 @@ std::string plan_json(const Plan& plan);
 std::string task_name(std::size_t index);  // "task-0003"
 std::filesystem::path variant_path(const std::filesystem::path& dir, std::size_t index);
 std::filesystem::path task_dir(const std::filesystem::path& dir, std::size_t index);
+
+// Why `text` cannot be written safely into a line of a generated file (a variant's header comment, a line of
+// array.sbatch): its first line break (LF, CR, NEL U+0085, U+2028, U+2029 — YAML 1.1 readers break lines at
+// the last three too) or other control character (C0, DEL, C1), with its code point and byte position; empty
+// when it can. A sweep file's key or value, an option or a path that has one is refused, never escaped: no
+// configuration value or path needs one.
+std::string unwritable_reason(std::string_view text);
 
 // The text of a number that reads back as the same double (shortest round trip).
 std::string number_text(double v);

@@ -29,7 +29,17 @@ struct SlurmScripts {
   std::filesystem::path submit;  // DIR/slurm/submit.sh: submits both, prints the two job ids
 };
 
-// The script texts (pure, for the tests) and writing them into DIR/slurm/.
+// Refuses (ConfigError naming the option) what cannot be written safely into the scripts: a DIR or program
+// path with a line break or control character (unwritable_reason), a --time that is not a Slurm time limit,
+// an
+// --sbatch that is not one option (--name or --name=value, no line break). aero2-sweep checks this before it
+// writes anything; array_script and merge_script check it again.
+void check_slurm_options(const std::filesystem::path& dir, const SlurmOptions& options);
+
+// The script texts (pure, for the tests) and writing them into DIR/slurm/. Every path and every value from
+// outside is quoted, in a form that both bash and sbatch's reading of #SBATCH lines take back to the same
+// text (single quotes; a quote or a backslash outside them, escaped); a % of DIR in --output is doubled so
+// that Slurm's filename patterns do not expand it.
 std::string array_script(const std::filesystem::path& dir, const Plan& plan, const SlurmOptions& options);
 std::string merge_script(const std::filesystem::path& dir, const SlurmOptions& options);
 std::string submit_script(const std::filesystem::path& dir);
