@@ -71,16 +71,21 @@ def state_dict(*entries):
     return PROTO2 + ordered_dict() + MARK + b"".join(text(k) + v for k, v in entries) + SETITEMS + STOP
 
 
+def put(z, name, data, compress):
+    """A member with a fixed date, so that the generator writes the same bytes every time."""
+    z.writestr(zipfile.ZipInfo(name, date_time=(2026, 12, 22, 0, 0, 0)), data, compress_type=compress)
+
+
 def torch_zip(pkl, storages=None, compress=zipfile.ZIP_STORED):
     """torch.save's zip: archive/data.pkl, archive/data/<key>, archive/version."""
     import io
 
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=compress) as z:
-        z.writestr("archive/data.pkl", pkl)
+    with zipfile.ZipFile(buf, "w") as z:
+        put(z, "archive/data.pkl", pkl, compress)
         for key, raw in (storages or {"0": b"\x00\x00\x80\x3f"}).items():
-            z.writestr("archive/data/" + key, raw)
-        z.writestr("archive/version", "3\n")
+            put(z, "archive/data/" + key, raw, compress)
+        put(z, "archive/version", "3\n", compress)
     return buf.getvalue()
 
 
@@ -96,9 +101,9 @@ def model_zip(path, policy=None, data=None, compress=zipfile.ZIP_DEFLATED):
         members["policy.pth"] = policy
     if data is not None:
         members["data"] = data
-    with zipfile.ZipFile(path, "w", compression=compress) as z:
+    with zipfile.ZipFile(path, "w") as z:
         for n, b in members.items():
-            z.writestr(n, b)
+            put(z, n, b, compress)
 
 
 def main(out):
