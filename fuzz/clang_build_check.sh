@@ -16,7 +16,10 @@ src=$(cd "$1" && pwd)
 build=$2
 targets=(config safetensors control_request can_frame recording)
 for tool in clang-14 clang++-14; do
-  command -v "$tool" >/dev/null || { echo "clang_build_check: $tool missing (scripts/install-deps.sh installs it)"; exit 1; }
+  if ! command -v "$tool" >/dev/null; then
+    echo "clang_build_check: $tool missing (scripts/install-deps.sh installs it)"
+    exit 1
+  fi
 done
 launcher=$(command -v ccache || true)
 export CCACHE_BASEDIR="$src"

@@ -57,7 +57,8 @@ PATH="$work/stub:$PATH" "$bin/aero2-sweep" slurm "$src/tests/sweep/small.yaml" -
   >"$work/slurm.log" 2>&1 || fail "aero2-sweep slurm --submit: $(cat "$work/slurm.log")"
 
 ls "$work"/pwned* >/dev/null 2>&1 && fail "a command in --out or --sbatch ran: $(ls "$work"/pwned*)"
-[ -f "$out/tasks/task-0000/status.json" ] || fail "task 0 did not finish in the hostile folder: $(cat "$out/slurm/task-0.out" 2>/dev/null)"
+[ -f "$out/tasks/task-0000/status.json" ] ||
+  fail "task 0 did not finish in the hostile folder: $(cat "$out/slurm/task-0.out" 2>/dev/null)"
 OUT=$out COMMENT=$comment /usr/bin/python3 - <<'CHECK' || fail "sbatch did not get the options as given"
 import json, os, sys
 out, comment = os.environ["OUT"], os.environ["COMMENT"]
