@@ -14,11 +14,15 @@
 #include <thread>
 #include <vector>
 
+#include "aero2/daemon/control_socket_server.hpp"
 #include "test_daemon_harness.hpp"
 
 using aero2::test::Clock;
 using aero2::test::ControlClient;
 using aero2::test::DaemonProcess;
+using aero2::test::kExitBoundS;
+using aero2::test::non_reading_flooder;
+using aero2::test::run_aero2ctl;
 using aero2::test::seconds_since;
 using aero2::test::TelemetryReceiver;
 using aero2::test::TempDir;
@@ -147,8 +151,8 @@ TEST_CASE(
 }
 
 TEST_CASE(
-    "a full table evicts the longest-idle connection, and with every slot busy the daemon's reply reaches "
-    "aero2ctl",
+    "a full table evicts the longest-idle connection, and with every slot busy a reserved seat answers "
+    "status and refuses other commands with a reply aero2ctl prints",
     "[control_socket][daemon][fairness]") {
   TempDir dir;
   TelemetryReceiver rx;
@@ -165,24 +169,77 @@ TEST_CASE(
   CHECK(silent1.read_line(2.0).find("too many clients") != std::string::npos);
   CHECK(silent1.at_eof(2.0));
 
-  // Both slots busy (each has thousands of requests queued): a new client is refused with a reply, and
-  // aero2ctl prints that reply (exit 1), not "send: Broken pipe".
+  // Both slots busy (each has thousands of requests queued and reads its replies): a new client gets a
+  // reserved seat, where `status` (and `stop`, `disarm`) is answered and anything else refused with a reply
+  // that aero2ctl prints (exit 1), not "send: Broken pipe".
   Pipeliner a(socket, 10000);
   std::this_thread::sleep_for(std::chrono::milliseconds(100));
   Pipeliner b(socket, 10000);
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const std::string cmd =
-      std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() + " status 2>&1";
-  std::FILE* pipe = ::popen(cmd.c_str(), "r");
-  REQUIRE(pipe != nullptr);
-  std::string out;
-  char buf[4096];
-  while (std::fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
-  const int status = ::pclose(pipe);
-  INFO(out);
-  CHECK(out.find("too many clients") != std::string::npos);
-  CHECK(out.find("Broken pipe") == std::string::npos);
-  CHECK(WEXITSTATUS(status) == 1);
+  const auto st = run_aero2ctl(socket, "status");
+  INFO(st.out);
+  CHECK(st.code == 0);
+  const auto other = run_aero2ctl(socket, R"(send '{"cmd":"record_stop"}')");
+  INFO(other.out);
+  CHECK(other.out.find("too many clients: every connection is busy") != std::string::npos);
+  CHECK(other.out.find("Broken pipe") == std::string::npos);
+  CHECK(other.code == 1);
+  // Connections that take every reserved seat and send nothing do not keep the operator out: a newcomer
+  // takes the oldest silent holder's seat.
+  std::vector<std::unique_ptr<ControlClient>> squatters;
+  for (std::size_t i = 0; i < aero2::daemon::ControlSocketServer::kReservedSeats; ++i) {
+    squatters.push_back(std::make_unique<ControlClient>(socket));
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  const auto again = run_aero2ctl(socket, "status");
+  INFO(again.out);
+  CHECK(again.code == 0);
+  CHECK(squatters.front()->read_line(2.0).find("the reserved seat went to a newer connection") !=
+        std::string::npos);
   double took = 0.0;
   CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+}
+
+// Issue 30 case 3. Sixteen connections that pipeline status requests and never read the replies: each has
+// requests buffered, so none was "idle" and none could be evicted; `aero2ctl status` and `aero2ctl stop` got
+// "too many clients" for as long as they stayed connected (20 of 20 tries over 20 s). Now a connection that
+// does not read its replies is evicted first. Each try below finds the table full again (a new flooder
+// replaces the one the previous try evicted, and is given the time to fill its buffers).
+TEST_CASE(
+    "sixteen pipelining clients that never read cannot lock the operator out: aero2ctl status answers "
+    "every time, and aero2ctl stop commands 0 V within one tick",
+    "[control_socket][daemon][fairness][abuse]") {
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  DaemonProcess d(dir, {fair_yaml(dir, rx.port(), 16), {}, false, {}});
+  REQUIRE(d.wait_ready(socket));
+  std::vector<std::unique_ptr<ControlClient>> flood;
+  for (int i = 0; i < 16; ++i) flood.push_back(non_reading_flooder(socket));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // every flooder paused on its full buffer
+  constexpr int kTries = 10;
+  int answered = 0;
+  for (int i = 0; i < kTries; ++i) {
+    const auto r = run_aero2ctl(socket, "status");
+    INFO("try " << i << ": exit " << r.code << ": " << r.out);
+    CHECK(r.code == 0);
+    CHECK(r.out.find("too many clients") == std::string::npos);
+    if (r.code == 0) ++answered;
+    flood.push_back(non_reading_flooder(socket));  // the table is full again
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  }
+  std::printf("aero2ctl status with 16 non-reading pipeliners: %d of %d answered\n", answered, kTries);
+  const auto r = run_aero2ctl(socket, "--json stop");
+  INFO(r.out);
+  REQUIRE(r.code == 0);
+  const auto stop = nlohmann::json::parse(r.out);
+  const auto t_stop = Clock::now();
+  const int code = d.wait_exit(kExitBoundS);
+  const double took = seconds_since(t_stop);
+  REQUIRE(code == 0);
+  const auto fin = d.final_status();
+  const double ticks = fin.at("tick").get<double>() - stop.at("tick").get<double>();
+  std::printf("stop: 0 V %g ticks after the tick it saw; exited %.2f s after its reply\n", ticks, took);
+  CHECK(fin.at("exit").at("last_loop_command_v") == 0.0);
+  CHECK(ticks <= 2.0);  // the tick in progress when stop was taken may complete; the next one is 0 V
 }

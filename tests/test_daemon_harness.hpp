@@ -17,10 +17,12 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -329,6 +331,108 @@ inline std::string daemon_yaml(const TempDir& dir, int telemetry_port, const Dae
     << "record: {directory: " << dir.path().string() << opt.record << "}\n"
     << opt.extra;
   return y.str();
+}
+
+// Issue 30's bound, as docs/protocol.md states it ("Limits"): whatever clients, peers, files and scrapers do,
+// aero2d exits within this many seconds of receiving `stop` or SIGTERM.
+constexpr double kExitBoundS = 3.0;
+
+// aero2ctl with `args`, its stdout and stderr together, and its exit code.
+struct CtlRun {
+  int code = -1;
+  std::string out;
+};
+inline CtlRun run_aero2ctl(const std::filesystem::path& socket, const std::string& args) {
+  const std::string cmd =
+      std::string(AERO2_BIN_DIR) + "/aero2ctl --socket " + socket.string() + " " + args + " 2>&1";
+  std::FILE* pipe = ::popen(cmd.c_str(), "r");
+  if (pipe == nullptr) throw std::runtime_error("popen failed");
+  CtlRun r;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) r.out += buf;
+  const int status = ::pclose(pipe);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+// A connection that pipelines `n` status requests and never reads a reply: within a fraction of a second
+// its socket buffer is full and its unread replies reach the server's bound.
+inline std::unique_ptr<ControlClient> non_reading_flooder(const std::filesystem::path& socket, int n = 2000) {
+  auto c = std::make_unique<ControlClient>(socket);
+  std::string flood;
+  for (int k = 0; k < n; ++k) flood += "{\"cmd\":\"status\"}\n";
+  try {
+    c->send_raw(flood);
+  } catch (...) {
+  }
+  return c;
+}
+
+// A TCP connection to 127.0.0.1:port that sends nothing (-1 when connect fails).
+inline int silent_tcp_connection(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+// A TCP port on 127.0.0.1 that nothing listens on now (the kernel's pick; free until someone binds it).
+inline int free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) throw std::runtime_error("bind");
+  socklen_t len = sizeof a;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  ::close(fd);
+  return ntohs(a.sin_port);
+}
+
+struct HttpReply {
+  int status = 0;
+  std::string headers, body;
+};
+
+// GET path over HTTP/1.0 (the server closes after the reply). Throws when it cannot connect.
+inline HttpReply http_get(int port, const std::string& path = "/metrics", double timeout_s = 10.0) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    const int err = errno;
+    ::close(fd);
+    throw std::runtime_error(std::string("connect: ") + std::strerror(err));
+  }
+  const std::string request = "GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n";
+  (void)!::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
+  std::string all;
+  char buf[65536];
+  const auto start = Clock::now();
+  for (;;) {
+    pollfd p{fd, POLLIN, 0};
+    if (seconds_since(start) > timeout_s) break;
+    if (::poll(&p, 1, 100) <= 0) continue;
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;
+    all.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fd);
+  HttpReply r;
+  const auto end = all.find("\r\n\r\n");
+  if (end == std::string::npos) throw std::runtime_error("no HTTP header in: " + all.substr(0, 200));
+  r.headers = all.substr(0, end);
+  r.body = all.substr(end + 4);
+  if (std::sscanf(r.headers.c_str(), "HTTP/1.%*d %d", &r.status) != 1) throw std::runtime_error("bad status");
+  return r;
 }
 
 }  // namespace aero2::test

@@ -22,6 +22,14 @@ constexpr std::size_t kMaxUnsentBytes = 1 << 20;  // replies a client has not re
 // Unread replies beyond which the server stops taking that client's requests until it reads (back-pressure).
 constexpr std::size_t kMaxUnreadBeforePause = 64 * 1024;
 constexpr int kMaxDepth = 32;
+// A reserved seat's holder must send its one request within this time of connecting (aero2ctl sends it at
+// once), and read its reply within as long.
+constexpr auto kSeatTimeout = std::chrono::seconds(1);
+
+bool allowed_on_seat(const nlohmann::json& request) {
+  const auto cmd = request.find("cmd");
+  return cmd != request.end() && cmd->is_string() && (*cmd == "stop" || *cmd == "disarm" || *cmd == "status");
+}
 
 sockaddr_un socket_address(const std::filesystem::path& path) {
   sockaddr_un addr{};
@@ -135,7 +143,7 @@ ControlSocketServer::ControlSocketServer(const ControlSocketParams& params, Cont
   }
   wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
   if (wake_fd_ < 0) throw std::runtime_error(std::string("control socket: eventfd: ") + std::strerror(errno));
-  clients_.reserve(static_cast<std::size_t>(params_.max_clients));
+  clients_.reserve(static_cast<std::size_t>(params_.max_clients) + kReservedSeats);
 }
 
 ControlSocketServer::~ControlSocketServer() {
@@ -165,37 +173,83 @@ void ControlSocketServer::accept_clients() noexcept {
   for (;;) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
     if (fd < 0) return;  // EAGAIN, or a transient error: poll again
-    if (clients_.size() >= static_cast<std::size_t>(params_.max_clients) && !evict_idle_client()) {
-      // Every client has a request in progress: this one is refused, with a reply it can read.
-      const std::string reply = error_reply("too many clients").dump() + "\n";
-      (void)!::send(fd, reply.data(), reply.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
-      ::close(fd);
-      rejected_.fetch_add(1, std::memory_order_relaxed);
-      continue;
+    const auto seats = static_cast<std::size_t>(
+        std::count_if(clients_.begin(), clients_.end(), [](const Client& c) { return c.seat; }));
+    const bool full = clients_.size() - seats >= static_cast<std::size_t>(params_.max_clients);
+    bool seat = false;
+    if (full && !evict_for_newcomer()) {
+      seat = true;
+      // Every connection has a request in progress and reads its replies: the newcomer gets a reserved seat,
+      // where it may send one request, `stop`, `disarm` or `status`.
+      if (seats >= kReservedSeats && !free_oldest_seat()) {
+        const std::string reply = error_reply("too many clients").dump() + "\n";
+        (void)!::send(fd, reply.data(), reply.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
+        ::close(fd);
+        rejected_.fetch_add(1, std::memory_order_relaxed);
+        continue;
+      }
     }
     Client c;
     c.fd = fd;
+    c.seat = seat;
     c.connected = c.last_activity = Clock::now();
     clients_.push_back(std::move(c));
+    // Read what the client has sent already (aero2ctl sends its request right after connecting): a request
+    // that has arrived protects a reserved seat from the next newcomer (free_oldest_seat).
+    try {
+      read_client(clients_.back());
+    } catch (...) {
+      clients_.back().closing = true;
+    }
   }
 }
 
-bool ControlSocketServer::evict_idle_client() noexcept {
-  // The longest-idle client with nothing in progress (no buffered request, no pending reply) makes room, so
-  // that connections that hold a slot and do nothing cannot lock an operator out.
-  Client* victim = nullptr;
-  for (auto& c : clients_) {
-    if (c.closing || c.pending || c.in.find('\n') != std::string::npos) continue;
-    if (victim == nullptr || c.last_activity < victim->last_activity) victim = &c;
-  }
-  if (victim == nullptr) return false;
-  victim->out.clear();
-  queue_reply(*victim, error_reply("too many clients: closing the longest-idle connection"));
-  write_client(*victim);
+void ControlSocketServer::evict(Client& victim, std::string_view why) noexcept {
+  victim.out.clear();
+  queue_reply(victim, error_reply(why));
+  write_client(victim);
   // Removed now (not at the end of the round) so that the new client has its slot.
-  ::close(victim->fd);
-  clients_.erase(clients_.begin() + (victim - clients_.data()));
+  ::close(victim.fd);
+  clients_.erase(clients_.begin() + (&victim - clients_.data()));
   evicted_.fetch_add(1, std::memory_order_relaxed);
+}
+
+bool ControlSocketServer::evict_for_newcomer() noexcept {
+  // First a connection that does not read its replies: it has replies the kernel would not take (its socket
+  // buffer is full), the most unread first. It can lose nothing it would read. Then the longest-idle one with
+  // nothing in progress (no buffered request, no pending reply). Connections that hold a slot and read
+  // nothing, or do nothing, therefore cannot lock an operator out.
+  Client* unread = nullptr;
+  Client* idle = nullptr;
+  for (auto& c : clients_) {
+    if (c.seat) continue;
+    if (!c.out.empty()) {  // also a half-closed client that sent its requests and never reads the replies
+      if (unread == nullptr || c.out.size() > unread->out.size()) unread = &c;
+    } else if (!c.closing && !c.pending && c.in.find('\n') == std::string::npos) {
+      if (idle == nullptr || c.last_activity < idle->last_activity) idle = &c;
+    }
+  }
+  if (unread != nullptr) {
+    evict(*unread, "too many clients: closing a connection that does not read its replies");
+    return true;
+  }
+  if (idle != nullptr) {
+    evict(*idle, "too many clients: closing the longest-idle connection");
+    return true;
+  }
+  return false;
+}
+
+bool ControlSocketServer::free_oldest_seat() noexcept {
+  // A seat whose holder has not sent its whole request yet goes to the newcomer (the oldest first), so that
+  // connections that take the seats and send nothing cannot keep the operator out either.
+  Client* oldest = nullptr;
+  for (auto& c : clients_) {
+    if (!c.seat || c.closing || c.in.find('\n') != std::string::npos) continue;
+    if (oldest == nullptr || c.connected < oldest->connected) oldest = &c;
+  }
+  if (oldest == nullptr) return false;
+  evict(*oldest, "too many clients: the reserved seat went to a newer connection");
   return true;
 }
 
@@ -218,12 +272,27 @@ void ControlSocketServer::handle_line(Client& c, std::string_view line) {
   if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
   if (line.find_first_not_of(" \t") == std::string_view::npos) return;  // blank lines are keep-alives
   requests_.fetch_add(1, std::memory_order_relaxed);
+  if (c.seat) {
+    // One request per reserved seat: answered, then closed; whatever it sent after it is dropped.
+    c.closing = true;
+    c.in.clear();
+    c.discarding = false;
+  }
   nlohmann::json request;
   std::string error;
   // The newline is not in `line`: the limit passed on counts it.
   if (!parse_control_request(line, static_cast<std::size_t>(params_.max_request_bytes), request, error)) {
     rejected_.fetch_add(1, std::memory_order_relaxed);
     queue_reply(c, error_reply(error));
+    return;
+  }
+  if (c.seat && !allowed_on_seat(request)) {
+    rejected_.fetch_add(1, std::memory_order_relaxed);
+    nlohmann::json refused = error_reply(
+        "too many clients: every connection is busy; a new connection may only send stop, disarm or status "
+        "until one frees");
+    if (const auto id = request.find("id"); id != request.end()) refused["id"] = *id;
+    queue_reply(c, refused);
     return;
   }
   AppliedCheck applied;
@@ -339,7 +408,7 @@ bool is_priority_request(std::string_view line) {
 
 void ControlSocketServer::run() noexcept {
   std::vector<pollfd> fds;
-  fds.reserve(static_cast<std::size_t>(params_.max_clients) + 2);
+  fds.reserve(static_cast<std::size_t>(params_.max_clients) + kReservedSeats + 2);
   std::vector<std::string> lines;  // this round's request per client ("" : none)
   const auto idle_limit = std::chrono::duration<double>(params_.idle_timeout_s);
   const auto first_byte_limit = std::chrono::duration<double>(params_.first_request_timeout_s);
@@ -399,7 +468,7 @@ void ControlSocketServer::run() noexcept {
     lines.assign(clients_.size(), std::string());
     for (std::size_t i = 0; i < clients_.size(); ++i) {
       Client& c = clients_[i];
-      if (c.pending || c.out.size() >= kMaxUnreadBeforePause) continue;
+      if (c.pending || c.out.size() >= kMaxUnreadBeforePause || (c.seat && c.closing)) continue;
       try {
         while (lines[i].empty() && next_line(c, lines[i])) {
           std::string_view l = lines[i];
@@ -425,13 +494,15 @@ void ControlSocketServer::run() noexcept {
       if (!c.out.empty()) write_client(c);
       const auto t = Clock::now();
       const bool silent = !c.sent_any && t - c.connected > first_byte_limit;
-      if (!c.closing && !c.pending && (silent || t - c.last_activity > idle_limit)) {
-        queue_reply(c, error_reply(silent ? "idle timeout: no request since connecting: closing"
-                                          : "idle timeout: closing"));
+      const bool seat_expired = c.seat && t - c.connected > kSeatTimeout;
+      if (!c.closing && !c.pending && (silent || seat_expired || t - c.last_activity > idle_limit)) {
+        queue_reply(c, error_reply(seat_expired ? "idle timeout: no request within 1 s on a reserved seat"
+                                   : silent     ? "idle timeout: no request since connecting: closing"
+                                                : "idle timeout: closing"));
         write_client(c);
         c.out.clear();  // also drops replies a client never reads
         c.closing = true;
-      } else if (c.closing && !c.out.empty() && t - c.last_activity > idle_limit) {
+      } else if (c.closing && !c.out.empty() && (seat_expired || t - c.last_activity > idle_limit)) {
         c.out.clear();  // a half-closed client that never reads what is left
       }
     }

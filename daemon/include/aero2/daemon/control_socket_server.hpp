@@ -9,8 +9,10 @@
 //     order; replies are queued and written without blocking, and a client's input is read only while its
 //     unsent replies stay below a bound (the rest stays in the kernel buffer: back-pressure on that client);
 //   - a connection that sends no byte within first_request_timeout_s, or nothing for idle_timeout_s, is
-//     closed; with the table full, a new connection evicts the longest-idle client that has no request in
-//     progress, so an operator can always connect.
+//     closed; with the table full, a new connection evicts a client that does not read its replies (the
+//     most unread first), else the longest-idle client that has no request in progress; when every client
+//     is busy and reading, it gets one of kReservedSeats reserved seats, where it may send one request,
+//     `stop`, `disarm` or `status` (an operator can always stop the plant; docs/protocol.md argues why).
 // Each request line is checked before it is parsed — at most max_request_bytes with its newline, no NUL
 // byte, JSON nesting depth ≤ 32, no duplicate key — then parsed without exceptions; anything malformed gets
 // an error reply and reaches no handler. The handler's reply echoes the request's "id" when there is one.
@@ -69,6 +71,8 @@ class ControlSocketServer {
   std::uint64_t requests() const noexcept { return requests_.load(std::memory_order_relaxed); }
   std::uint64_t rejected() const noexcept { return rejected_.load(std::memory_order_relaxed); }
   std::uint64_t evicted() const noexcept { return evicted_.load(std::memory_order_relaxed); }
+  // Seats beyond control_socket.max_clients for a newcomer that finds every client busy.
+  static constexpr std::size_t kReservedSeats = 4;
   const std::filesystem::path& path() const noexcept { return params_.path; }
 
  private:
@@ -80,6 +84,7 @@ class ControlSocketServer {
     bool discarding = false;  // inside an oversized line: drop bytes up to its newline
     bool closing = false;     // close once `out` is written
     bool sent_any = false;    // has sent at least one byte
+    bool seat = false;        // on a reserved seat: one request (stop, disarm, status), then closed
     Clock::time_point connected;
     Clock::time_point last_activity;
     // A reply waiting for the loop to apply its request (the connection's next requests wait behind it).
@@ -90,7 +95,12 @@ class ControlSocketServer {
 
   void run() noexcept;
   void accept_clients() noexcept;
-  bool evict_idle_client() noexcept;
+  // With the table full: closes a client that does not read its replies, else the longest-idle one; false
+  // when every client is busy (has a request in progress) and reads.
+  bool evict_for_newcomer() noexcept;
+  // With every reserved seat taken: closes the oldest seat holder that has not sent its request yet.
+  bool free_oldest_seat() noexcept;
+  void evict(Client& victim, std::string_view why) noexcept;  // told why, closed and removed now
   void read_client(Client& c);  // may throw std::bad_alloc: run() closes that client
   // The next whole line of c.in (without its newline), or nullopt; refuses oversized lines on the way.
   bool next_line(Client& c, std::string& line);
