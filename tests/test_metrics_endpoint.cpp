@@ -5,6 +5,7 @@
 // line and key.
 #include <dirent.h>
 
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 
@@ -20,65 +21,15 @@ using aero2::test::ControlClient;
 using aero2::test::daemon_yaml;
 using aero2::test::DaemonProcess;
 using aero2::test::DaemonYaml;
+using aero2::test::free_port;
+using aero2::test::http_get;
+using aero2::test::HttpReply;
 using aero2::test::seconds_since;
 using aero2::test::TelemetryReceiver;
 using aero2::test::TempDir;
 namespace prom = aero2::test::prom;
 
 namespace {
-
-// A TCP port on 127.0.0.1 that nothing listens on now (the kernel's pick; free until someone binds it).
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  REQUIRE(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
-
-struct HttpReply {
-  int status = 0;
-  std::string headers, body;
-};
-
-// GET path over HTTP/1.0 (the server closes after the reply). Throws when it cannot connect.
-HttpReply http_get(int port, const std::string& path = "/metrics", double timeout_s = 10.0) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = htons(static_cast<std::uint16_t>(port));
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-    const int err = errno;
-    ::close(fd);
-    throw std::runtime_error(std::string("connect: ") + std::strerror(err));
-  }
-  const std::string request = "GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n";
-  (void)!::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
-  std::string all;
-  char buf[65536];
-  const auto start = Clock::now();
-  for (;;) {
-    pollfd p{fd, POLLIN, 0};
-    if (seconds_since(start) > timeout_s) break;
-    if (::poll(&p, 1, 100) <= 0) continue;
-    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
-    if (n <= 0) break;
-    all.append(buf, static_cast<std::size_t>(n));
-  }
-  ::close(fd);
-  HttpReply r;
-  const auto end = all.find("\r\n\r\n");
-  if (end == std::string::npos) throw std::runtime_error("no HTTP header in: " + all.substr(0, 200));
-  r.headers = all.substr(0, end);
-  r.body = all.substr(end + 4);
-  if (std::sscanf(r.headers.c_str(), "HTTP/1.%*d %d", &r.status) != 1) throw std::runtime_error("bad status");
-  return r;
-}
 
 prom::Exposition scrape(int port) {
   const HttpReply r = http_get(port);
@@ -384,4 +335,94 @@ TEST_CASE("aero2d exits 2 naming file, line and key for a non-loopback metrics.l
     CHECK(err.find("running:") == std::string::npos);
     ::close(fd);
   }
+}
+
+namespace {
+
+// Seconds one GET /metrics took, answered 200 with a body; -1 when it failed or took longer than timeout_s.
+double timed_scrape(int port, double timeout_s = 10.0) {
+  const auto t = Clock::now();
+  try {
+    const HttpReply r = http_get(port, "/metrics", timeout_s);
+    if (r.status != 200 || r.body.find("aero2_loop_tick") == std::string::npos) return -1.0;
+  } catch (const std::exception&) {
+    return -1.0;
+  }
+  return seconds_since(t);
+}
+
+}  // namespace
+
+// Issue 30 case 4. The endpoint had one HTTP thread: one silent TCP connection delayed a scrape by 29.8 s
+// (civetweb's default 30-s request timeout), two by 60 s; a slowloris the same; 223 idle connections made new
+// ones time out. Now it serves up to 128 connections at once and cuts each at the 1-s request timeout
+// (docs/metrics.md, "Under abuse"). Bounds: with 1 and 10 silent connections a scrape does not wait for any
+// of them (0.5 s, half the request timeout, allowing for this VM's host stalls); with 200 the 72 beyond the
+// 128 threads are served after the first 128 time out: at most one request timeout (1 s) plus 1.5 s of
+// slack. A slowloris is closed within the request timeout plus the same slack, and the control socket
+// answers meanwhile.
+TEST_CASE(
+    "a scrape answers while 1, 10 and 200 silent connections are open, and a slowloris request is cut at "
+    "the request timeout",
+    "[metrics][daemon][abuse]") {
+  TempDir dir;
+  TelemetryReceiver rx;
+  const auto socket = dir.path() / "ctl.sock";
+  const int port = free_port();
+  DaemonProcess d(
+      dir, {metrics_yaml(dir, rx.port(), "metrics: {listen: 127.0.0.1:" + std::to_string(port) + "}\n"),
+            {},
+            false,
+            {}});
+  REQUIRE(d.wait_ready(socket));
+  const double unloaded = timed_scrape(port);
+  REQUIRE(unloaded >= 0.0);
+  for (const int n : {1, 10, 200}) {
+    std::vector<int> silent;
+    for (int i = 0; i < n; ++i) silent.push_back(aero2::test::silent_tcp_connection(port));
+    CHECK(std::count(silent.begin(), silent.end(), -1) == 0);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));  // all of them taken by the server
+    const double took = timed_scrape(port);
+    const auto t_status = Clock::now();
+    const bool status_ok = ControlClient(socket).request(R"({"cmd":"status"})", 5.0).value("ok", false);
+    const double status_s = seconds_since(t_status);
+    std::printf("%d silent connections: scrape %.1f ms (unloaded %.1f ms), control-socket status %.1f ms\n",
+                n, took * 1e3, unloaded * 1e3, status_s * 1e3);
+    INFO(n << " silent connections: scrape " << took << " s");
+    CHECK(took >= 0.0);
+    CHECK(took <= (n <= 10 ? 0.5 : 2.5));
+    CHECK(status_ok);
+    CHECK(status_s <= 0.5);
+    for (const int fd : silent)
+      if (fd >= 0) ::close(fd);
+  }
+
+  // Slowloris: a request whose header arrives one byte every 100 ms never completes; the server closes it.
+  const int slow = aero2::test::silent_tcp_connection(port);
+  REQUIRE(slow >= 0);
+  const std::string start = "GET /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ";
+  REQUIRE(::send(slow, start.data(), start.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(start.size()));
+  const auto t_slow = Clock::now();
+  double scrape_during = -2.0;
+  bool closed = false;
+  while (!closed && seconds_since(t_slow) < 10.0) {
+    pollfd p{slow, POLLIN, 0};
+    if (::poll(&p, 1, 100) > 0) {
+      char buf[4096];
+      closed = ::recv(slow, buf, sizeof buf, MSG_DONTWAIT) <= 0;  // EOF or reset: the server closed it
+      if (closed) break;
+    }
+    if (::send(slow, "a", 1, MSG_NOSIGNAL) != 1) closed = true;
+    if (scrape_during == -2.0 && seconds_since(t_slow) > 0.3) scrape_during = timed_scrape(port);
+  }
+  const double slow_s = seconds_since(t_slow);
+  ::close(slow);
+  std::printf("slowloris closed after %.2f s; a scrape meanwhile %.1f ms\n", slow_s, scrape_during * 1e3);
+  CHECK(closed);
+  CHECK(slow_s <= 2.5);
+  CHECK(scrape_during >= 0.0);
+  CHECK(scrape_during <= 0.5);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 10.0, took) == 0);
+  CHECK(took <= aero2::test::kExitBoundS);
 }

@@ -182,11 +182,13 @@ nlohmann::json PlantService::arm(bool arm) {
 nlohmann::json PlantService::stop() {
   stop_requested_.store(true);
   // The loop's stop tick (0 V) is the next one: asked here directly, not via the main thread's wake-up.
+  const std::uint64_t seen = runner_->latest().sample.tick;
+  if (!stop_received_tick_) stop_received_tick_ = seen;
   runner_->request_stop();
   const std::uint64_t one = 1;
   (void)!::write(stop_fd_, &one, sizeof one);
   // The last tick the loop had published when the stop was taken: its stop tick follows it.
-  return {{"ok", true}, {"stopping", true}, {"tick", runner_->latest().sample.tick}};
+  return {{"ok", true}, {"stopping", true}, {"tick", seen}};
 }
 
 nlohmann::json PlantService::record(const std::string& file, const std::string& format) {

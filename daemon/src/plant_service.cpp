@@ -314,6 +314,7 @@ int PlantService::run(int signal_fd) {
     }
     const auto now = std::chrono::steady_clock::now();
     if (signalled) {
+      if (!stop_received_tick_) stop_received_tick_ = runner_->latest().sample.tick;
       runner_->request_stop();
       supervisor.stop_sent(now);
     }
@@ -416,6 +417,10 @@ int PlantService::shutdown(const std::string& cause, int code) {
                           {"code", result},
                           {"last_loop_command_v", loop_last_command_},
                           {"amplifiers", backend_->amplifiers_enabled()}};
+  {
+    const std::lock_guard lock(lifecycle_mutex_);
+    if (stop_received_tick_) final_status["exit"]["stop_received_tick"] = *stop_received_tick_;
+  }
   std::printf("%s\n", final_status.dump().c_str());
   std::fflush(stdout);
   const auto wake = runner_->stats().wakeup.summary();

@@ -158,6 +158,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   nlohmann::json commissioning_report_;            // {"path", "matches"} for status
   double loop_last_command_ =
       0.0;  // the last voltage the loop itself wrote, read after the loop thread ended
+  // The loop's last published tick when the first stop cause (`stop`, a signal) was taken, under
+  // lifecycle_mutex_: the final status reports it, so that "0 V at the next tick" is checked by tick numbers.
+  std::optional<std::uint64_t> stop_received_tick_;
 };
 
 }  // namespace aero2::daemon
