@@ -47,3 +47,11 @@ add_test(NAME examples.external_pd_in_aero2_eval
 add_test(NAME examples.policy_beside_the_shipped_ones
          COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller mine --policy mine=policies/ppo_integral.safetensors --out ${CMAKE_BINARY_DIR}/example-policy --no-figures --quiet && grep -q '\"mine\"' ${CMAKE_BINARY_DIR}/example-policy/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+
+# The scrape-latency measurement of docs/metrics.md ("Under abuse"), short (2 samples per row, no
+# cyclictest), so that the script cannot rot; its numbers are not judged here (tests/test_metrics_endpoint.cpp
+# holds the bounds).
+add_test(NAME scripts.bench_scrape_short
+         COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/bench_scrape.py --build ${CMAKE_BINARY_DIR}
+                 --samples 2 --no-cyclictest --out ${CMAKE_BINARY_DIR}/bench-scrape-short)
+set_tests_properties(scripts.bench_scrape_short PROPERTIES TIMEOUT 300)
