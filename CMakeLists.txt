@@ -72,7 +72,20 @@ endif()
 # The installed layout (docs/bench.md "Install"): programs in bin/, configurations in etc/aero2/, the policies
 # and the docs in share/aero2/. A configuration's relative path (controllers.ppo.policy:
 # ../policies/ppo_paper.safetensors) is looked up beside the file first, then under share/aero2/ (ConfigNode).
-install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml")
+# With the Aero 2's USB id given to the build (AERO2_USB_VENDOR_ID/PRODUCT_ID, `make package USB_ID=...`),
+# configs/aero2.yaml is installed with it as aero2.usb.vid/pid: the udev rule and the configuration agree.
+if(AERO2_USB_VENDOR_ID MATCHES "^[0-9a-f][0-9a-f][0-9a-f][0-9a-f]$" AND AERO2_USB_PRODUCT_ID MATCHES "^[0-9a-f][0-9a-f][0-9a-f][0-9a-f]$")
+  file(READ ${PROJECT_SOURCE_DIR}/configs/aero2.yaml AERO2_BENCH_YAML)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/configs/aero2.yaml)
+  string(REPLACE "vid: \"0000\"" "vid: \"${AERO2_USB_VENDOR_ID}\"" AERO2_BENCH_YAML "${AERO2_BENCH_YAML}")
+  string(REPLACE "pid: \"0000\"" "pid: \"${AERO2_USB_PRODUCT_ID}\"" AERO2_BENCH_YAML "${AERO2_BENCH_YAML}")
+  file(WRITE ${CMAKE_BINARY_DIR}/configs/aero2.yaml "${AERO2_BENCH_YAML}")
+  install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml"
+          PATTERN "aero2.yaml" EXCLUDE)
+  install(FILES ${CMAKE_BINARY_DIR}/configs/aero2.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2)
+else()
+  install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml")
+endif()
 install(DIRECTORY policies/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/policies FILES_MATCHING
         PATTERN "*.safetensors" PATTERN "*.md" PATTERN "*.csv")
 install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/docs FILES_MATCHING PATTERN "*.md" PATTERN "*.png")

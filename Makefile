@@ -57,14 +57,15 @@ soak: build
 bench: build
 	bash scripts/bench.sh
 
-# The Debian package: a tree configured for /usr and /etc (the unit's ExecStart and the configs are where
-# Debian puts them), then CPack. Result: $(DEB_DIR)/aero2_<version>_<arch>.deb (docs/bench.md "Install").
+# The Debian package for one bench: a tree configured for /usr and /etc (the unit's ExecStart and the configs
+# are where Debian puts them), then CPack (scripts/package.sh). BENCH_CONFIG: the configuration the unit
+# starts, /etc/aero2/$(BENCH_CONFIG).yaml; USB_ID: the Aero 2's id from lsusb (vvvv:pppp), for the udev rule
+# and the packaged aero2.yaml, or `none`. Result: $(DEB_DIR)/aero2_<version>_<arch>.deb (docs/bench.md §10).
 DEB_DIR ?= build-deb
+BENCH_CONFIG ?= aero2
+USB_ID ?=
 package: deps
-	@cmake -S . -B $(DEB_DIR) -DCMAKE_BUILD_TYPE=Release -DAERO2_WERROR=ON -DAERO2_BUILD_TESTS=OFF \
-	  -DCMAKE_INSTALL_PREFIX=/usr -DCMAKE_INSTALL_SYSCONFDIR=/etc $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache) >/dev/null
-	@cmake --build $(DEB_DIR) -j$(JOBS)
-	@cd $(DEB_DIR) && cpack -G DEB >/dev/null && ls -1 $(CURDIR)/$(DEB_DIR)/aero2_*.deb
+	@bash scripts/package.sh $(DEB_DIR) $(BENCH_CONFIG) "$(USB_ID)" $(JOBS)
 
 format:
 	@git ls-files '*.cpp' '*.hpp' | xargs clang-format -i

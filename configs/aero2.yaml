@@ -35,11 +35,17 @@ aero2:
   pitch_limit_deg: 45          # the backend's own trip, inside the loop's soft limit
   current:
     continuous_a: 0.5          # RMS over time_constant_s (manual: 0.5 A continuous)
-    peak_a: 2.0                # instantaneous (manual: 2 A peak)
+    peak_a: 2.0                # manual: 2 A peak; on |i| low-passed over peak_time_constant_ms
+    peak_time_constant_ms: 10  # a one-sample spike below 11 A passes, 3 A sustained trips within 13 ms
     time_constant_s: 2.0
   rate_check:                  # pitch encoder vs. the rate channel (other 14002): a stuck encoder trips
     tolerance_deg: 3
     time_constant_s: 0.5
+    lag_ms: 0                  # the rate channel's lag behind the encoder, compensated (measure it: bench.md)
+  level:                       # the accelerometer (other 4000..4002) checks the rest is level before zeroing
+    max_deg: 3                 # refuse to zero further off level (every configure: start, reset, commission)
+    along: "+x"                # the accelerometer axis along the beam, positive towards motor 0's end
+    vertical: "+z"             # the axis perpendicular to the beam, up when it is level
   one_dof_mode: opposed        # the paper: u0 = u, u1 = −u; motor0_only holds motor 1 at 0 V
   usb:
     check: true                # presence before opening and a stop on hot-unplug

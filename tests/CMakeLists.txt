@@ -47,3 +47,11 @@ add_test(NAME examples.external_pd_in_aero2_eval
 add_test(NAME examples.policy_beside_the_shipped_ones
          COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller mine --policy mine=policies/ppo_integral.safetensors --out ${CMAKE_BINARY_DIR}/example-policy --no-figures --quiet && grep -q '\"mine\"' ${CMAKE_BINARY_DIR}/example-policy/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+
+# docs/bench.md §0 as written: `make package` for a bench (scripts/package.sh, its own Release tree in
+# build/package-test, mostly ccache hits), installed into a temporary root with dpkg, the udev rule's ids,
+# and the unit's ExecStart run as the service user against the emulated libhil (tests/package/).
+add_test(NAME package.bench_unit_on_emulated_libhil
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/package/bench_package_test.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR})
+set_tests_properties(package.bench_unit_on_emulated_libhil PROPERTIES TIMEOUT 1800 LABELS package)

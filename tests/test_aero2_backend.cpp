@@ -3,6 +3,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <chrono>
 #include <cmath>
@@ -317,21 +318,38 @@ TEST_CASE("aero2: the reads the backend makes are the documented channels", "[ae
   REQUIRE(b.read(0.0, m) == hal::IoStatus::ok);
   b.cleanup();
   const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  // The tick's reads (after the watchdog started); before them, configure's level check reads the
+  // accelerometer (other 4000..4002) alone.
+  const std::size_t first_tick = index_of_last(calls, "hil_watchdog_start");
+  REQUIRE(first_tick < calls.size());
   auto channels_of = [&](const std::string& name) {
+    for (std::size_t i = first_tick; i < calls.size(); ++i) {
+      if (calls[i].name == name) return calls[i].arg("ch");
+    }
+    return std::string("none");
+  };
+  for (std::size_t i = 0; i < calls.size(); ++i) {
+    const auto& c = calls[i];
+    if (c.name.rfind("hil_read_", 0) != 0) continue;
+    if (i < first_tick) {
+      CHECK(c.name == "hil_read_other");
+      CHECK(c.arg("ch") == "4000,4001,4002");
+    } else {
+      CHECK(c.arg("via") == "hil_read");  // one transaction
+    }
+  }
+  CHECK(channels_of("hil_read_encoder") == "2");
+  CHECK(channels_of("hil_read_analog") == "0,1");
+  CHECK(channels_of("hil_read_other") == "14002");
+  auto first_channels_of = [&](const std::string& name) {
     for (const auto& c : calls) {
       if (c.name == name) return c.arg("ch");
     }
     return std::string("none");
   };
-  for (const auto& c : calls) {
-    if (c.name.rfind("hil_read_", 0) == 0) CHECK(c.arg("via") == "hil_read");  // one transaction
-  }
-  CHECK(channels_of("hil_read_encoder") == "2");
-  CHECK(channels_of("hil_read_analog") == "0,1");
-  CHECK(channels_of("hil_read_other") == "14002");
-  CHECK(channels_of("hil_write_other") == "11000,11001,11002");
-  CHECK(channels_of("hil_write_digital") == "0,1");
-  CHECK(channels_of("hil_set_encoder_counts") == "0,1,2,3");
+  CHECK(first_channels_of("hil_write_other") == "11000,11001,11002");
+  CHECK(first_channels_of("hil_write_digital") == "0,1");
+  CHECK(first_channels_of("hil_set_encoder_counts") == "0,1,2,3");
 }
 
 TEST_CASE("aero2: the 80-s protocol and the steps through the emulated libhil match the sim backend",
@@ -431,11 +449,13 @@ TEST_CASE("aero2: each injected fault trips to 0 V and amplifiers off within one
        "watchdog_expired",
        hal::FaultCode::watchdog_expired,
        "the hardware watchdog had expired (timeout 100 ms)"},
+      // The peak limit acts on |i| low-passed over 10 ms (a one-sample spike below 11 A passes; the sustained
+      // case and its bound: "current spikes of one sample ..." below): 12 A crosses it in the first tick.
       {"over-current (peak)",
-       {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "3000"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "2.5"}},
+       {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "3000"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "12"}},
        "overcurrent",
        hal::FaultCode::over_current,
-       "motor 0 current 2.50 A beyond the peak limit 2.00 A"},
+       "beyond the peak limit 2.00 A"},
       {"USB unplug seen by libhil",
        {{"AERO2_HIL_EMU_UNPLUG_AFTER", "3000"}},
        "unplugged",
@@ -662,4 +682,243 @@ TEST_CASE("aero2: exit() and std::terminate with an active board still end in th
   const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
   CHECK(check_safe_start(calls) == "");
   CHECK(check_safe_end(calls) == "");
+}
+
+// ---- The bench's first hour (issue 28): level zero, refusals, spikes, lag -----------------------------
+
+namespace {
+
+// configure() on the emulated board with `env`; the message of what it threw ("" when it did not).
+std::string configure_error(hal::Aero2Params p, std::vector<std::pair<std::string, std::string>> env,
+                            const TempDir& dir, double* level_deg = nullptr, std::string* warning = nullptr) {
+  env.emplace_back("AERO2_HIL_EMU_LOG", (dir / "calls.log").string());
+  ScopedEnv scoped(env);
+  p.library = aero2::hil_test::emulated_hil_path().string();
+  p.usb_check = false;
+  hal::Aero2Backend b(p);
+  std::string error;
+  try {
+    b.configure();
+    if (level_deg != nullptr) *level_deg = b.level_rad() / kDeg;
+    if (warning != nullptr) *warning = b.setup_warning();
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  b.cleanup();
+  return error;
+}
+
+bool zeroed(const std::vector<HilCall>& calls) {
+  return std::any_of(calls.begin(), calls.end(),
+                     [](const HilCall& c) { return c.name == "hil_set_encoder_counts" && c.ok(); });
+}
+
+// The backend alone at 0 V for `ticks` base periods (configure, activate, read/write): the first fault.
+hal::Fault drive_at_rest(const config::SystemConfig& cfg, int ticks, int* fault_tick = nullptr) {
+  hal::Aero2Backend b(cfg.aero2);
+  b.configure();
+  b.activate();
+  hal::Fault f;
+  hal::Measurement m;
+  for (int k = 0; k < ticks; ++k) {
+    if (b.read(k * kPeriod, m) != hal::IoStatus::ok || b.write(hal::Command{0.0}) != hal::IoStatus::ok) {
+      f = b.fault();
+      if (fault_tick != nullptr) *fault_tick = k;
+      break;
+    }
+  }
+  b.cleanup();
+  return f;
+}
+
+}  // namespace
+
+TEST_CASE("aero2: a beam resting off level is refused at configure with the angle measured",
+          "[aero2][level]") {
+  TempDir dir("level");
+  hal::Aero2Params p;  // level.max_deg 3 (default)
+  SECTION("8 deg off level: refused, the encoder not zeroed, the board closed") {
+    // Before the level check, configure zeroed here and every limit moved by 8°.
+    const std::string e = configure_error(p, {{"AERO2_HIL_EMU_REST_TILT_DEG", "8"}}, dir);
+    INFO(e);
+    CHECK_THAT(e, Catch::Contains("the beam rests +8.0 deg off level") &&
+                      Catch::Contains("aero2.level.max_deg 3.0") && Catch::Contains("not zeroed"));
+    const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+    CHECK_FALSE(zeroed(calls));
+    CHECK(index_of_last(calls, "hil_close") < calls.size());
+  }
+  SECTION("the other way, -5 deg") {
+    CHECK_THAT(configure_error(p, {{"AERO2_HIL_EMU_REST_TILT_DEG", "-5"}}, dir),
+               Catch::Contains("rests -5.0 deg off level"));
+  }
+  SECTION("2 deg off level: within the 3 deg, zeroed, and the angle measured to 0.01 deg") {
+    double level = 0.0;
+    CHECK(configure_error(p, {{"AERO2_HIL_EMU_REST_TILT_DEG", "2"}}, dir, &level).empty());
+    CHECK(level == Approx(2.0).margin(0.01));
+    CHECK(zeroed(aero2::hil_test::read_call_log(dir / "calls.log")));
+  }
+  SECTION("level.max_deg: 0 skips the check (and the accelerometer)") {
+    p.level_max_rad = 0.0;
+    CHECK(configure_error(p, {{"AERO2_HIL_EMU_REST_TILT_DEG", "8"}, {"AERO2_HIL_EMU_NO_ACCEL", "1"}}, dir)
+              .empty());
+  }
+  SECTION("no accelerometer: refused, naming it and the key that skips the check") {
+    CHECK_THAT(configure_error(p, {{"AERO2_HIL_EMU_NO_ACCEL", "1"}}, dir),
+               Catch::Contains("accelerometer") && Catch::Contains("aero2.level.max_deg: 0"));
+  }
+  SECTION("the axes and their signs come from aero2.level") {
+    p.level_along = {0, -1};  // -x: the accelerometer mounted the other way round
+    CHECK_THAT(configure_error(p, {{"AERO2_HIL_EMU_REST_TILT_DEG", "8"}}, dir),
+               Catch::Contains("rests -8.0 deg off level") && Catch::Contains("-x"));
+  }
+}
+
+TEST_CASE("aero2: the level section parses strictly", "[aero2][level][config]") {
+  TempDir dir("levelcfg");
+  const auto c = load_bench(
+      dir, aero2::hil_test::bench_yaml("aero2", "  level: {max_deg: 5, along: \"-y\", vertical: \"+z\"}\n"));
+  CHECK(c.aero2.level_max_rad == Approx(5.0 * kDeg));
+  CHECK(c.aero2.level_along.index == 1);
+  CHECK(c.aero2.level_along.sign == -1);
+  CHECK_THROWS_WITH(load_bench(dir, aero2::hil_test::bench_yaml("aero2", "  level: {along: \"+z\"}\n")),
+                    Catch::Contains("bench.yaml") && Catch::Contains("vertical"));
+  CHECK_THROWS_WITH(load_bench(dir, aero2::hil_test::bench_yaml("aero2", "  level: {along: up}\n")),
+                    Catch::Contains("bench.yaml") && Catch::Contains("along"));
+}
+
+TEST_CASE("aero2: refusals a real board may give", "[aero2][refusal]") {
+  TempDir dir("refuse");
+  hal::Aero2Params p;
+  SECTION("the LED's watchdog expiration state refused: a warning, and the start goes on") {
+    // Before: configure aborted (hil.h: most cards support no expiration states for other outputs).
+    std::string warning;
+    CHECK(configure_error(p, {{"AERO2_HIL_EMU_NO_OTHER_EXPIRATION", "1"}}, dir, nullptr, &warning).empty());
+    CHECK_THAT(warning, Catch::Contains("LED") && Catch::Contains("still drops the motors to 0 V"));
+    const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+    CHECK(zeroed(calls));
+    // The motor and amplifier expiration states are still set (and stay fatal when refused).
+    CHECK(index_of_last(calls, "hil_watchdog_set_analog_expiration_state") < calls.size());
+    CHECK(index_of_last(calls, "hil_watchdog_set_digital_expiration_state") < calls.size());
+  }
+  SECTION("hil_watchdog_clear: only \"nothing to clear\" is ignored") {
+    // A fresh board answers "nothing to clear" (QERR_HIL_WATCHDOG_CLEAR, -599): configure goes on.
+    CHECK(configure_error(p, {}, dir).empty());
+    const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+    const auto clear = std::find_if(calls.begin(), calls.end(),
+                                    [](const HilCall& c) { return c.name == "hil_watchdog_clear"; });
+    REQUIRE(clear != calls.end());
+    CHECK(clear->rc == -599);
+    // Any other error leaves the outputs protected: configure stops and says so (before: ignored).
+    CHECK_THAT(configure_error(p, {{"AERO2_HIL_EMU_CLEAR_FAILS", "1"}}, dir),
+               Catch::Contains("hil_watchdog_clear failed") && Catch::Contains("could not be cleared"));
+  }
+}
+
+TEST_CASE("aero2: where hil_write is refused the backend falls back to separate writes", "[aero2][refusal]") {
+  // Before: the first tick's hil_write failed and tripped (device_error).
+  const auto r = run_emulated("", {{"AERO2_HIL_EMU_NO_HIL_WRITE", "1"}},
+                              rt::ReferenceProfile::constant(5.0 * kDeg, 4.0));
+  INFO(r.run.result.fault.message());
+  CHECK_FALSE(r.run.result.faulted);
+  CHECK(check_safe_start(r.calls) == "");
+  CHECK(check_safe_end(r.calls) == "");
+  // The beam still follows the step: the writes reached the motors.
+  const double last_deg = r.run.result.samples.back().pitch_rad / kDeg;
+  std::printf("separate writes (no hil_write): pitch %.2f deg at 4 s of a 5-deg step\n", last_deg);
+  CHECK(last_deg == Approx(5.0).margin(1.0));
+}
+
+TEST_CASE("aero2: after a watchdog expiry a refused read counts as the expiry", "[aero2][watchdog]") {
+  // Both behaviours of a board after an expiry: writes refused (the emulator's default) and reads refused
+  // too (AERO2_HIL_EMU_EXPIRY_REFUSES_READS; before: "hil_read failed", a device error).
+  for (const bool refuses_reads : {false, true}) {
+    DYNAMIC_SECTION("reads refused after expiry: " << refuses_reads) {
+      std::vector<std::pair<std::string, std::string>> env = {
+          {"AERO2_HIL_EMU_WATCHDOG_EXPIRE_AFTER", "3000"}};
+      if (refuses_reads) env.emplace_back("AERO2_HIL_EMU_EXPIRY_REFUSES_READS", "1");
+      const auto r = run_emulated("", env, rt::ReferenceProfile::paper_80s());
+      REQUIRE(r.run.result.faulted);
+      INFO(r.run.result.fault.message());
+      CHECK(r.run.result.fault.code == hal::FaultCode::watchdog_expired);
+      CHECK_THAT(std::string(r.run.result.fault.message()),
+                 Catch::Contains("the hardware watchdog had expired"));
+      const HilCall* ev = find_event(r.calls, "watchdog_expired");
+      REQUIRE(ev != nullptr);
+      CHECK(r.run.result.samples.back().time_s - ev->t <= kPeriod + 1e-9);
+      CHECK(check_safe_end(r.calls) == "");
+    }
+  }
+}
+
+TEST_CASE("aero2: current spikes of one sample do not trip, a sustained over-current does within the bound",
+          "[aero2][trip][current]") {
+  TempDir dir("spike");
+  const auto cfg = load_bench(dir, aero2::hil_test::bench_yaml("aero2"));
+  const double tau = cfg.aero2.current_peak_time_constant_s;  // 10 ms
+  REQUIRE(tau == Approx(0.01));
+  SECTION("one sample of +8 A (a reading of 8 A at rest) does not trip") {
+    // Before: any sample above 2 A tripped. A one-sample spike S moves the 10-ms filter by S·(1 − e^(−2/10))
+    // = 0.18·S: 1.45 A for 8 A, below the 2-A peak limit (spikes up to 11 A pass).
+    ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
+                   {"AERO2_HIL_EMU_CURRENT_SPIKE_AT", "200"},
+                   {"AERO2_HIL_EMU_OVERCURRENT_A", "8"}});
+    const hal::Fault f = drive_at_rest(cfg, 400);
+    INFO(f.message());
+    CHECK_FALSE(f.active());
+  }
+  SECTION("the same spike with peak_time_constant_ms: 0 (the old instantaneous trip) trips: the defect") {
+    const auto instant = load_bench(
+        dir, aero2::hil_test::bench_yaml("aero2", "  current: {peak_time_constant_ms: 0}\n"));
+    ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
+                   {"AERO2_HIL_EMU_CURRENT_SPIKE_AT", "200"},
+                   {"AERO2_HIL_EMU_OVERCURRENT_A", "8"}});
+    int tick = -1;
+    const hal::Fault f = drive_at_rest(instant, 400, &tick);
+    CHECK(f.code == hal::FaultCode::over_current);
+    CHECK(tick == 200);
+  }
+  SECTION("a sustained 3 A trips within tau*ln(I/(I-2)) + one tick") {
+    ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
+                   {"AERO2_HIL_EMU_OVERCURRENT_AFTER", "200"},
+                   {"AERO2_HIL_EMU_OVERCURRENT_A", "3"}});
+    int tick = -1;
+    const hal::Fault f = drive_at_rest(cfg, 400, &tick);
+    REQUIRE(f.active());
+    CHECK(f.code == hal::FaultCode::over_current);
+    CHECK_THAT(std::string(f.message()), Catch::Contains("beyond the peak limit 2.00 A"));
+    // Tick k reads the emulator's cycle k: the over-current began after tick 199's reading, so it has lasted
+    // at most (tick − 199) periods when tick `tick` trips.
+    const double after_s = (tick - 199) * kPeriod;
+    const double bound_s = tau * std::log(3.0 / (3.0 - 2.0)) + kPeriod;
+    std::printf("sustained 3 A: peak trip %.1f ms after it began (bound %.1f ms)\n", after_s * 1e3,
+                bound_s * 1e3);
+    CHECK(after_s >= 0.0);
+    CHECK(after_s <= bound_s + 1e-9);
+  }
+}
+
+TEST_CASE("aero2: the rate check compensates the rate channel's lag", "[aero2][trip][rate]") {
+  // A fast hand lift (30° over 0.25 s: up to 377 deg/s) with the rate channel 20 ms behind the encoder: the
+  // lag alone makes the sum reach L·ω = 7.5°, beyond the 3° tolerance (+ dt·|ω| = 0.75° of widening).
+  TempDir dir("lag");
+  const auto lift = aero2::hil_test::write_file(dir / "lift", "");
+  auto run = [&](const std::string& rate_check) {
+    const auto cfg = load_bench(dir, aero2::hil_test::bench_yaml("aero2", rate_check));
+    ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
+                   {"AERO2_HIL_EMU_RATE_LAG_MS", "20"},
+                   {"AERO2_HIL_EMU_HAND_LIFT_FILE", lift.string()},
+                   {"AERO2_HIL_EMU_HAND_LIFT_DEG", "30"},
+                   {"AERO2_HIL_EMU_HAND_LIFT_S", "0.25"}});
+    return drive_at_rest(cfg, 500);
+  };
+  SECTION("without the lag configured the fast lift is a nuisance trip (the defect reproduced)") {
+    const hal::Fault f = run("  rate_check: {tolerance_deg: 3, lag_ms: 0}\n");
+    CHECK(f.active());
+    CHECK_THAT(std::string(f.message()), Catch::Contains("disagree"));
+  }
+  SECTION("with rate_check.lag_ms: 20 it stays quiet") {
+    const hal::Fault f = run("  rate_check: {tolerance_deg: 3, lag_ms: 20}\n");
+    INFO(f.message());
+    CHECK_FALSE(f.active());
+  }
 }

@@ -19,6 +19,7 @@
 #include <sstream>
 #include <thread>
 
+#include "aero2/daemon/commissioning.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/control_loop.hpp"
 #include "aero2/rt/reference_profile.hpp"
@@ -129,6 +130,12 @@ std::string daemon_yaml(const TempDir& dir, const std::string& daemon_section,
          "}\nrecord: {path: " + (dir / "run.csv").string() + ", directory: " + dir.path().string() +
          "}\ndaemon: {state_directory: " + dir.path().string() + (daemon_section.empty() ? "" : ", ") +
          daemon_section + "}\n";
+}
+
+// What `aero2ctl commission` leaves when every check passed, for the configuration `cfg`: `arm` (and
+// arm_at_start) on the aero2 backend needs it. These tests are about the run, not about commissioning.
+void commissioned(const TempDir& dir, const std::filesystem::path& cfg) {
+  (void)daemon::write_commissioning_report(dir.path(), cfg, "aero2", "0", {}, true, 0.0, 0.0);
 }
 
 // Polls the daemon's stderr for `text` (true) until it exits or the timeout passes (false).
@@ -258,6 +265,7 @@ void protocol_through_daemon(double duration_s) {
   TempDir dir("d_proto");
   const auto cfg_path = aero2::hil_test::write_file(
       dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_profile: paper_80s"));
+  commissioned(dir, cfg_path);
   const auto sim_cfg = config::load_system_config(
       aero2::hil_test::write_file(dir / "sim.yaml", aero2::hil_test::bench_yaml("sim")));
   ScopedEnv env(emulator_env(dir, {}));
@@ -331,6 +339,7 @@ TEST_CASE("aero2d: SIGTERM through the emulated libhil ends in the safe sequence
   TempDir dir("d_term");
   const auto cfg = aero2::hil_test::write_file(
       dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_profile: paper_80s"));
+  commissioned(dir, cfg);
   ScopedEnv env(emulator_env(dir, {}));
   Daemon d(dir, {"--config", cfg.string()});
   REQUIRE(wait_running(dir / "calls.log", 500, 30.0));
@@ -389,6 +398,7 @@ TEST_CASE("aero2d: each injected fault ends in the latched safe state with the c
       // A 5° reference from the start: the beam is moving when the encoder sticks.
       const auto cfg = aero2::hil_test::write_file(
           dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true, start_reference_deg: 5", c.extra_aero2));
+      commissioned(dir, cfg);
       ScopedEnv env(emulator_env(dir, c.env));
       Daemon d(dir, {"--config", cfg.string()});
       // A physical backend latches the fault: the daemon stays up in the safe state until told otherwise.
@@ -442,6 +452,7 @@ TEST_CASE("aero2d on the aero2 backend starts disarmed: 0 V and amplifiers off u
   if (!have_aero2d()) return;
   TempDir dir("d_disarmed");
   const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, ""));
+  commissioned(dir, cfg);
   ScopedEnv env(emulator_env(dir, {}));
   Daemon d(dir, {"--config", cfg.string()});
   auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
@@ -488,6 +499,7 @@ TEST_CASE("aero2d on the aero2 backend: a fault latches; arm is refused until re
   TempDir dir("d_latch");
   const auto cfg =
       aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, "start_reference_deg: 5"));
+  commissioned(dir, cfg);
   // Motor 0 draws 2.5 A more from control cycle 2500 (5 s) after each hil_open: beyond the 2 A peak.
   ScopedEnv env(emulator_env(
       dir, {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "2500"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "2.5"}}));
@@ -548,6 +560,7 @@ TEST_CASE("aero2d restarted after a crash starts disarmed and shows the previous
   TempDir dir("d_crash");
   // arm_at_start: true on purpose: even then, the start after a crash is disarmed.
   const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true"));
+  commissioned(dir, cfg);
   {
     ScopedEnv env(emulator_env(dir, {}));
     Daemon first(dir, {"--config", cfg.string()});
@@ -691,8 +704,9 @@ TEST_CASE("commissioning detects a reversed encoder sign", "[aero2][daemon][comm
   print_checks("encoder reversed", r);
   CHECK(r.checks.at("encoder_sign")["pass"] == false);
   CHECK(r.checks.at("encoder_sign")["value"].get<double>() == Approx(-20.0).margin(1.0));
+  // The accelerometer saw the lift go up: the encoder, not the hand, is the other way round.
   CHECK_THAT(r.checks.at("encoder_sign")["detail"].get<std::string>(),
-             Catch::Contains("encoder sign is reversed"));
+             Catch::Contains("the encoder counts the other way") && Catch::Contains("+20."));
   CHECK(r.finish["passed"] == false);
 }
 
@@ -749,4 +763,152 @@ TEST_CASE("commissioning pulses stay within their voltage and pitch limits on th
   CHECK(r.finish["max_abs_voltage"].get<double>() <= 2.5 + 1e-9);
   CHECK(r.checks.at("motor0_direction")["pass"] == true);
   CHECK(std::abs(r.checks.at("one_dof_mode")["value"].get<double>()) <= 1.0);
+}
+
+// ---- The bench's first hour (issue 28) ------------------------------------------------------------------
+
+TEST_CASE("commissioning tells the other end lifted from a reversed encoder (the accelerometer)",
+          "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  // The person lifts motor 1's end: encoder and accelerometer both read -20 deg. Before, the prompt said
+  // "lift the nose" and this read as "the encoder sign is reversed" on a correctly wired bench.
+  const auto r = commission_emulated("c_other_end", {{"AERO2_HIL_EMU_HAND_LIFT_DEG", "-20"}});
+  print_checks("the other end lifted", r);
+  CHECK(r.checks.at("encoder_sign")["pass"] == false);
+  CHECK(r.checks.at("encoder_sign")["value"].get<double>() == Approx(-20.0).margin(1.0));
+  CHECK_THAT(r.checks.at("encoder_sign")["detail"].get<std::string>(),
+             Catch::Contains("motor 1's end went up") && Catch::Contains("lift the other end"));
+}
+
+TEST_CASE("commissioning passes the watchdog check on a board that refuses reads after the expiry",
+          "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  // hil.h: an expired watchdog "prevents further access to the hardware". Before, the refused read was an I/O
+  // failure: watchdog_expiry and a watchdog_io check failed and the session's I/O stopped.
+  const auto r = commission_emulated("c_wd_reads", {{"AERO2_HIL_EMU_EXPIRY_REFUSES_READS", "1"}});
+  print_checks("reads refused after expiry", r);
+  REQUIRE(r.checks.count("watchdog_expiry") == 1);
+  CHECK(r.checks.at("watchdog_expiry")["pass"] == true);
+  CHECK_THAT(r.checks.at("watchdog_expiry")["detail"].get<std::string>(), Catch::Contains("refused reads"));
+  // The refusal came after the timeout (100 ms), within 3 timeouts.
+  const double at_ms = r.checks.at("watchdog_expiry")["value"].get<double>();
+  CHECK(at_ms >= 100.0);
+  CHECK(at_ms <= 300.0);
+  CHECK(r.checks.count("watchdog_io") == 0);
+  CHECK(r.finish["passed"] == true);
+}
+
+TEST_CASE("commissioning compares the zero with the accelerometer's level", "[aero2][daemon][commission]") {
+  if (!have_aero2d()) return;
+  const auto r = commission_emulated("c_level", {{"AERO2_HIL_EMU_REST_TILT_DEG", "2"}});
+  CHECK(r.checks.at("encoder_zero")["pass"] == true);  // 2° is within aero2.level.max_deg 3
+  CHECK_THAT(r.checks.at("encoder_zero")["detail"].get<std::string>(),
+             Catch::Contains("the accelerometer puts the encoder's 0 at +2.0"));
+}
+
+TEST_CASE("aero2d on a beam resting off level stops before anything is powered, naming the angle",
+          "[aero2][daemon][level]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_tilt");
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, ""));
+  ScopedEnv env(emulator_env(dir, {{"AERO2_HIL_EMU_REST_TILT_DEG", "8"}}));
+  Daemon d(dir, {"--config", cfg.string()});
+  const int status = d.wait(30.0);
+  INFO(d.err());
+  REQUIRE(status != -1);
+  CHECK(exit_code(status) == 4);
+  CHECK_THAT(d.err(), Catch::Contains("rests +8.0 deg off level"));
+  const auto calls = aero2::hil_test::read_call_log(dir / "calls.log");
+  CHECK_FALSE(amplifiers_were_enabled(calls));
+  for (const auto& c : calls) CHECK(c.name != "hil_set_encoder_counts");
+}
+
+TEST_CASE("aero2d: arm on the aero2 backend needs a passed commissioning report, or force",
+          "[aero2][daemon][arm]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_gate");
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, "arm_at_start: true"));
+  ScopedEnv env(emulator_env(dir, {}));
+  Daemon d(dir, {"--config", cfg.string()});
+  auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+  INFO(d.err());
+  REQUIRE(client);
+  nlohmann::json st;
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["time_s"].get<double>() >= 0.5; }, 30.0, st));
+  // arm_at_start is an arm too: refused at start, the daemon runs disarmed.
+  CHECK(st["state"] == "disarmed");
+  CHECK(st["amplifiers"] == false);
+  CHECK_THAT(d.err(), Catch::Contains("arm_at_start refused"));
+  CHECK(st["commissioning"]["report"]["matches"] == false);
+  // Before: `arm` was taken (only a warning at start).
+  const auto refused = client->request(R"({"cmd":"arm"})");
+  INFO(refused.dump());
+  CHECK(refused["ok"] == false);
+  CHECK_THAT(refused["error"].get<std::string>(), Catch::Contains("no passed commissioning report") &&
+                                                      Catch::Contains("aero2ctl commission") &&
+                                                      Catch::Contains("force"));
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  CHECK_FALSE(amplifiers_were_enabled(aero2::hil_test::read_call_log(dir / "calls.log")));
+  CHECK(client->request(R"({"cmd":"arm","force":"yes"})")["ok"] == false);  // force is a boolean
+  // With force: taken, logged and shown in the status.
+  const auto forced = client->request(R"({"cmd":"arm","force":true})");
+  INFO(forced.dump());
+  REQUIRE(forced["ok"] == true);
+  REQUIRE(wait_status(
+      *client, [](const nlohmann::json& j) { return j["state"] == "armed"; }, 10.0, st));
+  CHECK(st["amplifiers"] == true);
+  CHECK(st["commissioning"]["report"]["forced_arms"] == 1);
+  CHECK(st["commissioning"]["report"]["last_forced_arm_at"].is_string());
+  CHECK(wait_for_stderr(d, "arm forced without a passed commissioning report", 5.0));
+  d.signal(SIGTERM);
+  REQUIRE(d.wait(20.0) != -1);
+}
+
+TEST_CASE("aero2d after a SIGKILL: the stale board lock is named with the command that clears it",
+          "[aero2][daemon][lock]") {
+  if (!have_aero2d()) return;
+  TempDir dir("d_lock");
+  const auto cfg = aero2::hil_test::write_file(dir / "bench.yaml", daemon_yaml(dir, ""));
+  // The emulated HIL lock: a POSIX named semaphore with the board type in its name, unique to this test.
+  const std::string lock = "quanser_aero2_usb-test-" + std::to_string(getpid());
+  const std::filesystem::path lock_file = "/dev/shm/sem." + lock;
+  std::filesystem::remove(lock_file);
+  ScopedEnv env(emulator_env(dir, {{"AERO2_HIL_EMU_LOCK_NAME", lock}}));
+  {
+    Daemon first(dir, {"--config", cfg.string()});
+    REQUIRE(connect_when_ready(dir / "aero2d.sock", 30.0));
+    REQUIRE(std::filesystem::exists(lock_file));
+    first.signal(SIGKILL);  // no hil_close: the lock stays taken
+    REQUIRE(first.wait(10.0) != -1);
+  }
+  std::filesystem::remove(dir / "aero2d.sock");
+  Daemon second(dir, {"--config", cfg.string()});
+  const int status = second.wait(30.0);
+  const std::string err = second.err();
+  INFO(err);
+  REQUIRE(status != -1);
+  CHECK(exit_code(status) == 4);
+  // Before: "... can leave it unopenable until it is replugged" (which does not clear it).
+  CHECK_THAT(err, Catch::Contains("the board is already open") && Catch::Contains(lock_file.string()) &&
+                      Catch::Contains("no live process holds it") &&
+                      Catch::Contains("sudo rm " + lock_file.string()));
+  // The command it names clears it: the next start opens the board.
+  std::filesystem::remove(lock_file);  // what `sudo rm` does
+  {
+    Daemon third(dir, {"--config", cfg.string()});
+    auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+    INFO(third.err());
+    REQUIRE(client);
+    // A second daemon while it runs: the lock is held by a live process, and that is what it says.
+    TempDir dir2("d_lock2");
+    const auto cfg2 = aero2::hil_test::write_file(dir2 / "bench.yaml", daemon_yaml(dir2, ""));
+    Daemon fourth(dir2, {"--config", cfg2.string()});
+    REQUIRE(fourth.wait(30.0) != -1);
+    CHECK_THAT(fourth.err(), Catch::Contains("held by pid") && Catch::Contains("aero2d"));
+    third.signal(SIGTERM);
+    REQUIRE(third.wait(20.0) != -1);
+  }
+  // A clean stop gives the lock back: nothing is left behind.
+  CHECK_FALSE(std::filesystem::exists(lock_file));
 }

@@ -83,7 +83,9 @@ TEST_CASE("aero2 I/O: a tick in immediate mode is one hil_read and one hil_write
     if (c.arg("via") == "hil_write") ++via_write;
     if (c.name == "hil_read_encoder") CHECK(c.arg("ch") == "2");
     if (c.name == "hil_read_analog") CHECK(c.arg("ch") == "0,1");
-    if (c.name == "hil_read_other") CHECK(c.arg("ch") == "14002");
+    // The rate channel every tick; the accelerometer only in configure's level check (before any tick).
+    if (c.name == "hil_read_other")
+      CHECK((c.arg("ch") == "14002" || (c.arg("ch") == "4000,4001,4002" && c.arg("via").empty())));
   }
   CHECK(via_read == 3 * kTicks);  // encoder, analog and other lines of each hil_read
   CHECK(via_write >= kTicks);

@@ -32,7 +32,8 @@ TEST_CASE("on a physical backend a select that is not bumpless is refused unless
   const auto st = c.request(R"({"cmd":"status"})");
   INFO(st.dump());
   REQUIRE(st.at("backend").get<std::string>().find("aero2") != std::string::npos);
-  REQUIRE(c.request(R"({"cmd":"arm"})").at("ok") == true);
+  // Not commissioned (this test is about select): arm with force.
+  REQUIRE(c.request(R"({"cmd":"arm","force":true})").at("ok") == true);
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
 
   auto r = c.request(R"({"cmd":"select","controller":"ppo"})");

@@ -372,7 +372,15 @@ int main(int argc, char** argv) {
     req = {{"cmd", "select"}, {"controller", name}};
     if (force) req["force"] = true;
   });
-  simple("arm", "arm", "Run the controller (a physical backend: enables the amplifiers)");
+  bool force_arm = false;
+  auto* arm = app.add_subcommand("arm", "Run the controller (a physical backend: enables the amplifiers)");
+  arm->add_flag("--force", force_arm,
+                "Arm a physical backend without a passed commissioning report for this configuration "
+                "(logged, shown in the status)");
+  arm->callback([&] {
+    req = {{"cmd", "arm"}};
+    if (force_arm) req["force"] = true;
+  });
   simple("disarm", "disarm", "Hold 0 V");
   simple("reset", "reset", "Clear a latched fault (physical backends); then `arm`");
   bool yes = false;

@@ -62,9 +62,14 @@ nlohmann::json to_json(const CommissioningCheck& c) {
 
 const std::vector<CommissioningStep>& commissioning_steps() {
   static const std::vector<CommissioningStep> steps{
-      {"zero", "Let the beam hang still at rest (it was zeroed there)."},
+      {"zero",
+       "Let the beam hang still at rest (it was zeroed there; the accelerometer says how far that is from "
+       "level)."},
       {"encoder",
-       "Now lift the NOSE of the beam UP by hand to about +20 degrees, then lower it back to rest."},
+       "Now lift the beam's MOTOR-0 END (the end whose rotor is driven by motor 0, HIL analog output 0 -- "
+       "the rotor the motors step pulses first; positive pitch is that end going up) by hand to about +20 "
+       "degrees, then lower it back to rest. Lifted the other end (motor 1's rotor) by mistake? The "
+       "accelerometer tells, the step says so: run it again."},
       {"rate", "(no action: the rate channel is compared with the encoder over your movement)"},
       {"motors", "Hands off the beam: three short low-voltage pulses follow (motor 0, motor 1, both)."},
       {"led", "Watch the Aero 2's LED: red, green, blue in turn."},
@@ -158,7 +163,8 @@ void CommissioningSession::thread_main() {
     if (step.empty()) {
       // Between steps: 0 V, watchdog reloaded every period (until the watchdog test expired it). After an
       // I/O failure nothing more is written: wait for the caller to end the session.
-      if (!failure().empty() || !tick(0.0, 0.0, !expired_, s)) {
+      // After the watchdog test nothing is read either: a board may refuse reads until it is cleared.
+      if (!failure().empty() || expired_ || !tick(0.0, 0.0, true, s)) {
         std::unique_lock lock(mutex_);
         cv_.wait_for(lock, std::chrono::milliseconds(20), [&] { return quit_ || !request_.empty(); });
       }
@@ -198,10 +204,21 @@ bool CommissioningSession::tick(double u0, double u1, bool reload, Sample& out) 
   now_s_ += period_s_;
   hal::Measurement m;
   if (access_.commission_read(now_s_, m) != hal::IoStatus::ok) {
+    // During the watchdog test (no reloads) a refused read may be the expiry itself: hil.h says an expired
+    // watchdog prevents further access to the hardware. Ask the watchdog (it had expired: 0).
+    if (!reload && active_ && access_.commission_reload_watchdog() == 0) {
+      reads_refused_by_expiry_ = true;
+      return false;
+    }
     const std::lock_guard lock(mutex_);
     if (failure_.empty()) failure_ = "reading the sensors failed (HIL error)";
     return false;
   }
+  double magnitude = 0.0;
+  double level_deg = std::numeric_limits<double>::quiet_NaN();
+  if (read_level_ && !access_.commission_read_level(level_deg, magnitude))
+    level_deg = std::numeric_limits<double>::quiet_NaN();
+  out.level_deg = level_deg;
   out.t = now_s_;
   out.pitch_deg = m.pitch_rad * kRadToDeg;
   out.rate_deg_s = m.pitch_rate_rad_s * kRadToDeg;
@@ -272,6 +289,19 @@ bool CommissioningSession::wait_still(double timeout_s, double& pitch_deg) {
   return false;
 }
 
+bool CommissioningSession::level(int n, double& pitch_deg) {
+  if (!(access_.commission_level_max_deg() > 0.0)) return false;
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    double p = 0.0;
+    double magnitude = 0.0;
+    if (!access_.commission_read_level(p, magnitude)) return false;
+    sum += p;
+  }
+  pitch_deg = sum / n;
+  return true;
+}
+
 std::vector<CommissioningCheck> CommissioningSession::step_zero() {
   std::vector<Sample> rest;
   if (!hold(0.5, &rest) || rest.empty()) return {{"encoder_zero", false, 0.0, "deg", "no readings"}};
@@ -284,17 +314,38 @@ std::vector<CommissioningCheck> CommissioningSession::step_zero() {
     sum += s.pitch_deg;
   }
   const double mean = sum / static_cast<double>(rest.size());
-  const bool pass = std::abs(mean) <= 0.5 && hi - lo <= 0.5;
-  return {
-      {"encoder_zero", pass, mean, "deg",
-       format("at rest: mean %.2f deg, spread %.2f deg over 0.5 s (zeroed at configure: the beam must hang "
-              "still; a pass needs |mean| <= 0.5 and spread <= 0.5)",
-              mean, hi - lo)}};
+  bool pass = std::abs(mean) <= 0.5 && hi - lo <= 0.5;
+  std::string detail = format(
+      "at rest: mean %.2f deg, spread %.2f deg over 0.5 s (zeroed at configure: the beam must hang "
+      "still; a pass needs |mean| <= 0.5 and spread <= 0.5)",
+      mean, hi - lo);
+  // The zero against the accelerometer's absolute level: where the encoder reads `mean`, the beam is
+  // `level_deg` off level, so the encoder's 0 is level_deg − mean off level.
+  double level_deg = 0.0;
+  const double limit = access_.commission_level_max_deg();
+  if (level(20, level_deg)) {
+    const double offset = level_deg - mean;
+    const bool level_ok = std::abs(offset) <= limit;
+    pass = pass && level_ok;
+    detail += format(
+        "; the accelerometer puts the encoder's 0 at %+.2f deg from level (a pass needs within "
+        "+-%.1f deg, aero2.level.max_deg)%s",
+        offset, limit, level_ok ? "" : ": the zero is off level, every limit with it");
+  } else {
+    detail += limit > 0.0 ? "; the accelerometer could not be read: the zero is not compared with level"
+                          : "; not compared with level (aero2.level.max_deg: 0)";
+  }
+  return {{"encoder_zero", pass, mean, "deg", detail}};
 }
 
 std::vector<CommissioningCheck> CommissioningSession::step_encoder() {
   hand_.clear();
   Sample s;
+  read_level_ = access_.commission_level_max_deg() > 0.0;
+  struct LevelOff {
+    bool& flag;
+    ~LevelOff() { flag = false; }
+  } level_off{read_level_};
   const int n = static_cast<int>(std::ceil(params_.hand_timeout_s / period_s_));
   double peak = 0.0;
   int after_peak = -1;  // ticks since the move reached hand_min_deg
@@ -316,15 +367,37 @@ std::vector<CommissioningCheck> CommissioningSession::step_encoder() {
              "no hand movement beyond %.0f deg within %.0f s (largest %.2f deg): is the encoder connected?",
              params_.hand_min_deg, params_.hand_timeout_s, peak)}};
   }
+  // Which end went up: the accelerometer's pitch change from the start to the encoder's peak (NaN without
+  // one). It tells a reversed encoder from the other end lifted.
+  std::size_t k_peak = 0;
+  for (std::size_t k = 0; k < hand_.size(); ++k) {
+    if (std::abs(hand_[k].pitch_deg) > std::abs(hand_[k_peak].pitch_deg)) k_peak = k;
+  }
+  const double level_change = hand_[k_peak].level_deg - hand_.front().level_deg;
+  const bool have_level = std::isfinite(level_change) && std::abs(level_change) >= 0.5 * params_.hand_min_deg;
+  const std::string level_text =
+      have_level ? format("; the accelerometer %+.1f deg", level_change) : std::string();
+  if (have_level && (level_change > 0.0) != (peak > 0.0)) {
+    return {{"encoder_sign", false, peak, "deg",
+             format("the lift read %+.1f deg on the encoder but %+.1f deg on the accelerometer: the encoder "
+                    "counts the other way (swap its A/B lines), or aero2.level.along has the wrong sign",
+                    peak, level_change)}};
+  }
   if (peak > 0.0) {
     return {{"encoder_sign", true, peak, "deg",
-             format("nose up by hand read %+.1f deg (positive: as the model assumes)", peak)}};
+             format("motor-0 end up by hand read %+.1f deg%s (positive: as the model assumes)", peak,
+                    level_text.c_str())}};
   }
-  return {
-      {"encoder_sign", false, peak, "deg",
-       format("nose up by hand read %+.1f deg: the encoder sign is reversed (swap its A/B lines, or the lift "
-              "was nose down)",
-              peak)}};
+  if (have_level) {
+    return {{"encoder_sign", false, peak, "deg",
+             format("the lift read %+.1f deg%s: both agree that motor 1's end went up, not motor 0's. Run "
+                    "the step again and lift the other end (motor 0's rotor)",
+                    peak, level_text.c_str())}};
+  }
+  return {{"encoder_sign", false, peak, "deg",
+           format("motor-0 end up by hand read %+.1f deg: either the encoder counts the other way (swap its "
+                  "A/B lines) or motor 1's end was lifted (no accelerometer reading tells which)",
+                  peak)}};
 }
 
 std::vector<CommissioningCheck> CommissioningSession::step_rate() {
@@ -447,20 +520,20 @@ std::vector<CommissioningCheck> CommissioningSession::step_motors() {
     std::string what = format("%s with V = %.1f V: pitch %+.2f deg within %.2f s%s", p.label, v, peak,
                               4 * n1 * period_s_, hard_limit ? " (pitch limit reached: 0 V)" : "");
     if (std::string(p.check) == "motor0_direction") {
-      what += up     ? ": motor 0 lifts the nose"
-              : down ? ": motor 0 lowers the nose: it is wired the other way"
+      what += up     ? ": motor 0 lifts its own end (positive pitch)"
+              : down ? ": motor 0 lowers its own end: it is wired the other way"
                      : ": no response: is motor 0 connected and its amplifier on?";
     } else if (std::string(p.check) == "motor1_direction") {
-      what += up     ? ": u1 = -u lifts the nose as the model assumes"
-              : down ? ": u1 = -u lowers the nose: motor 1 is wired the other way (swap its leads)"
+      what += up     ? ": u1 = -u lifts motor 0's end as the model assumes"
+              : down ? ": u1 = -u lowers motor 0's end: motor 1 is wired the other way (swap its leads)"
                      : ": no response: is motor 1 connected and its amplifier on?";
     } else {
-      what +=
-          up ? format(": one_dof_mode %s lifts the nose", opposed_ ? "opposed" : "motor0_only")
-             : format(
-                   ": one_dof_mode %s does not lift the nose: the motors work against each other or a motor "
-                   "is reversed",
-                   opposed_ ? "opposed" : "motor0_only");
+      what += up ? format(": one_dof_mode %s lifts motor 0's end", opposed_ ? "opposed" : "motor0_only")
+                 : format(
+                       ": one_dof_mode %s does not lift motor 0's end: the motors work against each other or "
+                       "a motor "
+                       "is reversed",
+                       opposed_ ? "opposed" : "motor0_only");
     }
     out.push_back({p.check, up && !hard_limit, peak, "deg", what});
     if (*p.current_check != '\0') {
@@ -507,8 +580,12 @@ std::vector<CommissioningCheck> CommissioningSession::step_watchdog() {
   const double dropped_a = std::max(0.2 * i_on, 0.002);
   double dropped_at = -1.0;
   double i_last = i_on;
+  double refused_at = -1.0;
   for (int i = 0; i < n_off; ++i) {
-    if (!tick(u0, u1, false, s)) break;
+    if (!tick(u0, u1, false, s)) {
+      if (reads_refused_by_expiry_) refused_at = (i + 1) * period_s_;
+      break;
+    }
     i_last = std::abs(s.current_a[0]);
     if (dropped_at < 0.0 && i_last <= dropped_a) dropped_at = (i + 1) * period_s_;
   }
@@ -517,6 +594,16 @@ std::vector<CommissioningCheck> CommissioningSession::step_watchdog() {
   if (!expired_) {
     // It did not expire: take the outputs down ourselves.
     (void)access_.commission_write_motors(0.0, 0.0);
+  }
+  if (expired_ && dropped_at < 0.0 && refused_at >= 0.0) {
+    // The board refused reads once expired (hil.h: an expiry prevents further access): the current cannot
+    // be seen falling, but the expiry is the board's own word (reload: expired), and with it the
+    // expiration states (0 V, amplifiers off) that configure set.
+    return {{"watchdog_expiry", true, refused_at * 1e3, "ms",
+             format("without reloads the watchdog (timeout %.0f ms) expired after %.0f ms: the board then "
+                    "refused reads (hil.h: an expired watchdog prevents further access to the hardware) and "
+                    "hil_watchdog_reload said expired; motor 0 drew %.3f A before",
+                    timeout * 1e3, refused_at * 1e3, i_on)}};
   }
   const bool pass = expired_ && dropped_at >= 0.0;
   std::string detail;

@@ -1,5 +1,6 @@
 // PlantService's side of the control socket: each command of the table (control_commands.hpp) and its
 // handler. Runs on the control socket's thread, under lifecycle_mutex_ (handle()).
+#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -85,8 +86,9 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
     case Command::reset:
       return reset_fault();
     case Command::arm:
+      return arm(true, request.value("force", false));
     case Command::disarm:
-      return arm(spec->command == Command::arm);
+      return arm(false, false);
     case Command::stop:
       return stop();
     case Command::record:
@@ -164,7 +166,7 @@ nlohmann::json PlantService::select(const std::string& name, bool forced) {
   return {{"ok", true}, {"controller", name}, {"bumpless", c.bumpless()}, {"applied", false}};
 }
 
-nlohmann::json PlantService::arm(bool arm) {
+nlohmann::json PlantService::arm(bool arm, bool forced) {
   if (latched_) {
     return error_reply(
         "faulted (" + latched_fault_.value("code", std::string("?")) + ": " +
@@ -173,6 +175,29 @@ nlohmann::json PlantService::arm(bool arm) {
   }
   if (runner_->latest().sample.state == rt::LoopState::faulted)
     return error_reply("faulted: the loop cannot be armed");
+  // Nothing moves on a bench that has not been commissioned with this very configuration (docs/bench.md
+  // §11): the report is keyed by the file's hash, so an edited file needs a new one.
+  // Only a backend that can be commissioned (aero2; the CAN backend has no commissioning) is gated.
+  const bool commissionable = dynamic_cast<hal::CommissioningAccess*>(&backend_->inner()) != nullptr;
+  const bool commissioned =
+      commissioning_report_.is_object() && commissioning_report_.value("matches", false);
+  if (arm && physical_ && commissionable && !commissioned) {
+    const std::string looked = commissioning_report_.is_object()
+                                   ? commissioning_report_.value("path", std::string("?"))
+                                   : std::string("(the configuration could not be hashed)");
+    if (!forced) {
+      return error_reply("arm refused: no passed commissioning report for this configuration (looked for " +
+                         looked + "): run `aero2ctl commission` first, or arm with \"force\": true " +
+                         "(aero2ctl arm --force) to run it uncommissioned");
+    }
+    const auto count = commissioning_report_.value("forced_arms", 0) + 1;
+    commissioning_report_["forced_arms"] = count;
+    commissioning_report_["last_forced_arm_at"] = utc_now_iso8601();
+    spdlog::warn(
+        "arm forced without a passed commissioning report for this configuration (looked for {}); "
+        "forced arms so far: {}",
+        looked, count);
+  }
   // A physical backend starts with the amplifiers off: the first `arm` enables them (activate()).
   if (arm && physical_ && !backend_->amplifiers_enabled()) return arm_physical();
   loop_->request_arm(arm);

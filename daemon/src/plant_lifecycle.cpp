@@ -3,11 +3,25 @@
 // commissioning, each ending in a loop thread started again (restart_runner) or in the safe state.
 #include <spdlog/spdlog.h>
 
+#include <cmath>
+#include <numbers>
 #include <thread>
 
 #include "aero2/daemon/plant_service.hpp"
+#include "aero2/hal/aero2_backend.hpp"
 
 namespace aero2::daemon {
+
+void PlantService::log_configured() const {
+  const auto* aero2 = dynamic_cast<const hal::Aero2Backend*>(&backend_->inner());
+  if (aero2 == nullptr) return;
+  if (*aero2->setup_warning() != '\0') spdlog::warn("{}", aero2->setup_warning());
+  if (std::isfinite(aero2->level_rad())) {
+    spdlog::info("aero2: level check: the beam rests {:+.2f} deg off level (accelerometer; limit {:.1f} deg)",
+                 aero2->level_rad() * 180.0 / std::numbers::pi,
+                 aero2->params().level_max_rad * 180.0 / std::numbers::pi);
+  }
+}
 
 void PlantService::latch_fault(const std::string& code, const std::string& message) {
   // The loop's fault tick already wrote 0 V and deactivated the backend (amplifiers off, LED fault colour);
@@ -91,6 +105,7 @@ nlohmann::json PlantService::reset_fault() {
     return error_reply(std::string("reset: the backend could not be configured: ") + e.what() +
                        " (still faulted)");
   }
+  log_configured();
   const std::string problem = restart_runner(true, false);
   if (!problem.empty()) {
     latched_fault_["reset_error"] = problem;
@@ -161,7 +176,9 @@ nlohmann::json PlantService::commission(const std::string& step) {
           commissioning_report_matches(params_.state_directory, config_file_hash(config_.file));
       reply["report"] = path.string();
       reply["passed"] = passed;
-      commissioning_report_ = {{"path", path.string()}, {"matches", passed}};
+      if (!commissioning_report_.is_object()) commissioning_report_ = nlohmann::json::object();
+      commissioning_report_["path"] = path.string();  // forced_arms, if any, stay
+      commissioning_report_["matches"] = passed;
     } catch (const std::exception& e) {
       reply = error_reply(std::string("commission: the report could not be written: ") + e.what());
     }

@@ -224,6 +224,7 @@ int PlantService::run(int signal_fd) {
     run_state_->end_run(std::string("backend unavailable: ") + e.what(), kExitUnavailable);
     return kExitUnavailable;
   }
+  log_configured();
   if (physical_) {
     // The bench is there: has this configuration been commissioned? Reports are keyed by the file's hash, so
     // an edited file needs a new one.
@@ -234,12 +235,21 @@ int PlantService::run(int signal_fd) {
                                {"matches", matches}};
       if (!matches) {
         spdlog::warn(
-            "no passed commissioning report matches this configuration (hash {}, looked for {}): run "
-            "`aero2ctl commission` before the first closed-loop run (docs/bench.md)",
+            "no passed commissioning report matches this configuration (hash {}, looked for {}): `arm` is "
+            "refused until `aero2ctl commission` passes (or `aero2ctl arm --force`; docs/bench.md)",
             hash, commissioning_report_["path"].get<std::string>());
       }
     } catch (const std::exception& e) {
       spdlog::warn("cannot check the commissioning report: {}", e.what());
+    }
+    // arm_at_start is an arm like any other: not on an uncommissioned bench.
+    const bool commissionable = dynamic_cast<hal::CommissioningAccess*>(&backend_->inner()) != nullptr;
+    if (arm_at_start && commissionable &&
+        !(commissioning_report_.is_object() && commissioning_report_.value("matches", false))) {
+      spdlog::error(
+          "daemon.arm_at_start refused: no passed commissioning report for this configuration; "
+          "starting disarmed");
+      arm_at_start = false;
     }
   }
   loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controllers_.slots, selected_);

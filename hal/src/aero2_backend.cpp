@@ -1,11 +1,14 @@
 #include "aero2/hal/aero2_backend.hpp"
 
+#include <dirent.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <fstream>
 #include <mutex>
 #include <numbers>
 
@@ -26,6 +29,8 @@ constexpr hil::t_uint32 kAllEncoders[4] = {ch::kMotorEncoder0, ch::kMotorEncoder
 constexpr hil::t_uint32 kPitchEncoder[1] = {ch::kPitchEncoder};
 constexpr hil::t_uint32 kPitchRate[1] = {ch::kPitchRate};
 constexpr hil::t_uint32 kLedChannels[3] = {ch::kLedRed, ch::kLedGreen, ch::kLedBlue};
+constexpr hil::t_uint32 kAccelChannels[3] = {ch::kAccelX, ch::kAccelY, ch::kAccelZ};
+constexpr double kGravity = 9.80665;  // m/s²
 constexpr hil::t_boolean kAmplifiersOn[2] = {1, 1};
 constexpr hil::t_boolean kAmplifier0Only[2] = {1, 0};
 
@@ -62,6 +67,44 @@ void on_terminate() {
   std::abort();
 }
 
+// HIL locks an open board with a POSIX named semaphore (/dev/shm/sem.<name>, the name containing the board
+// type); a process that dies without hil_close (SIGKILL, a crash) leaves it taken, and every later hil_open
+// fails. Returns the semaphores whose name contains board_type, each with a live process that has it mapped
+// (pid and command name) or "" when none has: stale.
+std::vector<std::pair<std::string, std::string>> board_locks(const std::string& board_type) {
+  std::vector<std::pair<std::string, std::string>> locks;
+  if (DIR* shm = ::opendir("/dev/shm")) {
+    while (const dirent* e = ::readdir(shm)) {
+      const std::string name = e->d_name;
+      if (name.rfind("sem.", 0) == 0 && name.find(board_type) != std::string::npos)
+        locks.emplace_back("/dev/shm/" + name, "");
+    }
+    ::closedir(shm);
+  }
+  if (locks.empty()) return locks;
+  // A named semaphore in use is mapped: find the processes whose maps name it.
+  if (DIR* proc = ::opendir("/proc")) {
+    while (const dirent* e = ::readdir(proc)) {
+      const std::string pid = e->d_name;
+      if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos) continue;
+      std::ifstream maps("/proc/" + pid + "/maps");
+      std::string line;
+      while (std::getline(maps, line)) {
+        for (auto& [path, holder] : locks) {
+          if (holder.empty() && line.find(path) != std::string::npos) {
+            std::ifstream comm("/proc/" + pid + "/comm");
+            std::string name;
+            std::getline(comm, name);
+            holder = "pid " + pid + " (" + name + ")";
+          }
+        }
+      }
+    }
+    ::closedir(proc);
+  }
+  return locks;
+}
+
 void install_safety_net() {
   static std::once_flag once;
   std::call_once(once, [] {
@@ -92,6 +135,16 @@ hil::t_error Aero2Backend::write_leds(const LedColour& colour) noexcept {
 hil::t_error Aero2Backend::write_voltages(double u0, double u1) noexcept {
   const double v[2] = {u0, u1};
   return lib_->fn().write_analog(card_, kMotorVoltageChannels, 2, v);
+}
+
+hil::t_error Aero2Backend::write_tick_voltages(const double (&v)[2]) noexcept {
+  if (!separate_writes_) {
+    const hil::t_error rc = lib_->fn().write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr,
+                                             0, v, nullptr, nullptr, nullptr);
+    if (rc != hil::errors::kWriteNotSupported) return rc;
+    separate_writes_ = true;  // from now on the analog write alone (the same one channel kind)
+  }
+  return write_voltages(v[0], v[1]);
 }
 
 hil::t_error Aero2Backend::write_amplifiers(bool enable0, bool enable1) noexcept {
@@ -168,9 +221,10 @@ IoStatus Aero2Backend::trip_hil(const char* call, hil::t_error rc) noexcept {
               static_cast<int>(rc));
 }
 
-IoStatus Aero2Backend::trip_write(const char* call, hil::t_error rc) noexcept {
+IoStatus Aero2Backend::trip_refused(const char* call, hil::t_error rc) noexcept {
   // An expired watchdog protects the outputs, so a refused write is usually the first sign of it between two
-  // reloads: ask the watchdog, so that the cause is named as such.
+  // reloads; hil.h says an expired watchdog "prevents further access to the hardware", so a board may refuse
+  // reads too. Ask the watchdog, so that the cause is named as such.
   if (watchdog_running_ && !watchdog_expired_ && lib_->fn().watchdog_reload(card_) == 0) {
     watchdog_expired_ = true;
     return trip(
@@ -192,6 +246,64 @@ void Aero2Backend::fail_setup(const char* call, hil::t_error rc, const char* hin
   throw Error(text);
 }
 
+bool Aero2Backend::read_level(double& pitch_rad, double& magnitude, hil::t_error& rc, int samples) noexcept {
+  double sum[3] = {0.0, 0.0, 0.0};
+  const int n = std::max(1, samples);
+  for (int i = 0; i < n; ++i) {
+    double a[3] = {0.0, 0.0, 0.0};
+    rc = lib_->fn().read_other(card_, kAccelChannels, 3, a);
+    if (rc < 0) return false;
+    for (int k = 0; k < 3; ++k) sum[k] += a[k] / n;
+  }
+  const double along = params_.level_along.sign * sum[params_.level_along.index];
+  const double vertical = params_.level_vertical.sign * sum[params_.level_vertical.index];
+  pitch_rad = std::atan2(along, vertical);
+  magnitude = std::sqrt(sum[0] * sum[0] + sum[1] * sum[1] + sum[2] * sum[2]);
+  level_along_ = along;
+  level_vertical_ = vertical;
+  return true;
+}
+
+void Aero2Backend::check_level() {
+  if (!(params_.level_max_rad > 0.0)) return;
+  double pitch = 0.0;
+  double magnitude = 0.0;
+  hil::t_error rc = 0;
+  if (!read_level(pitch, magnitude, rc, params_.level_samples)) {
+    fail_setup("hil_read_other (accelerometer, other 4000..4002)", rc,
+               ": the level check before zeroing the pitch needs the Aero 2's accelerometer "
+               "(aero2.level.max_deg: 0 skips the check)");
+  }
+  auto axis = [](const AccelAxis& a) {
+    return std::string(a.sign > 0 ? "+" : "-") + static_cast<char>('x' + a.index);
+  };
+  char text[1024];
+  if (magnitude < 0.8 * kGravity || magnitude > 1.2 * kGravity) {
+    std::snprintf(text, sizeof text,
+                  "aero2: the accelerometer (other 4000..4002) reads %.2f m/s^2, not gravity's %.2f: the "
+                  "beam is moving, or these channels are not the accelerometer. Let the beam hang still, "
+                  "then configure again (aero2.level.max_deg: 0 skips the level check)",
+                  magnitude, kGravity);
+    close_board();
+    throw Error(text);
+  }
+  if (std::abs(pitch) > params_.level_max_rad) {
+    std::snprintf(
+        text, sizeof text,
+        "aero2: the beam rests %+.1f deg off level (accelerometer: %s %.2f m/s^2 along the beam, %s %.2f "
+        "m/s^2 across it), more than aero2.level.max_deg %.1f deg: zeroed here, 0 deg would be %+.1f deg off "
+        "level and every limit (trip, envelope, reference) with it. The encoder was not zeroed. Let the beam "
+        "hang still at its level rest (balance it if it rests tilted), then start again (`aero2ctl reset` "
+        "after a fault)",
+        pitch * kRadToDeg, axis(params_.level_along).c_str(), level_along_,
+        axis(params_.level_vertical).c_str(), level_vertical_, params_.level_max_rad * kRadToDeg,
+        pitch * kRadToDeg);
+    close_board();
+    throw Error(text);
+  }
+  level_rad_ = pitch;  // the daemon logs it (hal/ does not log)
+}
+
 void Aero2Backend::configure() {
   cleanup();
   fault_.clear();
@@ -210,6 +322,10 @@ void Aero2Backend::configure() {
   last_rate_counts_s_ = 0.0;
   rate_residual_counts_ = 0.0;
   current_sq_filtered_ = {0.0, 0.0};
+  current_abs_filtered_ = {0.0, 0.0};
+  separate_writes_ = false;
+  setup_warning_[0] = '\0';
+  level_rad_ = kNotAvailable;
   std::snprintf(usb_text_, sizeof usb_text_, "%04x:%04x", params_.usb.vendor, params_.usb.product);
 
   // libhil first: without Quanser's SDK nothing else can work, and that is the message to give.
@@ -223,11 +339,30 @@ void Aero2Backend::configure() {
     usb_.reset();
     char message[160];
     lib_->error_text(rc, message, sizeof message);
-    throw Error(
-        "aero2: hil_open(\"" + params_.board_type + "\", \"" + params_.identifier + "\") failed: " + message +
-        " (HIL error " + std::to_string(rc) +
-        "). Is the Aero 2 connected and switched on, and not held open by another process? (A process that "
-        "died without closing it can leave it unopenable until it is replugged.)");
+    std::string why = "aero2: hil_open(\"" + params_.board_type + "\", \"" + params_.identifier +
+                      "\") failed: " + message + " (HIL error " + std::to_string(rc) + ").";
+    std::string stale;
+    std::string held;
+    for (const auto& [path, holder] : board_locks(params_.board_type)) {
+      if (holder.empty()) {
+        stale += (stale.empty() ? "" : ", ") + path;
+      } else {
+        held += (held.empty() ? "" : ", ") + path + " held by " + holder;
+      }
+    }
+    if (!stale.empty()) {
+      why += " The board lock " + stale +
+             " was left by a process that died with the board open (SIGKILL, a crash) and no live process "
+             "holds it: remove it with `sudo rm " +
+             stale +
+             "` (replugging the Aero 2 does not clear it; under systemd RemoveIPC=yes removes the service "
+             "user's IPC objects when the unit stops), then start again.";
+    } else if (!held.empty()) {
+      why += " The board is open in another process: " + held + ". Stop it first.";
+    } else {
+      why += " Is the Aero 2 connected and switched on, and not held open by another process?";
+    }
+    throw Error(why);
   }
   card_ = card;
   state_ = State::configured;
@@ -235,13 +370,20 @@ void Aero2Backend::configure() {
   register_board(this);
 
   // A run that was killed (SIGKILL, power cut of the PC) leaves the watchdog expired and the outputs
-  // protected: clear it before the first write, as QUARC does. Its "nothing to clear" error is expected.
-  (void)f.watchdog_clear(card_);
+  // protected: clear it before the first write, as QUARC does. Only its "nothing to clear" error is expected
+  // (QUARC ignores that one alone): any other leaves the outputs protected, and the writes below would fail.
+  hil::t_error e = f.watchdog_clear(card_);
+  if (e < 0 && e != hil::errors::kWatchdogClear)
+    fail_setup("hil_watchdog_clear", e,
+               ": the watchdog an earlier run left expired could not be cleared, so the outputs stay "
+               "protected; switch the Aero 2 off and on");
 
-  hil::t_error e = write_voltages(0.0, 0.0);
+  e = write_voltages(0.0, 0.0);
   if (e < 0) fail_setup("hil_write_analog (0 V)", e, "");
   e = write_amplifiers(false, false);
   if (e < 0) fail_setup("hil_write_digital (amplifiers off)", e, "");
+  // The zero below is where the beam rests now: only when the accelerometer says that is level.
+  check_level();
   const hil::t_int32 zeros[4] = {0, 0, 0, 0};
   e = f.set_encoder_counts(card_, kAllEncoders, 4, zeros);
   if (e < 0)
@@ -255,7 +397,17 @@ void Aero2Backend::configure() {
   e = f.watchdog_set_digital_expiration_state(card_, kAmpEnableLines, 2, low);
   if (e < 0) fail_setup("hil_watchdog_set_digital_expiration_state", e, "");
   e = f.watchdog_set_other_expiration_state(card_, kLedChannels, 3, params_.led_fault.data());
-  if (e < 0) fail_setup("hil_watchdog_set_other_expiration_state", e, "");
+  if (e < 0) {
+    // The LED is no safety output: hil.h says most cards have no expiration states for other outputs. The
+    // motors' 0 V and the amplifiers' off above are what the watchdog must apply, and those stay fatal.
+    char message[160];
+    lib_->error_text(e, message, sizeof message);
+    std::snprintf(setup_warning_, sizeof setup_warning_,
+                  "aero2: the board refused the LED's watchdog expiration state (hil_watchdog_set_other_"
+                  "expiration_state: %s, HIL error %d): an expired watchdog still drops the motors to 0 V "
+                  "with the amplifiers off, but the LED keeps its last colour",
+                  message, static_cast<int>(e));
+  }
   // The watchdog itself starts at the first read(), the loop's first tick: what lies between here and there
   // (activate, mlockall, starting the loop thread, a disarmed start) cannot trip it.
 }
@@ -381,7 +533,7 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
   }
   const auto& f = lib_->fn();
   if (live && sample_failed_call_ != nullptr) {
-    if (sample_failed_rc_ < 0) return trip_hil(sample_failed_call_, sample_failed_rc_);
+    if (sample_failed_rc_ < 0) return trip_refused(sample_failed_call_, sample_failed_rc_);
     return trip(FaultCode::device_error, "aero2: %s failed (returned %d)", sample_failed_call_,
                 static_cast<int>(sample_failed_rc_));
   }
@@ -396,7 +548,7 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
   double currents[2] = {kNotAvailable, kNotAvailable};
   double rate_counts_s = 0.0;
   hil::t_error rc = read_inputs(counts, currents, rate_counts_s);
-  if (rc < 0) return live ? trip_hil("hil_read", rc) : IoStatus::fault;
+  if (rc < 0) return live ? trip_refused("hil_read", rc) : IoStatus::fault;
 
   const double counts_to_rad = 2.0 * std::numbers::pi / params_.pitch_counts_per_rev;
   out.pitch_counts = counts;
@@ -424,13 +576,26 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
                 out.pitch_rad * kRadToDeg, params_.pitch_limit_rad * kRadToDeg);
   }
   for (int m = 0; m < 2; ++m) {
-    if (!std::isfinite(currents[m]) || std::abs(currents[m]) > params_.current_peak_a) {
-      return trip(FaultCode::over_current, "aero2: motor %d current %.2f A beyond the peak limit %.2f A", m,
-                  currents[m], params_.current_peak_a);
+    if (!std::isfinite(currents[m])) {
+      return trip(FaultCode::over_current, "aero2: motor %d current reads %f: no valid current", m,
+                  currents[m]);
     }
   }
   const double dt = have_last_ ? now_s - last_time_s_ : 0.0;
   if (dt > 0.0) {
+    // Peak limit on |i| low-passed over current.peak_time_constant_ms (docs/bench.md §5): one sample above
+    // the limit is not an over-current the amplifier sees, a sustained one is cut within τ·ln(I/(I−I_peak)).
+    const double tau = params_.current_peak_time_constant_s;
+    const double ap = tau > 0.0 ? 1.0 - std::exp(-dt / tau) : 1.0;
+    for (int m = 0; m < 2; ++m) {
+      current_abs_filtered_[m] += ap * (std::abs(currents[m]) - current_abs_filtered_[m]);
+      if (current_abs_filtered_[m] > params_.current_peak_a) {
+        return trip(FaultCode::over_current,
+                    "aero2: motor %d current %.2f A (%.2f A low-passed over %.0f ms) beyond the peak limit "
+                    "%.2f A",
+                    m, currents[m], current_abs_filtered_[m], tau * 1e3, params_.current_peak_a);
+      }
+    }
     // Thermal (RMS) limit: first-order low-pass of i² with the configured time constant.
     const double a = 1.0 - std::exp(-dt / params_.current_time_constant_s);
     for (int m = 0; m < 2; ++m) {
@@ -446,17 +611,24 @@ IoStatus Aero2Backend::read(double now_s, Measurement& out) noexcept {
     if (params_.rate_check_tolerance_rad > 0.0) {
       // The rate channel integrated over the tick should match the encoder's change; a leaky sum of the
       // difference stays within a count or two unless the encoder sticks or slips.
+      // A rate channel lagging the encoder by L makes the sum −L·Δω (docs/bench.md §5): the configured lag
+      // is added back (L·Δrate, through the same leak); an unknown lag of up to one tick more widens the
+      // tolerance by dt·|rate|.
       const double leak = std::exp(-dt / params_.rate_check_time_constant_s);
       rate_residual_counts_ = leak * rate_residual_counts_ +
                               0.5 * (rate_counts_s + last_rate_counts_s_) * dt -
-                              static_cast<double>(counts - last_counts_);
+                              static_cast<double>(counts - last_counts_) +
+                              params_.rate_check_lag_s * (rate_counts_s - last_rate_counts_s_);
       const double residual_rad = std::abs(rate_residual_counts_) * counts_to_rad;
-      if (residual_rad > params_.rate_check_tolerance_rad) {
+      const double tolerance_rad =
+          params_.rate_check_tolerance_rad + dt * std::abs(rate_counts_s) * counts_to_rad;
+      if (residual_rad > tolerance_rad) {
         return trip(
             FaultCode::device_error,
-            "aero2: the pitch encoder and the rate channel (other 14002) disagree by %.1f deg: stuck or "
-            "slipping encoder?",
-            residual_rad * kRadToDeg);
+            "aero2: the pitch encoder and the rate channel (other 14002) disagree by %.1f deg (tolerance "
+            "%.1f deg at %.0f deg/s): stuck or slipping encoder, or a rate channel lagging more than "
+            "aero2.rate_check.lag_ms?",
+            residual_rad * kRadToDeg, tolerance_rad * kRadToDeg, rate_counts_s * counts_to_rad * kRadToDeg);
       }
     }
   }
@@ -480,9 +652,8 @@ IoStatus Aero2Backend::write(const Command& command) noexcept {
       const double u = std::clamp(command.voltage, -kMaxMotorVoltage, kMaxMotorVoltage);
       const double v[2] = {u, params_.motor_mode == MotorMode::opposed ? -u : 0.0};
       if (amplifiers_on_) {
-        const hil::t_error rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr, 0,
-                                        v, nullptr, nullptr, nullptr);
-        if (rc < 0) return trip_write("hil_write", rc);
+        const hil::t_error rc = write_tick_voltages(v);
+        if (rc < 0) return trip_refused(separate_writes_ ? "hil_write_analog" : "hil_write", rc);
         return IoStatus::ok;
       }
       if (!watchdog_running_) {
@@ -495,11 +666,24 @@ IoStatus Aero2Backend::write(const Command& command) noexcept {
       }
       // The first write after activate(): voltages, amplifiers on and the LED in the one transaction (0 V was
       // written at configure and activate, so the amplifiers never switch on into an old voltage).
-      const hil::t_error rc =
-          f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, kAmpEnableLines, 2, kLedChannels, 3, v,
-                  nullptr, params_.motor_mode == MotorMode::opposed ? kAmplifiersOn : kAmplifier0Only,
-                  params_.led_running.data());
-      if (rc < 0) return trip_write("hil_write (amplifiers on)", rc);
+      const hil::t_boolean* enable =
+          params_.motor_mode == MotorMode::opposed ? kAmplifiersOn : kAmplifier0Only;
+      hil::t_error rc = hil::errors::kWriteNotSupported;
+      if (!separate_writes_) {
+        rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, kAmpEnableLines, 2, kLedChannels, 3, v,
+                     nullptr, enable, params_.led_running.data());
+      }
+      if (rc == hil::errors::kWriteNotSupported) {
+        // No combined hil_write on this board: Quanser's order in three calls, the amplifiers on into the
+        // 0 V written at activate(), then the voltages, then the LED.
+        separate_writes_ = true;
+        rc = f.write_digital(card_, kAmpEnableLines, 2, enable);
+        if (rc < 0) return trip_refused("hil_write_digital (amplifiers on)", rc);
+        rc = write_voltages(v[0], v[1]);
+        if (rc < 0) return trip_refused("hil_write_analog", rc);
+        rc = write_leds(params_.led_running);
+      }
+      if (rc < 0) return trip_refused("hil_write (amplifiers on)", rc);
       amplifiers_on_ = true;
       return IoStatus::ok;
     }
@@ -507,11 +691,9 @@ IoStatus Aero2Backend::write(const Command& command) noexcept {
       if (command.voltage != 0.0) {
         return trip(FaultCode::invalid_command, "aero2: %.2f V commanded before activate()", command.voltage);
       }
-      const auto& f = lib_->fn();
       const double zero[2] = {0.0, 0.0};
-      const hil::t_error rc = f.write(card_, kMotorVoltageChannels, 2, nullptr, 0, nullptr, 0, nullptr, 0,
-                                      zero, nullptr, nullptr, nullptr);
-      if (rc < 0) return trip_hil("hil_write", rc);
+      const hil::t_error rc = write_tick_voltages(zero);
+      if (rc < 0) return trip_hil(separate_writes_ ? "hil_write_analog" : "hil_write", rc);
       return IoStatus::ok;
     }
     case State::safe:
@@ -582,6 +764,19 @@ int Aero2Backend::commission_reload_watchdog() noexcept {
     return 1;
   }
   return static_cast<int>(f.watchdog_reload(card_));
+}
+
+bool Aero2Backend::commission_read_level(double& pitch_deg, double& magnitude) noexcept {
+  if (card_ == nullptr) return false;
+  double pitch = 0.0;
+  hil::t_error rc = 0;
+  if (!read_level(pitch, magnitude, rc, 1)) return false;
+  pitch_deg = pitch * kRadToDeg;
+  return true;
+}
+
+double Aero2Backend::commission_level_max_deg() const noexcept {
+  return params_.level_max_rad * kRadToDeg;
 }
 
 IoStatus Aero2Backend::commission_write_led(const std::array<double, 3>& rgb) noexcept {

@@ -38,6 +38,15 @@ LedColour colour(const config::ConfigNode& node, std::string_view key, const Led
   return {v[0], v[1], v[2]};
 }
 
+// "+x", "-z", ...: an accelerometer axis (other 4000 + index) with its sign.
+AccelAxis accel_axis(const config::ConfigNode& node, std::string_view key, const AccelAxis& fallback) {
+  static const char* const kNames[] = {"+x", "+y", "+z", "-x", "-y", "-z"};
+  const std::string f = std::string(fallback.sign > 0 ? "+" : "-") + static_cast<char>('x' + fallback.index);
+  const std::string v =
+      node.choice(key, f, {kNames[0], kNames[1], kNames[2], kNames[3], kNames[4], kNames[5]});
+  return {v[1] - 'x', v[0] == '+' ? 1 : -1};
+}
+
 }  // namespace
 
 Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double base_period_s) {
@@ -70,6 +79,8 @@ Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double ba
   p.current_continuous_a = current.number_in("continuous_a", p.current_continuous_a, 0.01, 5.0);
   p.current_peak_a = current.number_in("peak_a", p.current_peak_a, 0.01, 10.0);
   p.current_time_constant_s = current.number_in("time_constant_s", p.current_time_constant_s, 0.01, 600.0);
+  p.current_peak_time_constant_s =
+      current.number_in("peak_time_constant_ms", p.current_peak_time_constant_s * 1e3, 0.0, 1000.0) * 1e-3;
   if (p.current_peak_a < p.current_continuous_a) {
     current.fail("peak_a", "the peak limit must not be below the continuous limit");
   }
@@ -78,6 +89,15 @@ Aero2Params parse_aero2(const config::ConfigNode& node, bool selected, double ba
   p.rate_check_tolerance_rad =
       rate.number_in("tolerance_deg", p.rate_check_tolerance_rad / kDeg, 0.0, 90.0) * kDeg;
   p.rate_check_time_constant_s = rate.number_in("time_constant_s", p.rate_check_time_constant_s, 0.01, 60.0);
+  p.rate_check_lag_s = rate.number_in("lag_ms", p.rate_check_lag_s * 1e3, 0.0, 100.0) * 1e-3;
+
+  const config::ConfigNode level = node.child_or_empty("level");
+  p.level_max_rad = level.number_in("max_deg", p.level_max_rad / kDeg, 0.0, 45.0) * kDeg;
+  p.level_along = accel_axis(level, "along", p.level_along);
+  p.level_vertical = accel_axis(level, "vertical", p.level_vertical);
+  if (p.level_along.index == p.level_vertical.index)
+    level.fail("vertical", "must be another accelerometer axis than level.along");
+  p.level_samples = static_cast<int>(level.integer_in("samples", p.level_samples, 1, 1000));
 
   const std::string mode = node.choice("one_dof_mode", "opposed", {"opposed", "motor0_only"});
   p.motor_mode = mode == "opposed" ? MotorMode::opposed : MotorMode::motor0_only;

@@ -48,7 +48,7 @@ UsbDeviceMonitor::UsbDeviceMonitor(const UsbId& id, std::atomic<bool>* lost) : i
   if (rc != 0) {
     ctx_ = nullptr;
     throw Error(
-        "aero2: libusb_init failed (" + libusb_text(rc) +
+        "aero2: libusb_init failed (" + libusb_text(rc) + ") looking for the Aero 2 (USB " + to_string(id_) +
         "): this machine gives no access to USB devices (no /dev/bus/usb, e.g. inside a container). Run "
         "on the bench host, or set aero2.usb.check: false to skip the Aero 2 presence check and the "
         "hot-unplug stop");

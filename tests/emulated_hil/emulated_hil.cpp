@@ -32,6 +32,20 @@
 //                                    for the reader task (hil_task_*)
 //   AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN=1  the board opens with its watchdog expired, as a killed run
 //                                    leaves it: outputs protected until hil_watchdog_clear
+//   AERO2_HIL_EMU_LOCK_NAME=name     the board lock: hil_open takes the POSIX named semaphore /name
+//                                    (/dev/shm/sem.name), hil_close gives it back and removes it; a process
+//                                    killed with the board open leaves it taken, and the next hil_open fails
+//                                    "the board is already open" (HIL's lock, as a third-party driver
+//                                    documents it). Unset: no lock (tests run in parallel)
+//
+// The accelerometer (other inputs 4000..4002, m/s², the beam's x, y, z): the specific force of gravity in
+// the beam's frame, x along the beam (positive towards the end that positive pitch lifts), z up when level:
+// (g·sin θ, 0, g·cos θ) with θ the beam's absolute pitch = the plant's pitch + the hand's lift +
+// AERO2_HIL_EMU_REST_TILT_DEG (a beam that rests this far off level: the encoder counts from where it rests,
+// the accelerometer sees the tilt). Reads of only IMU channels start no control cycle (the level check at
+// configure reads them before the loop).
+//   AERO2_HIL_EMU_REST_TILT_DEG=0    the rest position's tilt from level
+//   AERO2_HIL_EMU_NO_ACCEL=1         the accelerometer channels are refused (invalid channel)
 //
 // Transactions. Every call is counted per control cycle in three classes: read (hil_read, hil_read_*,
 // hil_task_read), write (hil_write, hil_write_*) and other (watchdog, encoder reset, ...). hil_close logs
@@ -51,6 +65,18 @@
 //   AERO2_HIL_EMU_STUCK_ENCODER_AFTER=N      the pitch encoder keeps its count from cycle N on
 //   AERO2_HIL_EMU_OVERCURRENT_AFTER=N        motor 0 draws AERO2_HIL_EMU_OVERCURRENT_A (default 3 A) more
 //   AERO2_HIL_EMU_UNPLUG_AFTER=N             every call fails with "device disconnected" from cycle N on
+//   AERO2_HIL_EMU_CURRENT_SPIKE_AT=N         motor 0 draws AERO2_HIL_EMU_OVERCURRENT_A more in cycle N only
+//   (one
+//                                            sample, e.g. PWM ripple or a commutation spike read by the ADC)
+//   AERO2_HIL_EMU_RATE_LAG_MS=0              the rate channel (other 14002) reads the rate this long ago (the
+//                                            board's filter), rounded to whole cycles
+//   Refusals a real board may answer with (hil.h):
+//   AERO2_HIL_EMU_EXPIRY_REFUSES_READS=1     after a watchdog expiry every read is refused too ("prevents
+//                                            further access to the hardware") until hil_watchdog_clear
+//   AERO2_HIL_EMU_NO_HIL_WRITE=1             hil_write is not supported (QERR_HIL_WRITE_NOT_SUPPORTED)
+//   AERO2_HIL_EMU_NO_OTHER_EXPIRATION=1      hil_watchdog_set_other_expiration_state is not supported
+//   AERO2_HIL_EMU_CLEAR_FAILS=1              hil_watchdog_clear fails with an error other than "nothing to
+//                                            clear"
 //   Wiring faults and the person at the bench, for commissioning (aero2ctl commission, docs/bench.md):
 //   AERO2_HIL_EMU_MOTOR1_REVERSED=1          motor 1 is wired the other way: +u1 pushes like −u1 should
 //   AERO2_HIL_EMU_ENCODER_REVERSED=1         the pitch encoder counts the other way (A/B swapped); the rate
@@ -60,10 +86,13 @@
 //   AERO2_HIL_EMU_HAND_LIFT_FILE=path        when this file appears (checked every 10 cycles), a hand lifts
 //                                            the nose by AERO2_HIL_EMU_HAND_LIFT_DEG (20) and lowers it again
 //                                            over AERO2_HIL_EMU_HAND_LIFT_S (2) emulated seconds, once
+#include <fcntl.h>
+#include <semaphore.h>
 #include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cmath>
 #include <cstdarg>
@@ -150,6 +179,15 @@ struct Options {
   bool transaction_sleeps = false;
   double board_clock_scale = 1.0;
   bool watchdog_expired_at_open = false;
+  std::string lock_name;
+  double rest_tilt_rad = 0.0;
+  bool no_accel = false;
+  std::uint64_t current_spike_at = kNever;
+  double rate_lag_s = 0.0;
+  bool expiry_refuses_reads = false;
+  bool no_hil_write = false;
+  bool no_other_expiration = false;
+  bool clear_fails = false;
 };
 
 // Transactions per control cycle, by class.
@@ -208,6 +246,10 @@ struct Board {
 
   std::optional<ReaderTask> task;
   std::uint64_t task_overflows = 0;  // over every task since hil_open
+
+  // The true rate (counts/s) at the end of each of the last cycles, for AERO2_HIL_EMU_RATE_LAG_MS.
+  std::array<double, 256> rate_history{};
+  sem_t* lock = nullptr;  // AERO2_HIL_EMU_LOCK_NAME, taken while open
 };
 
 std::mutex g_mutex;
@@ -305,6 +347,14 @@ void check_watchdog(Board& b) {
   }
 }
 
+double hand_rate_rad_s(const Board& b);
+
+// The true pitch rate at the encoder's scaling (counts/s), unquantised: the plant's and the hand's.
+double true_rate_counts_s(const Board& b) {
+  return (b.plant->state().rate_rad_s + hand_rate_rad_s(b)) / (2.0 * std::numbers::pi) *
+         b.plant_params.encoder_counts_per_rev;
+}
+
 // One control cycle: the plant moves one base period holding the voltages now on the motors.
 void advance(Board& b) {
   for (int c = 0; c < 3; ++c) {
@@ -318,6 +368,7 @@ void advance(Board& b) {
   b.plant->advance(0.5 * (u0 - u1), b.opt.period_s);
   b.time_s += b.opt.period_s;
   ++b.cycles;
+  b.rate_history[b.cycles % b.rate_history.size()] = true_rate_counts_s(b);
   if (b.cycles == b.opt.watchdog_expire_after && b.wd_running && !b.wd_expired)
     expire_watchdog(b, "injected");
   check_watchdog(b);
@@ -327,6 +378,7 @@ void advance(Board& b) {
     log_line(true, "event stuck_encoder count=%d", static_cast<int>(b.stuck_count));
   }
   if (b.cycles == b.opt.overcurrent_after) log_line(true, "event overcurrent +%.3f A", b.opt.overcurrent_a);
+  if (b.cycles == b.opt.current_spike_at) log_line(true, "event current_spike +%.3f A", b.opt.overcurrent_a);
   if (b.cycles == b.opt.read_error_after) log_line(true, "event read_errors_start");
   if (b.cycles == b.opt.unplug_after) log_line(true, "event unplugged");
   if (!b.opt.hand_lift_file.empty() && b.hand_start_s < 0.0 && b.cycles % 10 == 0 &&
@@ -408,6 +460,7 @@ t_error start_read(t_card card) {
   count_call(b, kReadClass);
   if (unplugged(b)) return kErrDisconnected;
   if (b.cycles >= b.opt.read_error_after) return kErrReadInjected;
+  if (b.wd_expired && b.opt.expiry_refuses_reads) return kErrProtected;
   return 0;
 }
 
@@ -447,6 +500,15 @@ Options read_options() {
   if (!(o.board_clock_scale > 0.0)) o.board_clock_scale = 1.0;
   const char* expired = std::getenv("AERO2_HIL_EMU_WATCHDOG_EXPIRED_AT_OPEN");
   o.watchdog_expired_at_open = expired != nullptr && *expired != '\0' && std::strcmp(expired, "0") != 0;
+  if (const char* l = std::getenv("AERO2_HIL_EMU_LOCK_NAME")) o.lock_name = l;
+  o.rest_tilt_rad = env_number("AERO2_HIL_EMU_REST_TILT_DEG", 0.0) * std::numbers::pi / 180.0;
+  o.no_accel = env_number("AERO2_HIL_EMU_NO_ACCEL", 0.0) != 0.0;
+  o.current_spike_at = env_count("AERO2_HIL_EMU_CURRENT_SPIKE_AT");
+  o.rate_lag_s = env_number("AERO2_HIL_EMU_RATE_LAG_MS", 0.0) * 1e-3;
+  o.expiry_refuses_reads = env_number("AERO2_HIL_EMU_EXPIRY_REFUSES_READS", 0.0) != 0.0;
+  o.no_hil_write = env_number("AERO2_HIL_EMU_NO_HIL_WRITE", 0.0) != 0.0;
+  o.no_other_expiration = env_number("AERO2_HIL_EMU_NO_OTHER_EXPIRATION", 0.0) != 0.0;
+  o.clear_fails = env_number("AERO2_HIL_EMU_CLEAR_FAILS", 0.0) != 0.0;
   return o;
 }
 
@@ -473,6 +535,32 @@ bool load_plant(Board& b) {
   return true;
 }
 
+// The board lock (AERO2_HIL_EMU_LOCK_NAME): a named semaphore of value 1, taken at hil_open.
+sem_t* g_lock = nullptr;
+bool take_lock(const std::string& name, t_error& rc) {
+  const std::string path = "/" + name;
+  sem_t* s = sem_open(path.c_str(), O_CREAT, 0660, 1);
+  if (s == SEM_FAILED) {
+    rc = kErrBusy;
+    return false;
+  }
+  if (sem_trywait(s) != 0) {
+    sem_close(s);
+    rc = kErrBusy;
+    return false;
+  }
+  g_lock = s;
+  return true;
+}
+void release_lock(sem_t*& s, const std::string& name) {
+  if (s == nullptr) return;
+  sem_post(s);
+  sem_close(s);
+  sem_unlink(("/" + name).c_str());
+  s = nullptr;
+  g_lock = nullptr;
+}
+
 }  // namespace
 
 AERO2_HIL_EXPORT t_error hil_open(const char* card_type, const char* card_identifier, t_card* card) {
@@ -488,10 +576,14 @@ AERO2_HIL_EXPORT t_error hil_open(const char* card_type, const char* card_identi
     rc = kErrOpenInjected;
   } else if (card_type == nullptr || std::strcmp(card_type, "quanser_aero2_usb") != 0) {
     rc = kErrBoardType;
+  } else if (!opt.lock_name.empty() && !take_lock(opt.lock_name, rc)) {
+    // rc says why: held (by a live process or one killed while it held it) or not creatable.
   } else {
     g_board.emplace();
     g_board->opt = opt;
+    if (!opt.lock_name.empty()) g_board->lock = g_lock;
     if (!load_plant(*g_board)) {
+      release_lock(g_board->lock, opt.lock_name);
       g_board.reset();
       rc = kErrConfig;
     } else if (opt.watchdog_expired_at_open) {
@@ -531,6 +623,7 @@ AERO2_HIL_EXPORT t_error hil_close(t_card card) {
            static_cast<unsigned long long>(b.max_cycle_calls[kWriteClass]),
            static_cast<unsigned long long>(b.max_cycle_calls[kOtherClass]),
            static_cast<unsigned long long>(b.task_overflows));
+  release_lock(b.lock, b.opt.lock_name);
   g_open = false;
   g_board.reset();
   return 0;
@@ -566,7 +659,8 @@ t_error fill_analog(Board& b, const t_uint32 channels[], t_uint32 n, t_double bu
     if (c > 1) return kErrChannel;
     // A stand-in for the motor's current, not a motor model: i = u/R while the amplifier is enabled.
     double current = b.dout[c] ? b.ao[c] / b.opt.resistance_ohm : 0.0;
-    if (c == 0 && b.cycles >= b.opt.overcurrent_after) current += b.opt.overcurrent_a;
+    if (c == 0 && (b.cycles >= b.opt.overcurrent_after || b.cycles == b.opt.current_spike_at))
+      current += b.opt.overcurrent_a;
     buffer[i] = current;
   }
   return 0;
@@ -576,10 +670,18 @@ t_error fill_other(Board& b, const t_uint32 channels[], t_uint32 n, t_double buf
   for (t_uint32 i = 0; i < n; ++i) {
     const t_uint32 c = channels[i];
     if (c == aero2_channels::kPitchRate) {
-      // The true rate at the encoder's scaling (counts/s), unquantised.
-      buffer[i] = (b.plant->state().rate_rad_s + hand_rate_rad_s(b)) / (2.0 * std::numbers::pi) *
-                  b.plant_params.encoder_counts_per_rev * b.opt.rate_scale *
-                  (b.opt.encoder_reversed ? -1.0 : 1.0);
+      // The true rate at the encoder's scaling (counts/s), unquantised; AERO2_HIL_EMU_RATE_LAG_MS ago.
+      const auto lag = static_cast<std::uint64_t>(std::lround(b.opt.rate_lag_s / b.opt.period_s));
+      const double rate = lag > 0 && lag < b.rate_history.size() && b.cycles >= lag
+                              ? b.rate_history[(b.cycles - lag) % b.rate_history.size()]
+                              : true_rate_counts_s(b);
+      buffer[i] = rate * b.opt.rate_scale * (b.opt.encoder_reversed ? -1.0 : 1.0);
+    } else if (c >= aero2_channels::kAccelX && c <= aero2_channels::kAccelZ && !b.opt.no_accel) {
+      // The specific force of gravity in the beam's frame (x along the beam, z up when level).
+      const double theta = b.plant->state().pitch_rad + hand_offset_rad(b) + b.opt.rest_tilt_rad;
+      constexpr double kG = 9.80665;
+      const double f[3] = {kG * std::sin(theta), 0.0, kG * std::cos(theta)};
+      buffer[i] = f[c - aero2_channels::kAccelX];
     } else if (c == 14000 || c == 14001) {
       buffer[i] = 0.0;  // motor tachometers: not modelled
     } else {
@@ -656,7 +758,19 @@ AERO2_HIL_EXPORT t_error hil_read_other(t_card card, const t_uint32 channels[], 
                                         t_double buffer[]) {
   transaction_wait();
   const std::lock_guard<std::mutex> lock(g_mutex);
-  t_error rc = start_read(card);
+  // The IMU alone (the level check at configure) is no control cycle's read: it starts none.
+  bool imu_only = n > 0;
+  for (t_uint32 i = 0; i < n; ++i) imu_only = imu_only && channels[i] >= 3000 && channels[i] <= 4002;
+  t_error rc = kErrCard;
+  if (imu_only && valid(card)) {
+    Board& b = *g_board;
+    ++b.calls_read;
+    count_call(b, kReadClass);
+    rc = unplugged(b) ? kErrDisconnected : 0;
+    if (rc == 0 && b.wd_expired && b.opt.expiry_refuses_reads) rc = kErrProtected;
+  } else {
+    rc = start_read(card);
+  }
   if (rc == 0) rc = fill_other(*g_board, channels, n, buffer);
   log_read_doubles("hil_read_other", channels, n, buffer, rc, "");
   return rc;
@@ -751,6 +865,10 @@ AERO2_HIL_EXPORT t_error hil_write(t_card card, const t_uint32 analog_channels[]
     return kErrCard;
   }
   Board& b = *g_board;
+  if (b.opt.no_hil_write) {
+    log_line(true, "hil_write rc=%d (not supported)", static_cast<int>(kErrWriteNotSupported));
+    return kErrWriteNotSupported;
+  }
   count_call(b, kWriteClass);
   if (num_analog > 0) ++b.calls_write_analog;
   t_error rc = num_pwm != 0 ? kErrChannel : 0;
@@ -855,6 +973,7 @@ AERO2_HIL_EXPORT t_error hil_watchdog_set_other_expiration_state(t_card card, co
   const std::lock_guard<std::mutex> lock(g_mutex);
   if (valid(card)) count_call(*g_board, kOtherClass);
   t_error rc = valid(card) ? 0 : kErrCard;
+  if (rc == 0 && g_board->opt.no_other_expiration) rc = kErrOtherExpirationNotSupported;
   for (t_uint32 i = 0; rc == 0 && i < n; ++i) {
     if (channels[i] < aero2_channels::kLedRed || channels[i] > aero2_channels::kLedBlue) rc = kErrChannel;
   }
@@ -927,6 +1046,7 @@ AERO2_HIL_EXPORT t_error hil_watchdog_clear(t_card card) {
   t_error rc = valid(card) ? 0 : kErrCard;
   // Like the board: clearing a watchdog that has not expired is an error ("nothing to clear"), which callers
   // that clear unconditionally ignore.
+  if (rc == 0 && g_board->opt.clear_fails) rc = kErrClearFailed;
   if (rc == 0 && !g_board->wd_expired) rc = kErrNothingToClear;
   if (rc == 0) g_board->wd_expired = false;  // outputs stay in their expiration states until written
   log_line(true, "hil_watchdog_clear rc=%d", static_cast<int>(rc));
@@ -1087,6 +1207,7 @@ AERO2_HIL_EXPORT t_int hil_task_read(t_task task, t_uint32 num_samples, t_double
   t_error rc = 0;
   if (unplugged(b)) rc = kErrDisconnected;
   if (rc == 0 && b.cycles >= b.opt.read_error_after) rc = kErrReadInjected;
+  if (rc == 0 && b.wd_expired && b.opt.expiry_refuses_reads) rc = kErrProtected;
   if (rc == 0) rc = fill_analog(b, t.analog, t.n_analog, analog_buffer);
   if (rc == 0) rc = fill_encoders(b, t.encoder, t.n_encoder, encoder_buffer);
   if (rc == 0) rc = fill_other(b, t.other, t.n_other, other_buffer);

@@ -22,9 +22,13 @@ enum : t_error {
   kErrBoardType = -10008,
   kErrConfig = -10009,
   kErrWatchdogNotStarted = -10010,
-  kErrNothingToClear = -10011,
   kErrTask = -10012,
   kErrOverflow = -10013,
+  // Quanser's own numbers where the backend tells the error apart (hil_api.hpp, aero2::hil::errors).
+  kErrNothingToClear = aero2::hil::errors::kWatchdogClear,
+  kErrWriteNotSupported = aero2::hil::errors::kWriteNotSupported,
+  kErrOtherExpirationNotSupported = aero2::hil::errors::kOtherExpirationNotSupported,
+  kErrClearFailed = -10014,
 };
 
 // Writes "<origin>: <text>" into buffer; 0, or -1 for an unknown code (with a generic text).
@@ -67,6 +71,15 @@ inline int error_text(t_error code, const char* origin, char* buffer, std::size_
       break;
     case kErrOverflow:
       text = "the task's buffer overflowed (BUFFER_MODE_ERROR_ON_OVERFLOW)";
+      break;
+    case kErrWriteNotSupported:
+      text = "hil_write is not supported by this board (injected)";
+      break;
+    case kErrOtherExpirationNotSupported:
+      text = "the board does not support expiration states for other outputs (injected)";
+      break;
+    case kErrClearFailed:
+      text = "the watchdog could not be cleared (injected)";
       break;
     default:
       break;

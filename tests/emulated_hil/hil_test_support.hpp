@@ -44,7 +44,11 @@ class ScopedEnv {
         // commissioning's wiring faults and hand
         "AERO2_HIL_EMU_MOTOR1_REVERSED", "AERO2_HIL_EMU_ENCODER_REVERSED", "AERO2_HIL_EMU_RATE_SCALE",
         "AERO2_HIL_EMU_WATCHDOG_NEVER_EXPIRES", "AERO2_HIL_EMU_HAND_LIFT_FILE", "AERO2_HIL_EMU_HAND_LIFT_DEG",
-        "AERO2_HIL_EMU_HAND_LIFT_S"};
+        "AERO2_HIL_EMU_HAND_LIFT_S",
+        // the board lock, the accelerometer, spikes, lag and refusals (issue 28)
+        "AERO2_HIL_EMU_LOCK_NAME", "AERO2_HIL_EMU_REST_TILT_DEG", "AERO2_HIL_EMU_NO_ACCEL",
+        "AERO2_HIL_EMU_CURRENT_SPIKE_AT", "AERO2_HIL_EMU_RATE_LAG_MS", "AERO2_HIL_EMU_EXPIRY_REFUSES_READS",
+        "AERO2_HIL_EMU_NO_HIL_WRITE", "AERO2_HIL_EMU_NO_OTHER_EXPIRATION", "AERO2_HIL_EMU_CLEAR_FAILS"};
     for (const char* name : kAll) {
       bool given = false;
       for (const auto& v : vars) given = given || v.first == name;

@@ -19,6 +19,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <limits>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -79,12 +80,16 @@ class CommissioningSession {
     double pitch_deg = 0.0;
     double rate_deg_s = 0.0;
     double current_a[2] = {0.0, 0.0};
+    double level_deg = std::numeric_limits<double>::quiet_NaN();  // the accelerometer's (hand step only)
   };
   void thread_main();
   // One base period: waits for the next deadline, reads, reloads (when reload), writes (u0, u1) if the
   // amplifiers are on, else 0 V through the loop's write(). False when the I/O failed (failure_ set).
   bool tick(double u0, double u1, bool reload, Sample& out);
   bool hold(double seconds, std::vector<Sample>* keep = nullptr);
+  // The accelerometer's pitch from level averaged over n readings; false without an accelerometer or with
+  // the level check off (aero2.level.max_deg: 0).
+  bool level(int n, double& pitch_deg);
   bool wait_still(double timeout_s, double& pitch_deg);
   std::vector<CommissioningCheck> step_zero();
   std::vector<CommissioningCheck> step_encoder();
@@ -103,7 +108,11 @@ class CommissioningSession {
   const std::atomic<bool>& stop_;
   bool active_ = false;   // amplifiers enabled (activate() done)
   bool expired_ = false;  // the watchdog test expired the watchdog: no more output until reconfigured
-  double now_s_ = 0.0;    // session time
+  // A read was refused while the watchdog test let the watchdog expire, and hil_watchdog_reload then said
+  // "expired": hil.h's expiry that "prevents further access to the hardware", not an I/O failure.
+  bool reads_refused_by_expiry_ = false;
+  bool read_level_ = false;  // tick() also reads the accelerometer (the hand step)
+  double now_s_ = 0.0;       // session time
   std::int64_t next_ns_ = 0;
   std::vector<Sample> hand_;  // the encoder step's samples, for the rate step
 

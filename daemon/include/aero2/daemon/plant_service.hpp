@@ -93,7 +93,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   nlohmann::json set_reference(double deg);
   nlohmann::json run_profile(const std::string& name);
   nlohmann::json select(const std::string& name, bool forced);
-  nlohmann::json arm(bool arm);
+  // arm on a physical backend: refused without a passed commissioning report for this configuration's
+  // hash, unless forced (logged, shown in status.commissioning.report.forced_arms).
+  nlohmann::json arm(bool arm, bool forced);
   nlohmann::json stop();
   nlohmann::json record(const std::string& file, const std::string& format);
 
@@ -112,6 +114,9 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   nlohmann::json commission(const std::string& step);
   // Ends commissioning: the session stops (0 V), the backend is configured again, the loop restarts disarmed.
   std::string end_commissioning();
+  // After every configure: what the aero2 backend went on after (the LED's refused expiration state) as a
+  // warning, the level check's angle as info (hal/ does not log).
+  void log_configured() const;
 
   config::SystemConfig config_;
   DaemonParams params_;

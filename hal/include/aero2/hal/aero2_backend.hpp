@@ -70,6 +70,12 @@ class Aero2Backend final : public Backend, public SampleClock, public Commission
   bool amplifiers_enabled() const noexcept { return state_ == State::active && amplifiers_on_; }
   bool watchdog_running() const noexcept { return watchdog_running_; }
   const Aero2Params& params() const noexcept { return params_; }
+  // What the last configure() went on after (empty: nothing): the LED's refused expiration state.
+  const char* setup_warning() const noexcept { return setup_warning_; }
+  // The beam's tilt from level the accelerometer gave at the last configure (kNotAvailable: not checked).
+  double level_rad() const noexcept { return level_rad_; }
+  // hil_write was refused: the backend writes one channel kind per call.
+  bool separate_writes() const noexcept { return separate_writes_; }
 
   // Brings every configured Aero2Backend of this process to the safe state and closes its board. Registered
   // with atexit() and std::set_terminate() at the first configure(); best effort (not real-time safe).
@@ -78,13 +84,19 @@ class Aero2Backend final : public Backend, public SampleClock, public Commission
  private:
   IoStatus trip(FaultCode code, const char* format, ...) noexcept __attribute__((format(printf, 3, 4)));
   IoStatus trip_hil(const char* call, hil::t_error rc) noexcept;
-  IoStatus trip_write(const char* call, hil::t_error rc) noexcept;
+  IoStatus trip_refused(const char* call, hil::t_error rc) noexcept;
   [[noreturn]] void fail_setup(const char* call, hil::t_error rc, const char* hint);
   void safe_stop() noexcept;
   void close_board() noexcept;
   hil::t_error write_leds(const LedColour& colour) noexcept;
   hil::t_error write_voltages(double u0, double u1) noexcept;
   hil::t_error write_amplifiers(bool enable0, bool enable1) noexcept;
+  // The tick's voltage write: one hil_write, or hil_write_analog where the board refuses hil_write.
+  hil::t_error write_tick_voltages(const double (&v)[2]) noexcept;
+  // The accelerometer averaged over level_samples readings: the beam's pitch from level and |a|.
+  bool read_level(double& pitch_rad, double& magnitude, hil::t_error& rc, int samples) noexcept;
+  // At configure, before the encoders are zeroed: throws (board closed) when the beam is off level.
+  void check_level();
   hil::t_error read_inputs(hil::t_int32& counts, double (&currents)[2], double& rate_counts_s) noexcept;
   void stop_task() noexcept;
   void delete_task() noexcept;
@@ -121,6 +133,11 @@ class Aero2Backend final : public Backend, public SampleClock, public Commission
   double last_rate_counts_s_ = 0.0;
   double rate_residual_counts_ = 0.0;
   std::array<double, 2> current_sq_filtered_{};
+  std::array<double, 2> current_abs_filtered_{};
+  bool separate_writes_ = false;  // the board refused hil_write: one call per channel kind
+  char setup_warning_[512] = {};  // a refusal configure() went on after (the LED's expiration state)
+  double level_rad_ = kNotAvailable;
+  double level_along_ = 0.0, level_vertical_ = 0.0;
 
  public:
   // Commissioning (hal/commissioning_access.hpp): each motor alone, sensors without a reload, the watchdog's
@@ -130,6 +147,8 @@ class Aero2Backend final : public Backend, public SampleClock, public Commission
   int commission_reload_watchdog() noexcept override;
   IoStatus commission_write_led(const std::array<double, 3>& rgb) noexcept override;
   double commission_watchdog_timeout_s() const noexcept override { return params_.watchdog_timeout_s; }
+  bool commission_read_level(double& pitch_deg, double& magnitude) noexcept override;
+  double commission_level_max_deg() const noexcept override;
 };
 
 }  // namespace aero2::hal

@@ -18,6 +18,12 @@ enum class MotorMode : std::uint8_t {
 
 using LedColour = std::array<double, 3>;  // red, green, blue, each 0..1
 
+// One accelerometer axis of the beam's IMU (other inputs 4000, 4001, 4002 = x, y, z, in m/s²) with its sign.
+struct AccelAxis {
+  int index = 0;  // 0 = x, 1 = y, 2 = z
+  int sign = 1;   // +1 or -1
+};
+
 struct Aero2Params {
   // libhil: a bare name is searched by the dynamic loader; a path with '/' is resolved against the folder of
   // the configuration file at parse time.
@@ -31,10 +37,22 @@ struct Aero2Params {
   double current_continuous_a = 0.5;  // RMS over current_time_constant_s (first-order filter of i²)
   double current_peak_a = 2.0;        // instantaneous |i|
   double current_time_constant_s = 2.0;
+  // The peak trip acts on |i| low-passed with this time constant (first order), so that one noisy sample
+  // does not trip and a sustained over-current does (docs/bench.md §5: the bound).
+  double current_peak_time_constant_s = 0.01;
   // Encoder vs. rate-channel consistency (catches a stuck or slipping encoder): leaky integral of
   // (rate·dt − Δcounts); tolerance 0 disables the check.
   double rate_check_tolerance_rad = 0.0524;  // 3°
   double rate_check_time_constant_s = 0.5;
+  // The rate channel's lag behind the encoder (the board's filter), compensated before the comparison.
+  double rate_check_lag_s = 0.0;
+  // The level check at configure (every configure: start, `reset`, commissioning): the accelerometer
+  // (other 4000..4002) gives the beam's absolute pitch; the encoder is zeroed only when the beam rests
+  // within level_max_rad of level. 0 disables the check.
+  double level_max_rad = 0.0524;   // 3°
+  AccelAxis level_along{0, 1};     // the axis along the beam, positive towards the end that pitch-up lifts
+  AccelAxis level_vertical{2, 1};  // the axis perpendicular to the beam, up when the beam is level
+  int level_samples = 20;          // readings averaged
   MotorMode motor_mode = MotorMode::opposed;
   bool usb_check = true;
   UsbId usb;

@@ -23,6 +23,11 @@ class CommissioningAccess {
   virtual int commission_reload_watchdog() noexcept = 0;
   virtual IoStatus commission_write_led(const std::array<double, 3>& rgb) noexcept = 0;
   virtual double commission_watchdog_timeout_s() const noexcept = 0;
+  // One accelerometer reading: the beam's pitch from level (deg, the aero2.level axes) and |a| (m/s²).
+  // false on a HIL error (a board without the accelerometer channels).
+  virtual bool commission_read_level(double& pitch_deg, double& magnitude) noexcept = 0;
+  // The level check's limit (aero2.level.max_deg; 0: the check is off).
+  virtual double commission_level_max_deg() const noexcept = 0;
 
  protected:
   ~CommissioningAccess() = default;

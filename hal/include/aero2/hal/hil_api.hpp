@@ -125,6 +125,19 @@ using msg_get_error_messageA_fn = t_int (*)(const char* locale, t_error error_co
                                             std::size_t length);
 }
 
+// The few error codes the backend tells apart (Quanser's published QERR_* numbers; a HIL call returns them
+// negated). Every other error is reported with Quanser's text.
+namespace errors {
+inline constexpr t_error kWriteNotSupported = -504;  // QERR_HIL_WRITE_NOT_SUPPORTED: no combined hil_write
+inline constexpr t_error kReadNotSupported = -439;   // QERR_HIL_READ_NOT_SUPPORTED: no combined hil_read
+// QERR_HIL_WATCHDOG_SET_OTHER_EXPIRATION_STATE_NOT_SUPPORTED: the board has no expiration state for other
+// outputs (hil.h: most cards do not), here the LED.
+inline constexpr t_error kOtherExpirationNotSupported = -594;
+// QERR_HIL_WATCHDOG_CLEAR: hil_watchdog_clear on a watchdog that had not expired ("nothing to clear"), the
+// one error QUARC's generated code ignores from that call.
+inline constexpr t_error kWatchdogClear = -599;
+}  // namespace errors
+
 // The Aero 2's channel map (Aero 2 user manual; Quanser's pal/products/aero2.py).
 namespace aero2_channels {
 inline constexpr t_uint32 kMotorEncoder0 = 0;
@@ -138,7 +151,10 @@ inline constexpr t_uint32 kAmpEnable1 = 1;
 inline constexpr t_uint32 kMotorCurrent0 = 0;  // analog in, amps
 inline constexpr t_uint32 kMotorCurrent1 = 1;
 inline constexpr t_uint32 kPitchRate = 14002;  // other in, counts/s at the pitch encoder's scaling
-inline constexpr t_uint32 kLedRed = 11000;     // other out, 0..1
+inline constexpr t_uint32 kAccelX = 4000;      // other in, m/s²: the beam's accelerometer (x, y, z)
+inline constexpr t_uint32 kAccelY = 4001;
+inline constexpr t_uint32 kAccelZ = 4002;
+inline constexpr t_uint32 kLedRed = 11000;  // other out, 0..1
 inline constexpr t_uint32 kLedGreen = 11001;
 inline constexpr t_uint32 kLedBlue = 11002;
 }  // namespace aero2_channels
