@@ -49,7 +49,7 @@ add_test(NAME examples.policy_beside_the_shipped_ones
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 
 # docs/bench.md §0 as written: `make package` for a bench (scripts/package.sh, its own Release tree in
-# build/package-test, mostly ccache hits), installed into a temporary root with dpkg, the udev rule's ids,
+# build-package beside the build folder, mostly ccache hits), installed into a temporary root with dpkg, the udev rule's ids,
 # and the unit's ExecStart run as the service user against the emulated libhil (tests/package/).
 add_test(NAME package.bench_unit_on_emulated_libhil
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/package/bench_package_test.sh ${PROJECT_SOURCE_DIR}

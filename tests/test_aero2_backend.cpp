@@ -867,8 +867,8 @@ TEST_CASE("aero2: current spikes of one sample do not trip, a sustained over-cur
     CHECK_FALSE(f.active());
   }
   SECTION("the same spike with peak_time_constant_ms: 0 (the old instantaneous trip) trips: the defect") {
-    const auto instant = load_bench(
-        dir, aero2::hil_test::bench_yaml("aero2", "  current: {peak_time_constant_ms: 0}\n"));
+    const auto instant =
+        load_bench(dir, aero2::hil_test::bench_yaml("aero2", "  current: {peak_time_constant_ms: 0}\n"));
     ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
                    {"AERO2_HIL_EMU_CURRENT_SPIKE_AT", "200"},
                    {"AERO2_HIL_EMU_OVERCURRENT_A", "8"}});

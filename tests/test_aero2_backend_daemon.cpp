@@ -375,10 +375,12 @@ TEST_CASE("aero2d: each injected fault ends in the latched safe state with the c
        "watchdog_expired",
        "fault: watchdog_expired: aero2: the hardware watchdog had expired",
        ""},
+      // 12 A: the peak trip's 10-ms filter crosses 2 A at the first sample (the sustained 3-A case and its
+      // bound: test_aero2_backend.cpp, "current spikes of one sample ...").
       {"over-current",
-       {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "400"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "2.5"}},
+       {{"AERO2_HIL_EMU_OVERCURRENT_AFTER", "400"}, {"AERO2_HIL_EMU_OVERCURRENT_A", "12"}},
        "overcurrent",
-       "fault: over_current: aero2: motor 0 current 2.50 A beyond the peak limit",
+       "fault: over_current: aero2: motor 0 current 12.",
        ""},
       {"stuck encoder",
        {{"AERO2_HIL_EMU_STUCK_ENCODER_AFTER", "100"}},
@@ -706,7 +708,7 @@ TEST_CASE("commissioning detects a reversed encoder sign", "[aero2][daemon][comm
   CHECK(r.checks.at("encoder_sign")["value"].get<double>() == Approx(-20.0).margin(1.0));
   // The accelerometer saw the lift go up: the encoder, not the hand, is the other way round.
   CHECK_THAT(r.checks.at("encoder_sign")["detail"].get<std::string>(),
-             Catch::Contains("the encoder counts the other way") && Catch::Contains("+20."));
+             Catch::Contains("the encoder counts the other way") && Catch::Contains("on the accelerometer"));
   CHECK(r.finish["passed"] == false);
 }
 

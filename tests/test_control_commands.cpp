@@ -52,7 +52,9 @@ TEST_CASE("the command table refuses unknown commands, unknown fields and wrong 
   CHECK(checked(R"({"cmd":"launch"})") == "unknown command 'launch'");
   CHECK(checked(R"({"cmd":"set-reference","deg":1})") == "unknown command 'set-reference'");
 
-  CHECK(checked(R"({"cmd":"arm","force":true})") == "unknown field 'force' for arm");
+  CHECK(checked(R"({"cmd":"disarm","force":true})") == "unknown field 'force' for disarm");
+  CHECK(checked(R"({"cmd":"arm","force":true})").empty());  // arm's force: an uncommissioned bench
+  CHECK(checked(R"({"cmd":"arm","force":1})") == R"("force" must be true or false)");
   CHECK(checked(R"({"cmd":"set_reference","deg":1,"degrees":2})") ==
         "unknown field 'degrees' for set_reference");
   CHECK(checked(R"({"cmd":"status","id":42})").empty());  // "id" is echoed, never unknown

@@ -1,6 +1,7 @@
 #include "aero2/hal/aero2_backend.hpp"
 
 #include <dirent.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <cmath>
@@ -11,6 +12,7 @@
 #include <fstream>
 #include <mutex>
 #include <numbers>
+#include <sstream>
 
 namespace aero2::hal {
 
@@ -70,19 +72,26 @@ void on_terminate() {
 // HIL locks an open board with a POSIX named semaphore (/dev/shm/sem.<name>, the name containing the board
 // type); a process that dies without hil_close (SIGKILL, a crash) leaves it taken, and every later hil_open
 // fails. Returns the semaphores whose name contains board_type, each with a live process that has it mapped
-// (pid and command name) or "" when none has: stale.
+// (pid and command name) or "" when none has: stale. A mapping is matched by the file's inode (glibc maps a
+// new semaphore under a temporary name before it links it to its own).
 std::vector<std::pair<std::string, std::string>> board_locks(const std::string& board_type) {
   std::vector<std::pair<std::string, std::string>> locks;
+  std::vector<unsigned long> inodes;
   if (DIR* shm = ::opendir("/dev/shm")) {
     while (const dirent* e = ::readdir(shm)) {
       const std::string name = e->d_name;
-      if (name.rfind("sem.", 0) == 0 && name.find(board_type) != std::string::npos)
-        locks.emplace_back("/dev/shm/" + name, "");
+      struct stat st {};
+      const std::string path = "/dev/shm/" + name;
+      if (name.rfind("sem.", 0) == 0 && name.find(board_type) != std::string::npos &&
+          ::stat(path.c_str(), &st) == 0) {
+        locks.emplace_back(path, "");
+        inodes.push_back(static_cast<unsigned long>(st.st_ino));
+      }
     }
     ::closedir(shm);
   }
   if (locks.empty()) return locks;
-  // A named semaphore in use is mapped: find the processes whose maps name it.
+  // A named semaphore in use is mapped: find the processes whose maps hold its inode in /dev/shm.
   if (DIR* proc = ::opendir("/proc")) {
     while (const dirent* e = ::readdir(proc)) {
       const std::string pid = e->d_name;
@@ -90,12 +99,18 @@ std::vector<std::pair<std::string, std::string>> board_locks(const std::string& 
       std::ifstream maps("/proc/" + pid + "/maps");
       std::string line;
       while (std::getline(maps, line)) {
-        for (auto& [path, holder] : locks) {
-          if (holder.empty() && line.find(path) != std::string::npos) {
+        if (line.find("/dev/shm/") == std::string::npos) continue;
+        // address perms offset dev inode path
+        std::istringstream fields(line);
+        std::string address, perms, offset, dev;
+        unsigned long inode = 0;
+        if (!(fields >> address >> perms >> offset >> dev >> inode)) continue;
+        for (std::size_t i = 0; i < locks.size(); ++i) {
+          if (locks[i].second.empty() && inodes[i] == inode) {
             std::ifstream comm("/proc/" + pid + "/comm");
             std::string name;
             std::getline(comm, name);
-            holder = "pid " + pid + " (" + name + ")";
+            locks[i].second = "pid " + pid + " (" + name + ")";
           }
         }
       }

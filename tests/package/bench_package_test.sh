@@ -23,8 +23,9 @@ trap cleanup EXIT
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
 cd "$src"
-echo "== make package BENCH_CONFIG=aero2 USB_ID=ABCD:12ef (scripts/package.sh into $build/package-test)"
-deb=$(bash scripts/package.sh "$build/package-test" aero2 ABCD:12ef 2 | tail -n 1)
+# Its own tree beside the build folder (same depth: ccache finds the build's objects under CCACHE_BASEDIR).
+echo "== make package BENCH_CONFIG=aero2 USB_ID=ABCD:12ef (scripts/package.sh into $build-package)"
+deb=$(bash scripts/package.sh "$build-package" aero2 ABCD:12ef 2 | tail -n 1)
 [ -f "$deb" ] || fail "no package: $deb"
 echo "package: $deb"
 
@@ -65,6 +66,11 @@ as_user() {
   env -i PATH=/usr/bin:/bin LD_LIBRARY_PATH="$work/lib" STATE_DIRECTORY="$work/state" \
     setpriv --reuid="$uid" --regid="$gid" --clear-groups "$@"
 }
+# The same, replacing the calling (sub)shell: its pid is then the daemon's.
+as_user_exec() {
+  exec env -i PATH=/usr/bin:/bin LD_LIBRARY_PATH="$work/lib" STATE_DIRECTORY="$work/state" \
+    setpriv --reuid="$uid" --regid="$gid" --clear-groups "$@"
+}
 
 echo "== ExecStart as $user, the installed configuration: $cmd"
 set +e
@@ -82,7 +88,7 @@ sed 's/^    check: true /    check: false/' "$root/etc/aero2/aero2.yaml" >"$root
 grep -q '^    check: false' "$root/etc/aero2/aero2-nousb.yaml" || fail "usb.check not found in aero2.yaml"
 cmd2=${cmd//aero2\/aero2.yaml/aero2/aero2-nousb.yaml}
 # shellcheck disable=SC2086
-as_user $cmd2 >"$work/out2" 2>"$work/err2" &
+(as_user_exec $cmd2 >"$work/out2" 2>"$work/err2") &
 daemon_pid=$!
 socket=$work/run/aero2/aero2d.sock
 for _ in $(seq 1 300); do
