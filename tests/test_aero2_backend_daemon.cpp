@@ -879,7 +879,12 @@ TEST_CASE("aero2d after a SIGKILL: the stale board lock is named with the comman
   ScopedEnv env(emulator_env(dir, {{"AERO2_HIL_EMU_LOCK_NAME", lock}}));
   {
     Daemon first(dir, {"--config", cfg.string()});
-    REQUIRE(connect_when_ready(dir / "aero2d.sock", 30.0));
+    // The socket is bound before the backend is configured: the status answers only after (the lock taken).
+    auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
+    REQUIRE(client);
+    nlohmann::json st;
+    REQUIRE(wait_status(
+        *client, [](const nlohmann::json& j) { return j["time_s"].get<double>() > 0.0; }, 30.0, st));
     REQUIRE(std::filesystem::exists(lock_file));
     first.signal(SIGKILL);  // no hil_close: the lock stays taken
     REQUIRE(first.wait(10.0) != -1);
@@ -902,6 +907,10 @@ TEST_CASE("aero2d after a SIGKILL: the stale board lock is named with the comman
     auto client = connect_when_ready(dir / "aero2d.sock", 30.0);
     INFO(third.err());
     REQUIRE(client);
+    nlohmann::json st;
+    REQUIRE(wait_status(
+        *client, [](const nlohmann::json& j) { return j["time_s"].get<double>() > 0.0; }, 30.0, st));
+    REQUIRE(std::filesystem::exists(lock_file));
     // A second daemon while it runs: the lock is held by a live process, and that is what it says.
     TempDir dir2("d_lock2");
     const auto cfg2 = aero2::hil_test::write_file(dir2 / "bench.yaml", daemon_yaml(dir2, ""));

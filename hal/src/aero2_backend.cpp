@@ -370,8 +370,8 @@ void Aero2Backend::configure() {
              " was left by a process that died with the board open (SIGKILL, a crash) and no live process "
              "holds it: remove it with `sudo rm " +
              stale +
-             "` (replugging the Aero 2 does not clear it; under systemd RemoveIPC=yes removes the service "
-             "user's IPC objects when the unit stops), then start again.";
+             "` (replugging the Aero 2 does not clear it; the unit's RemoveIPC=yes is meant to remove the "
+             "service user's IPC objects when it stops: docs/bench.md §13), then start again.";
     } else if (!held.empty()) {
       why += " The board is open in another process: " + held + ". Stop it first.";
     } else {
