@@ -800,6 +800,14 @@ TEST_CASE("aero2: refusals a real board may give", "[aero2][refusal]") {
     CHECK(index_of_last(calls, "hil_watchdog_set_analog_expiration_state") < calls.size());
     CHECK(index_of_last(calls, "hil_watchdog_set_digital_expiration_state") < calls.size());
   }
+  SECTION("... and the loop runs on it: 400 ticks with the amplifiers on, no fault") {
+    const auto cfg = load_bench(dir, aero2::hil_test::bench_yaml("aero2"));
+    ScopedEnv env({{"AERO2_HIL_EMU_CONFIG", (dir / "bench.yaml").string()},
+                   {"AERO2_HIL_EMU_NO_OTHER_EXPIRATION", "1"}});
+    const hal::Fault f = drive_at_rest(cfg, 400);
+    INFO(f.message());
+    CHECK_FALSE(f.active());
+  }
   SECTION("hil_watchdog_clear: only \"nothing to clear\" is ignored") {
     // A fresh board answers "nothing to clear" (QERR_HIL_WATCHDOG_CLEAR, -599): configure goes on.
     CHECK(configure_error(p, {}, dir).empty());
