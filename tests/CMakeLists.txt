@@ -65,3 +65,10 @@ add_test(NAME scripts.bench_scrape_short
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/bench_scrape.py --build ${CMAKE_BINARY_DIR}
                  --samples 2 --no-cyclictest --out ${CMAKE_BINARY_DIR}/bench-scrape-short)
 set_tests_properties(scripts.bench_scrape_short PROPERTIES TIMEOUT 300)
+# docs/bench.md §0 as written: `make package` for a bench (scripts/package.sh, its own Release tree in
+# build-package beside the build folder, mostly ccache hits), installed into a temporary root with dpkg, the udev rule's ids,
+# and the unit's ExecStart run as the service user against the emulated libhil (tests/package/).
+add_test(NAME package.bench_unit_on_emulated_libhil
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/package/bench_package_test.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR})
+set_tests_properties(package.bench_unit_on_emulated_libhil PROPERTIES TIMEOUT 1800 LABELS package)
