@@ -160,6 +160,11 @@ std::string not_moving(const StatusSnapshot& st) {
   if (st.commissioning) return "commissioning runs its checks (`aero2ctl commission`)";
   if (s.state == rt::LoopState::disarmed) {
     if (!st.disarmed_cause.empty()) return "disarmed: " + st.disarmed_cause;
+    const auto& report = st.commissioning_report;
+    if (st.physical && report.is_object() && !report.value("matches", true)) {
+      return "disarmed: this configuration has no passed commissioning report (`aero2ctl commission`, or "
+             "`aero2ctl arm --force` to run it uncommissioned)";
+    }
     return st.physical ? "disarmed: nobody armed the bench yet (`aero2ctl arm`)"
                        : "disarmed: the loop writes 0 V until `aero2ctl arm`";
   }
