@@ -1,15 +1,21 @@
 // The external controller (controllers/src/external_controller.cpp): a Python PD controller through the
 // Unix-socket protocol, in lockstep under the virtual clock (reproduces the same law written in C++) and
 // under the real clock (deadline misses counted exactly, a dying process replaced by the fallback).
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <catch2/catch.hpp>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <numbers>
@@ -257,6 +263,140 @@ TEST_CASE("external controller, real clock: a process that dies is named and rep
   CHECK(r.misses + r.counters.replies >= r.updates - 1);
   CHECK(r.misses + r.counters.replies <= r.updates);
   CHECK(std::abs(r.final_error_deg) < 1.0);
+}
+
+namespace {
+
+// A scripted controller process in this test: connects, reads every state line and answers it as `mode`
+// says — never, late (after the deadline), or with a seq that was never sent.
+enum class PeerMode { never_replies, late, wrong_ids };
+
+class ScriptedPeer {
+ public:
+  ScriptedPeer(const std::filesystem::path& path, PeerMode mode) : mode_(mode) {
+    for (int i = 0; i < 500 && fd_ < 0; ++i) {
+      const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+      sockaddr_un addr{};
+      addr.sun_family = AF_UNIX;
+      std::snprintf(addr.sun_path, sizeof addr.sun_path, "%s", path.c_str());
+      if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0) {
+        fd_ = fd;
+      } else {
+        ::close(fd);
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+    }
+    REQUIRE(fd_ >= 0);
+    thread_ = std::thread([this] { run(); });
+  }
+  ~ScriptedPeer() {
+    stop_ = true;
+    thread_.join();
+    ::close(fd_);
+  }
+
+ private:
+  void run() {
+    std::string rx;
+    char buf[4096];
+    while (!stop_) {
+      pollfd p{fd_, POLLIN, 0};
+      if (::poll(&p, 1, 20) <= 0) continue;
+      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+      if (n <= 0) return;
+      rx.append(buf, static_cast<std::size_t>(n));
+      for (auto nl = rx.find('\n'); nl != std::string::npos; nl = rx.find('\n')) {
+        const auto j = nlohmann::json::parse(rx.substr(0, nl), nullptr, false);
+        rx.erase(0, nl + 1);
+        if (!j.is_object() || !j.contains("seq")) continue;  // the hello
+        const auto seq = j["seq"].get<std::uint64_t>();
+        if (mode_ == PeerMode::never_replies) continue;
+        if (mode_ == PeerMode::late) std::this_thread::sleep_for(std::chrono::milliseconds(8));
+        const std::uint64_t answered = mode_ == PeerMode::wrong_ids ? seq + 1000 : seq;
+        const std::string line = "{\"seq\":" + std::to_string(answered) + ",\"u\":1.0}\n";
+        (void)::send(fd_, line.data(), line.size(), MSG_NOSIGNAL);
+      }
+    }
+  }
+  PeerMode mode_;
+  int fd_ = -1;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
+// Drives the controller's real-clock side by hand for `updates` periods of 10 ms (deadline 6 ms) and
+// returns what status would show.
+std::string condition_after(PeerMode mode, int updates,
+                            ctl::ExternalController::Counters* counters = nullptr) {
+  const auto dir = temp_folder();
+  const std::string yaml = "controllers:\n  external: {socket: " + (dir / "ext.sock").string() +
+                           ", period_ms: 10, deadline_fraction: 0.5}\n";
+  const auto config = config::load_system_config_string(yaml, dir / "x.yaml");
+  auto ext = config::make_controller(config, "external");
+  ext->prepare(ctl::ExecutionMode::real_time);
+  std::string condition;
+  {
+    ScriptedPeer peer(dir / "ext.sock", mode);
+    ctl::ControlInput in;
+    ext->reset(in);
+    for (int k = 0; k < updates; ++k) {
+      in.time_s = 0.01 * k;
+      in.command_voltage = std::numeric_limits<double>::quiet_NaN();
+      (void)ext->update(in);
+      for (int t = 1; t < 5; ++t) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        ctl::ControlInput p = in;
+        p.time_s = in.time_s + 0.002 * t;
+        ctl::ControlOutput out;
+        (void)ext->poll(p, out);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));  // the last reply, late ones included
+    condition = ext->condition();
+  }
+  if (counters != nullptr) *counters = dynamic_cast<ctl::ExternalController&>(*ext).counters();
+  std::filesystem::remove_all(dir);
+  return condition;
+}
+
+// The number before `what` in a condition text ("(50 states sent: 50 never answered, ...").
+long count_in(const std::string& text, const std::string& what) {
+  const auto at = text.find(" " + what);
+  if (at == std::string::npos) return -1;
+  auto start = at;
+  while (start > 0 && std::isdigit(static_cast<unsigned char>(text[start - 1])) != 0) --start;
+  return start == at ? -1 : std::stol(text.substr(start, at - start));
+}
+
+}  // namespace
+
+TEST_CASE("external controller: status names a process that never replies, replies late or with wrong ids",
+          "[external][realtime]") {
+  // Issue 30 case 9: before, such a process showed only as fallback counts; conditions stayed {}.
+  constexpr int kUpdates = 40;
+  const std::string never = condition_after(PeerMode::never_replies, kUpdates);
+  INFO("never replies: '" << never << "'");
+  CHECK_THAT(never, Catch::Contains("never replies"));
+  // Every state sent (the worker may miss one in a host stall of over a period), none answered (the last
+  // one's deadline may still be pending).
+  const long sent = count_in(never, "states sent:");
+  CHECK(sent >= kUpdates - 2);
+  CHECK(sent <= kUpdates);
+  CHECK(count_in(never, "never answered,") >= sent - 1);
+
+  const std::string late = condition_after(PeerMode::late, kUpdates);
+  INFO("late: '" << late << "'");
+  CHECK_THAT(late, Catch::Contains("replies late"));
+  // 8 ms for a 6-ms deadline, within the 10-ms period: every reply is late, none is missing.
+  CHECK(count_in(late, "late,") >= count_in(late, "states sent:") - 1);
+  CHECK(count_in(late, "never answered,") <= 1);
+
+  const std::string wrong = condition_after(PeerMode::wrong_ids, kUpdates);
+  INFO("wrong ids: '" << wrong << "'");
+  CHECK_THAT(wrong, Catch::Contains("wrong ids"));
+  CHECK(count_in(wrong, "wrong ids,") >= count_in(wrong, "states sent:") - 1);
+  CHECK(count_in(wrong, "states sent:") >= kUpdates - 2);
 }
 
 TEST_CASE("controllers.external: bad keys name file, line and key", "[external][config]") {

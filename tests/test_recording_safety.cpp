@@ -4,6 +4,7 @@
 // and telemetry.
 #include <fcntl.h>
 #include <sys/mount.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <catch2/catch.hpp>
@@ -207,12 +208,8 @@ TEST_CASE("a recording truncated, replaced or removed under the recorder is repo
 
 TEST_CASE("a full disk is an error with the cause, and what was written before it stays readable",
           "[daemon][recording]") {
-  // At the start: /dev/full refuses the header.
-  daemon::RecordParams p = params("/dev/full", daemon::RecordFormat::binary);
-  CHECK_THROWS_WITH(daemon::SampleRecorder(p, {"lqi"}, 0.002),
-                    Catch::Contains("/dev/full") && Catch::Contains("No space left on device"));
-
-  // While recording: a 64-KiB tmpfs fills up (needs root to mount; CI runs as root).
+  // While recording: a 64-KiB tmpfs fills up (needs root to mount; CI runs as root). (/dev/full, used
+  // here before, is a device: refused before any write since issue 30.)
   test::TempDir dir;
   const auto mnt = dir.path() / "small";
   std::filesystem::create_directories(mnt);
@@ -235,6 +232,109 @@ TEST_CASE("a full disk is an error with the cause, and what was written before i
   CHECK(file.records.size() > 500);  // 64 KiB less the header
   CHECK(file.sequence_breaks == 0);
   CHECK(file.torn_bytes < 96);
+}
+
+namespace {
+
+// Counts the whole CSV rows after the header and tells whether the file ends on a row boundary.
+std::size_t csv_rows(const std::filesystem::path& path, bool& ends_whole) {
+  const std::string text = test::read_text(path);
+  ends_whole = !text.empty() && text.back() == '\n';
+  const auto lines = lines_of(text);
+  std::size_t rows = 0;
+  for (std::size_t i = 1; i < lines.size(); ++i)
+    if (fields(lines[i]) == 19 && (i + 1 < lines.size() || ends_whole)) ++rows;
+  return rows;
+}
+
+}  // namespace
+
+TEST_CASE("a full disk leaves whole rows only, and `written` is exactly the rows on disk",
+          "[daemon][recording]") {
+  // Issue 30 case 9: before, the CSV ended in a torn row and `written` counted the rows still buffered
+  // (10,547 written, 10,543 on disk). A 64-KiB tmpfs fills up mid-recording (root only; CI runs as root):
+  // the real kernel's short write, not a simulation.
+  test::TempDir dir;
+  const auto mnt = dir.path() / "small";
+  std::filesystem::create_directories(mnt);
+  if (::mount("tmpfs", mnt.c_str(), "tmpfs", 0, "size=64k") != 0) {
+    WARN("cannot mount a tmpfs (" << std::strerror(errno) << "): the full disk is not tested");
+    return;
+  }
+  struct Unmount {
+    std::filesystem::path p;
+    ~Unmount() { ::umount2(p.c_str(), MNT_DETACH); }
+  } unmount{mnt};
+  SECTION("CSV") {
+    const auto path = mnt / "full.csv";
+    daemon::SampleRecorder rec(params(path, daemon::RecordFormat::csv), {"lqi"}, 0.002);
+    rec.start();
+    feed(rec, 0, 4000);  // ≈ 400 KB: six times what fits
+    rec.stop();
+    CHECK(rec.failed());
+    CHECK_THAT(rec.status().error, Catch::Contains("No space left on device"));
+    bool whole = false;
+    const std::size_t rows = csv_rows(path, whole);
+    INFO("rows on disk " << rows << ", written " << rec.status().written << ", file "
+                         << std::filesystem::file_size(path) << " bytes");
+    CHECK(whole);  // before: false (a torn last row)
+    CHECK(rec.status().written == rows);
+    CHECK(rows > 300);
+  }
+  SECTION("binary") {
+    const auto path = mnt / "full.bin";
+    daemon::SampleRecorder rec(params(path, daemon::RecordFormat::binary), {"lqi"}, 0.002);
+    rec.start();
+    feed(rec, 0, 2000);
+    rec.stop();
+    CHECK(rec.failed());
+    const auto file = daemon::read_binary_recording(path);
+    INFO("records on disk " << file.records.size() << ", written " << rec.status().written);
+    CHECK(file.torn_bytes == 0);
+    CHECK(rec.status().written == file.records.size());
+    CHECK(file.sequence_breaks == 0);
+  }
+}
+
+TEST_CASE("record.path naming a symbolic link, a hard link or a FIFO is refused before anything is written",
+          "[daemon][recording][hostile]") {
+  // Issue 30 case 8: before, the link was followed and its target truncated and overwritten.
+  test::TempDir dir;
+  test::TempDir elsewhere;
+  const auto target = elsewhere.path() / "precious.txt";
+  { std::ofstream(target) << "not a recording\n"; }
+  SECTION("symbolic link") {
+    const auto link = dir.path() / "link.csv";
+    std::filesystem::create_symlink(target, link);
+    CHECK_THROWS_WITH(daemon::SampleRecorder(params(link, daemon::RecordFormat::csv), {"lqi"}, 0.002),
+                      Catch::Contains("link.csv") && Catch::Contains("symbolic link"));
+  }
+  SECTION("dangling symbolic link") {
+    const auto link = dir.path() / "dangling.csv";
+    std::filesystem::create_symlink(elsewhere.path() / "created.txt", link);
+    CHECK_THROWS_WITH(daemon::SampleRecorder(params(link, daemon::RecordFormat::csv), {"lqi"}, 0.002),
+                      Catch::Contains("symbolic link"));
+    CHECK_FALSE(std::filesystem::exists(elsewhere.path() / "created.txt"));
+  }
+  SECTION("hard link") {
+    const auto link = dir.path() / "hard.csv";
+    std::filesystem::create_hard_link(target, link);
+    CHECK_THROWS_WITH(daemon::SampleRecorder(params(link, daemon::RecordFormat::csv), {"lqi"}, 0.002),
+                      Catch::Contains("hard links"));
+  }
+  SECTION("FIFO without a reader (the open cannot block)") {
+    const auto fifo = dir.path() / "fifo.csv";
+    REQUIRE(::mkfifo(fifo.c_str(), 0644) == 0);
+    const auto t0 = std::chrono::steady_clock::now();
+    CHECK_THROWS_WITH(daemon::SampleRecorder(params(fifo, daemon::RecordFormat::csv), {"lqi"}, 0.002),
+                      Catch::Contains("FIFO"));
+    CHECK(std::chrono::steady_clock::now() - t0 < std::chrono::seconds(1));
+  }
+  SECTION("a device") {
+    CHECK_THROWS_WITH(daemon::SampleRecorder(params("/dev/full", daemon::RecordFormat::csv), {"lqi"}, 0.002),
+                      Catch::Contains("/dev/full") && Catch::Contains("not a regular file"));
+  }
+  CHECK(test::read_text(target) == "not a recording\n");
 }
 
 TEST_CASE("extreme values (±1e308, ±inf, NaN) are recorded exactly in binary and within bounds in CSV",

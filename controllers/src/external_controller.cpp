@@ -62,19 +62,6 @@ std::string state_line(const char* fmt_reset, std::uint64_t seq, std::uint64_t t
   return std::string(buf, static_cast<std::size_t>(std::max(n, 0)));
 }
 
-// Writes all of `data` (the client's socket is blocking for writes: a line is ≤ 320 bytes, far below the
-// socket buffer, so a send only blocks when the process stopped reading for a long time — on the worker).
-bool send_all(int fd, const std::string& data) {
-  std::size_t off = 0;
-  while (off < data.size()) {
-    const ssize_t n = ::send(fd, data.data() + off, data.size() - off, MSG_NOSIGNAL);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) return false;
-    off += static_cast<std::size_t>(n);
-  }
-  return true;
-}
-
 }  // namespace
 
 ExternalParams parse_external(const config::ConfigNode& node, const LqiParams& lqi, double base_period_s,
@@ -201,13 +188,82 @@ void ExternalController::send_hello() {
                     "{\"aero2_external\":1,\"controller\":\"%s\",\"period_s\":%.17g,\"base_period_s\":%.17g,"
                     "\"voltage_limit\":%.17g}\n",
                     params_.name.c_str(), params_.period_s, params_.base_period_s, params_.voltage_limit);
-  if (!send_all(client_fd_, std::string(buf, static_cast<std::size_t>(std::max(n, 0))))) close_client();
+  (void)send_or_drop(std::string(buf, static_cast<std::size_t>(std::max(n, 0))), kSendBoundMs);
+}
+
+ExternalController::Sent ExternalController::send_bounded(const std::string& data, int bound_ms) noexcept {
+  const std::int64_t until = now_ns() + static_cast<std::int64_t>(bound_ms) * 1'000'000;
+  std::size_t off = 0;
+  while (off < data.size()) {
+    const ssize_t n = ::send(client_fd_, data.data() + off, data.size() - off, MSG_NOSIGNAL | MSG_DONTWAIT);
+    if (n > 0) {
+      off += static_cast<std::size_t>(n);
+      continue;
+    }
+    if (n < 0 && errno == EINTR) continue;
+    if (n == 0 || (errno != EAGAIN && errno != EWOULDBLOCK)) return Sent::closed;
+    // The socket buffer is full: the process has not read for hundreds of lines. Wait for room, in slices
+    // that let the destructor's stop through, but not beyond the bound.
+    const std::int64_t left_ms = (until - now_ns()) / 1'000'000;
+    if (left_ms <= 0 || stop_.load(std::memory_order_acquire)) return Sent::stalled;
+    pollfd p{client_fd_, POLLOUT, 0};
+    (void)::poll(&p, 1, static_cast<int>(std::min<std::int64_t>(left_ms, 10)));
+  }
+  return Sent::ok;
+}
+
+bool ExternalController::send_or_drop(const std::string& data, int bound_ms) noexcept {
+  switch (send_bounded(data, bound_ms)) {
+    case Sent::ok:
+      return true;
+    case Sent::closed:
+      condition_.store("controller process disconnected (send failed)", std::memory_order_relaxed);
+      break;
+    case Sent::stalled:
+      stalls_.fetch_add(1, std::memory_order_relaxed);
+      condition_.store("controller process stopped reading (its socket stayed full): disconnected",
+                       std::memory_order_relaxed);
+      break;
+  }
+  close_client();
+  return false;
 }
 
 void ExternalController::close_client() noexcept {
   if (client_fd_ >= 0) ::close(client_fd_);
   client_fd_ = -1;
   rx_.clear();
+  conn_first_ = 0;
+  last_sent_ = 0;
+  last_answered_ = 0;
+  waiting_for_ = 0;
+  waiting_counted_ = false;
+}
+
+bool ExternalController::classify_reply(std::uint64_t seq, std::int64_t arrived_ns) noexcept {
+  // Each state sent ends in one bucket: answered in time, late (answered after its deadline or after the
+  // next state was sent), or unanswered (its deadline passed without an answer, so far).
+  if (conn_first_ == 0 || seq < conn_first_ || seq > last_sent_ || seq <= last_answered_) {
+    wrong_ids_.fetch_add(1, std::memory_order_relaxed);  // never sent on this connection, or answered already
+    last_outcome_.store(Outcome::wrong_id, std::memory_order_relaxed);
+    return false;
+  }
+  last_answered_ = seq;
+  const bool awaited = seq == waiting_for_;
+  if (awaited && arrived_ns <= waiting_deadline_ns_) {
+    waiting_for_ = 0;
+    on_time_.fetch_add(1, std::memory_order_relaxed);
+    last_outcome_.store(Outcome::on_time, std::memory_order_relaxed);
+    return true;
+  }
+  // Late: it was counted unanswered when its deadline passed or the next state superseded it.
+  const bool counted = !awaited || waiting_counted_;
+  if (counted && unanswered_.load(std::memory_order_relaxed) > 0)
+    unanswered_.fetch_sub(1, std::memory_order_relaxed);
+  if (awaited) waiting_for_ = 0;
+  late_.fetch_add(1, std::memory_order_relaxed);
+  last_outcome_.store(Outcome::late, std::memory_order_relaxed);
+  return false;
 }
 
 void ExternalController::accept_blocking(double timeout_s) {
@@ -215,10 +271,12 @@ void ExternalController::accept_blocking(double timeout_s) {
   while (client_fd_ < 0) {
     pollfd p{listen_fd_, POLLIN, 0};
     (void)::poll(&p, 1, timeout_s > 0.0 ? 20 : 0);
-    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
+    // Non-blocking: no send or receive on the process's socket may block the worker (send_bounded()).
+    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC | SOCK_NONBLOCK);
     if (fd >= 0) {
       client_fd_ = fd;
       connects_.fetch_add(1, std::memory_order_relaxed);
+      last_outcome_.store(Outcome::none, std::memory_order_relaxed);
       send_hello();
       if (client_fd_ >= 0) condition_.store("", std::memory_order_relaxed);
     }
@@ -268,11 +326,8 @@ bool ExternalController::exchange_lockstep(const Request& req, Reply& reply) {
   if (client_fd_ < 0) return false;
   const std::string line = state_line(req.reset ? "true" : "false", req.seq, req.tick, req.t, req.theta,
                                       req.omega, req.r, req.u_last);
-  if (!send_all(client_fd_, line)) {
-    condition_.store("controller process disconnected (send failed)", std::memory_order_relaxed);
-    close_client();
-    return false;
-  }
+  // A process that does not read is given as long as it is given to reply (lockstep has no deadline).
+  if (!send_or_drop(line, static_cast<int>(params_.connect_timeout_s * 1e3))) return false;
   requests_count_.fetch_add(1, std::memory_order_relaxed);
   const auto until = Clock::now() + std::chrono::duration<double>(params_.connect_timeout_s);
   char buf[4096];
@@ -307,23 +362,31 @@ void ExternalController::worker_main() {
   base::name_thread(pthread_self(), "aero2-external");
   Request req;
   char buf[4096];
-  std::uint64_t waiting_for = 0;  // seq of the request whose reply is awaited (0: none)
-  std::int64_t deadline_ns = 0;
   while (!stop_.load(std::memory_order_acquire)) {
     if (client_fd_ < 0) {
       accept_blocking(0.05);
       continue;
     }
     if (requests_.fetch(req)) {
-      if (!send_all(client_fd_, state_line(req.reset ? "true" : "false", req.seq, req.tick, req.t, req.theta,
-                                           req.omega, req.r, req.u_last))) {
-        condition_.store("controller process disconnected (send failed)", std::memory_order_relaxed);
-        close_client();
-        continue;
+      if (waiting_for_ != 0 && !waiting_counted_) {
+        unanswered_.fetch_add(1, std::memory_order_relaxed);  // superseded without any answer
+        last_outcome_.store(Outcome::unanswered, std::memory_order_relaxed);
       }
+      if (!send_or_drop(state_line(req.reset ? "true" : "false", req.seq, req.tick, req.t, req.theta,
+                                   req.omega, req.r, req.u_last),
+                        kSendBoundMs))
+        continue;
       requests_count_.fetch_add(1, std::memory_order_relaxed);
-      waiting_for = req.seq;
-      deadline_ns = req.deadline_ns;
+      if (conn_first_ == 0) conn_first_ = req.seq;
+      last_sent_ = req.seq;
+      waiting_for_ = req.seq;
+      waiting_deadline_ns_ = req.deadline_ns;
+      waiting_counted_ = false;
+    }
+    if (waiting_for_ != 0 && !waiting_counted_ && now_ns() > waiting_deadline_ns_) {
+      waiting_counted_ = true;
+      unanswered_.fetch_add(1, std::memory_order_relaxed);
+      last_outcome_.store(Outcome::unanswered, std::memory_order_relaxed);
     }
     // Wait for input for at most 100 µs (the next request may come any tick), then read what is there.
     pollfd p{client_fd_, POLLIN, 0};
@@ -351,16 +414,10 @@ void ExternalController::worker_main() {
     bool parsed = false;
     while (pop_reply(seq, u, parsed)) {
       if (!parsed) {
-        condition_.store("controller process sent a malformed reply", std::memory_order_relaxed);
+        last_outcome_.store(Outcome::bad, std::memory_order_relaxed);
         continue;
       }
-      if (seq != waiting_for || arrived > deadline_ns) {
-        late_.fetch_add(1, std::memory_order_relaxed);
-        continue;
-      }
-      replies_.publish(Reply{seq, u, true});
-      waiting_for = 0;
-      condition_.store("", std::memory_order_relaxed);
+      if (classify_reply(seq, arrived)) replies_.publish(Reply{seq, u, true});
     }
   }
 }
@@ -467,8 +524,32 @@ bool ExternalController::poll(const ControlInput& input, ControlOutput& output) 
   return step(input, tick, output);
 }
 
-std::string_view ExternalController::condition() const noexcept {
-  return condition_.load(std::memory_order_relaxed);
+std::string ExternalController::condition() const {
+  // The connection's state when it is not plain "connected" (waiting, disconnected, stopped reading).
+  std::string text = condition_.load(std::memory_order_relaxed);
+  const Counters c = counters();
+  // Connected: a process whose last state or reply was not a good one is named by every kind of misbehaviour
+  // it has shown, with the counts.
+  const Outcome last = last_outcome_.load(std::memory_order_relaxed);
+  if (text.empty() && last != Outcome::none && last != Outcome::on_time) {
+    const std::uint64_t answers = on_time_.load(std::memory_order_relaxed) + c.late;
+    std::string kinds;
+    const auto add = [&kinds](const char* kind) { kinds += (kinds.empty() ? "" : ", ") + std::string(kind); };
+    if (c.unanswered > 0)
+      add(answers + c.wrong_ids + c.bad == 0 ? "never replies" : "leaves states unanswered");
+    if (c.late > 0) add("replies late");
+    if (c.wrong_ids > 0) add("replies with wrong ids");
+    if (c.bad > 0) add("sends malformed replies");
+    if (!kinds.empty()) text = "controller process " + kinds;
+  }
+  if (text.empty() || c.requests == 0) return text;
+  char counts[200];
+  (void)std::snprintf(counts, sizeof counts,
+                      " (%llu states sent: %llu never answered, %llu late, %llu wrong ids, %llu malformed)",
+                      static_cast<unsigned long long>(c.requests),
+                      static_cast<unsigned long long>(c.unanswered), static_cast<unsigned long long>(c.late),
+                      static_cast<unsigned long long>(c.wrong_ids), static_cast<unsigned long long>(c.bad));
+  return text + counts;
 }
 
 ExternalController::Counters ExternalController::counters() const noexcept {
@@ -476,8 +557,11 @@ ExternalController::Counters ExternalController::counters() const noexcept {
   c.requests = requests_count_.load(std::memory_order_relaxed);
   c.replies = replies_count_.load(std::memory_order_relaxed);
   c.misses = misses_.load(std::memory_order_relaxed);
+  c.unanswered = unanswered_.load(std::memory_order_relaxed);
   c.late = late_.load(std::memory_order_relaxed);
+  c.wrong_ids = wrong_ids_.load(std::memory_order_relaxed);
   c.bad = bad_.load(std::memory_order_relaxed);
+  c.stalls = stalls_.load(std::memory_order_relaxed);
   c.connects = connects_.load(std::memory_order_relaxed);
   return c;
 }

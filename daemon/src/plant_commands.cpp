@@ -91,11 +91,8 @@ nlohmann::json PlantService::handle_checked(const nlohmann::json& request) {
       return stop();
     case Command::record:
       return record(request.at("file").get<std::string>(), request.value("format", std::string("csv")));
-    case Command::record_stop: {
-      recorder_->end();
-      const auto r = recorder_->status();
-      return {{"ok", true}, {"path", r.path}, {"written", r.written}, {"lost", r.lost}};
-    }
+    case Command::record_stop:
+      return record_stop();
   }
   return error_reply("unknown command '" + std::string(spec->name) + "'");
 }
@@ -198,20 +195,36 @@ nlohmann::json PlantService::record(const std::string& file, const std::string& 
   // The folder is the configuration's record.directory: a client names only the file. When it cannot be
   // made or written (a user's daemon and the packaged default /var/lib/aero2/recordings), say which key
   // moves it.
-  const auto hint = [&] {
-    return " (the recording folder is record.directory in " + config_.file.string() + ": " +
-           directory.string() + "; make it writable for the daemon or set record.directory)";
+  std::string hint = " (the recording folder is record.directory in " + config_.file.string() + ": " +
+                     directory.string() + "; make it writable for the daemon or set record.directory)";
+  // The writer thread opens the file (a FIFO, a link, a slow disk never block this thread or the lock it
+  // holds); the reply waits for its outcome without blocking, as a set_reference's waits for the loop.
+  const std::uint64_t ticket =
+      recorder_->request_begin(directory, file, format == "binary" ? RecordFormat::binary : RecordFormat::csv,
+                               /*create_directory=*/true);
+  if (ticket == 0) return error_reply("busy: the recorder has requests pending");
+  pending_check_ = [recorder = recorder_.get(), ticket, hint = std::move(hint)](std::string& refusal) {
+    const auto outcome = recorder->outcome(ticket);
+    if (!outcome) return false;
+    if (!outcome->empty()) refusal = *outcome + hint;
+    return true;
   };
-  std::error_code ec;
-  std::filesystem::create_directories(directory, ec);
-  if (ec) return error_reply("cannot create the folder " + directory.string() + ": " + ec.message() + hint());
-  const auto path = directory / file;
-  try {
-    recorder_->begin(path, format == "binary" ? RecordFormat::binary : RecordFormat::csv);
-  } catch (const std::exception& e) {
-    return error_reply(e.what() + hint());
-  }
-  return {{"ok", true}, {"path", path.string()}};
+  return {{"ok", true}, {"path", (directory / file).string()}, {"applied", false}};
+}
+
+nlohmann::json PlantService::record_stop() {
+  // The counts as the writer last published them (≤ 20 ms old); the file is closed once "applied" is true,
+  // and status.record then has the final count.
+  const auto r = recorder_->status();
+  const std::uint64_t ticket = recorder_->request_end();
+  if (ticket == 0) return error_reply("busy: the recorder has requests pending");
+  pending_check_ = [recorder = recorder_.get(), ticket](std::string& refusal) {
+    const auto outcome = recorder->outcome(ticket);
+    if (!outcome) return false;
+    refusal = *outcome;
+    return true;
+  };
+  return {{"ok", true}, {"path", r.path}, {"written", r.written}, {"lost", r.lost}, {"applied", false}};
 }
 
 }  // namespace aero2::daemon

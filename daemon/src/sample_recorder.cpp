@@ -8,6 +8,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -85,6 +86,15 @@ std::string binary_header(const std::vector<std::string>& controllers, double pe
   return header.dump();
 }
 
+const char* file_kind(mode_t mode) {
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  if (S_ISDIR(mode)) return "a folder";
+  return "not a regular file";
+}
+
 }  // namespace
 
 BinaryRecording read_binary_recording(std::istream& in, const std::string& name) {
@@ -145,15 +155,20 @@ SampleRecorder::SampleRecorder(const RecordParams& params, std::vector<std::stri
       base_period_s_(base_period_s),
       queue_(static_cast<std::size_t>(params.queue_capacity)) {
   out_.reserve(kBufferBytes);
+  row_ends_.reserve(kBufferBytes / 32);  // a row is ≥ 60 bytes (CSV) or 96 (binary)
   wake_fd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (wake_fd_ < 0) throw std::runtime_error(std::string("record: eventfd: ") + std::strerror(errno));
-  if (!params_.path.empty()) begin(params_.path, params_.format);
+  if (params_.path.empty()) return;
+  try {
+    begin(params_.path, params_.format);
+  } catch (...) {
+    ::close(wake_fd_);  // no destructor runs for a constructor that throws
+    throw;
+  }
 }
 
 SampleRecorder::~SampleRecorder() {
   stop();
-  std::lock_guard lock(mutex_);
-  close_locked();
   if (wake_fd_ >= 0) ::close(wake_fd_);
 }
 
@@ -162,37 +177,147 @@ void SampleRecorder::start() {
 }
 
 void SampleRecorder::begin(const std::filesystem::path& path, RecordFormat format) {
-  std::lock_guard lock(mutex_);
-  // Recording again into the current file: this recorder's own lock must not refuse it.
-  if (fd_ >= 0 && path.string() == path_) close_locked();
-  // No O_TRUNC: the lock decides first whether this file may be emptied. O_APPEND: if anyone truncates the
-  // file anyway, our writes land at its new end and the size check below notices.
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0)
-    throw std::runtime_error("record: cannot create " + path.string() + ": " + std::strerror(errno));
+  if (thread_.running()) throw std::logic_error("SampleRecorder::begin() after start(): use request_begin()");
+  Request r;
+  r.begin = true;
+  r.directory = path.parent_path().empty() ? std::filesystem::path(".") : path.parent_path();
+  r.name = path.filename().string();
+  r.format = format;
+  const std::string error = open_file(r);
+  publish();
+  if (!error.empty()) throw std::runtime_error(error);
+}
+
+std::uint64_t SampleRecorder::request_begin(const std::filesystem::path& directory, const std::string& name,
+                                            RecordFormat format, bool create_directory) {
+  std::uint64_t ticket = 0;
+  {
+    const std::lock_guard lock(shared_mutex_);
+    if (requests_.size() >= kMaxPendingRequests) return 0;
+    ticket = ++next_ticket_;
+    requests_.push_back(Request{true, directory, name, format, create_directory, ticket});
+  }
+  const std::uint64_t one = 1;
+  (void)!::write(wake_fd_, &one, sizeof one);  // an eventfd write never blocks (EFD_NONBLOCK)
+  return ticket;
+}
+
+std::uint64_t SampleRecorder::request_end() {
+  std::uint64_t ticket = 0;
+  {
+    const std::lock_guard lock(shared_mutex_);
+    if (requests_.size() >= kMaxPendingRequests) return 0;
+    ticket = ++next_ticket_;
+    Request r;
+    r.ticket = ticket;
+    requests_.push_back(std::move(r));
+  }
+  const std::uint64_t one = 1;
+  (void)!::write(wake_fd_, &one, sizeof one);
+  return ticket;
+}
+
+std::optional<std::string> SampleRecorder::outcome(std::uint64_t ticket) const {
+  const std::lock_guard lock(shared_mutex_);
+  if (ticket == 0 || ticket > done_ticket_) return std::nullopt;
+  for (const auto& [t, error] : outcomes_)
+    if (t == ticket) return error;
+  return std::string();  // carried out long ago; its outcome is no longer kept
+}
+
+void SampleRecorder::carry_out_requests() noexcept {
+  for (;;) {
+    Request r;
+    {
+      const std::lock_guard lock(shared_mutex_);
+      if (requests_.empty()) return;
+      r = std::move(requests_.front());
+      requests_.pop_front();
+    }
+    std::string error;
+    if (r.begin) {
+      error = open_file(r);
+    } else {
+      close_file();
+    }
+    publish();
+    const std::lock_guard lock(shared_mutex_);
+    done_ticket_ = r.ticket;
+    outcomes_.emplace_back(r.ticket, std::move(error));
+    if (outcomes_.size() > 2 * kMaxPendingRequests) outcomes_.pop_front();
+  }
+}
+
+std::string SampleRecorder::open_file(const Request& r) noexcept {
+  const std::string shown = (r.directory / r.name).string();
+  try {
+    if (r.name.empty() || r.name == "." || r.name == ".." || r.name.find('/') != std::string::npos)
+      return "record: " + shown + ": not a file name";
+    if (r.create_directory) {
+      std::error_code ec;
+      std::filesystem::create_directories(r.directory, ec);
+      if (ec) return "cannot create the folder " + r.directory.string() + ": " + ec.message();
+    }
+  } catch (const std::exception& e) {
+    return std::string("record: ") + e.what();
+  }
+  // The folder is the configuration's (trusted, links included); only the final component is checked.
+  const int dir = ::open(r.directory.c_str(), O_PATH | O_DIRECTORY | O_CLOEXEC);
+  if (dir < 0) return "record: cannot create " + shown + ": " + std::strerror(errno);
+  const auto refuse = [&](int fd, const std::string& why) {
+    if (fd >= 0) ::close(fd);
+    ::close(dir);
+    return "record: " + shown + ": " + why;
+  };
+  struct stat target {};
+  if (::fstatat(dir, r.name.c_str(), &target, AT_SYMLINK_NOFOLLOW) == 0) {
+    // Refused before the open where possible: opening a device can have effects of its own. (A file swapped
+    // in between is caught by O_NOFOLLOW and the fstat after the open.)
+    if (S_ISLNK(target.st_mode))
+      return refuse(-1, "is a symbolic link: refused (recordings are never written through a link)");
+    if (!S_ISREG(target.st_mode))
+      return refuse(-1, std::string("is ") + file_kind(target.st_mode) + ", not a regular file: refused");
+    // Recording again into the current file: this recorder's own lock must not refuse it.
+    if (fd_ >= 0 && target.st_dev == dev_ && target.st_ino == ino_) close_file();
+  }
+  // No O_TRUNC: the checks and the lock decide first whether this file may be emptied. O_APPEND: if anyone
+  // truncates the file anyway, our writes land at its new end and the size check notices. O_NONBLOCK: a
+  // FIFO without a reader fails (ENXIO) instead of blocking, one with a reader is refused below.
+  const int fd =
+      ::openat(dir, r.name.c_str(),
+               O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW | O_NONBLOCK | O_NOCTTY, 0644);
+  if (fd < 0) {
+    const int err = errno;
+    if (err == ELOOP)
+      return refuse(-1, "is a symbolic link: refused (recordings are never written through a link)");
+    if (err == ENXIO) return refuse(-1, "is a FIFO or socket, not a regular file: refused");
+    ::close(dir);
+    return "record: cannot create " + shown + ": " + std::strerror(err);
+  }
   struct stat st {};
-  if (::fstat(fd, &st) != 0) {
+  if (::fstat(fd, &st) != 0) return refuse(fd, std::strerror(errno));
+  if (!S_ISREG(st.st_mode)) {
+    return refuse(fd, std::string("is ") + file_kind(st.st_mode) + ", not a regular file: refused");
+  }
+  if (st.st_nlink > 1) {
+    return refuse(fd, "has " + std::to_string(st.st_nlink) +
+                          " hard links: refused (truncating it would overwrite another name's data)");
+  }
+  // Regular files never block: writes on the writer thread are ordinary blocking writes.
+  (void)::fcntl(fd, F_SETFL, O_APPEND);
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    return refuse(fd, err == EWOULDBLOCK ? std::string("is being recorded by another process")
+                                         : "cannot lock: " + std::string(std::strerror(err)));
+  }
+  if (::ftruncate(fd, 0) != 0) {
     const int err = errno;
     ::close(fd);
-    throw std::runtime_error("record: " + path.string() + ": " + std::strerror(err));
-  }
-  const bool regular = S_ISREG(st.st_mode);
-  if (regular) {
-    if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
-      const int err = errno;
-      ::close(fd);
-      throw std::runtime_error("record: " + path.string() +
-                               (err == EWOULDBLOCK ? std::string(" is being recorded by another process")
-                                                   : ": cannot lock: " + std::string(std::strerror(err))));
-    }
-    if (::ftruncate(fd, 0) != 0) {
-      const int err = errno;
-      ::close(fd);
-      throw std::runtime_error("record: cannot truncate " + path.string() + ": " + std::strerror(err));
-    }
+    ::close(dir);
+    return "record: cannot truncate " + shown + ": " + std::strerror(err);
   }
   std::string header;
-  if (format == RecordFormat::csv) {
+  if (r.format == RecordFormat::csv) {
     header =
         "seq,tick,t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v,controller_voltage_v,"
         "controller,"
@@ -205,71 +330,96 @@ void SampleRecorder::begin(const std::filesystem::path& path, RecordFormat forma
     header.append(reinterpret_cast<const char*>(&len), 4);
     header.append(json);
   }
-  close_locked();
+  // The header is on disk, whole, before the first row; a file that cannot take it is left empty.
+  std::size_t done = 0;
+  while (done < header.size()) {
+    const ssize_t n = ::write(fd, header.data() + done, header.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int err = n < 0 ? errno : ENOSPC;
+      (void)::ftruncate(fd, 0);
+      ::close(fd);
+      ::close(dir);
+      return "record: writing " + shown + " failed: " + std::strerror(err);
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  close_file();  // the previous recording ends where the new one starts
+  dir_fd_ = dir;
   fd_ = fd;
-  regular_ = regular;
   dev_ = st.st_dev;
   ino_ = st.st_ino;
-  file_bytes_ = 0;
-  format_ = format;
-  path_ = path.string();
+  file_bytes_ = header.size();
+  format_ = r.format;
+  path_ = shown;
+  name_ = r.name;
   has_last_ = false;
   written_ = 0;
-  out_.assign(header.begin(), header.end());
-  flush_locked(false);  // the header is on disk before the first record
-  if (fd_ < 0) throw std::runtime_error(error_);
+  out_.clear();
+  row_ends_.clear();
+  return "";
 }
 
-void SampleRecorder::end() {
-  std::lock_guard lock(mutex_);
-  close_locked();
+void SampleRecorder::close_fds() noexcept {
+  if (fd_ >= 0) ::close(fd_);
+  if (dir_fd_ >= 0) ::close(dir_fd_);
+  fd_ = -1;
+  dir_fd_ = -1;
 }
 
-void SampleRecorder::fail_locked(const std::string& message) noexcept {
+void SampleRecorder::fail(const std::string& message) noexcept {
   write_failed_ = true;
   error_ = message;
   spdlog::error("{}; recording stopped", error_);
   out_.clear();
-  if (fd_ >= 0) ::close(fd_);
-  fd_ = -1;
+  row_ends_.clear();
+  close_fds();
 }
 
-void SampleRecorder::flush_locked(bool check_path) noexcept {
+void SampleRecorder::flush(bool check_path) noexcept {
   if (fd_ < 0) return;
   std::size_t done = 0;
   while (done < out_.size()) {
     const ssize_t n = ::write(fd_, out_.data() + done, out_.size() - done);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) {
-      // A short write (disk full) leaves a torn record at the end, which the reader reports; nothing after
-      // it.
-      file_bytes_ += done;
-      fail_locked("record: writing " + path_ + " failed: " + std::strerror(n < 0 ? errno : ENOSPC));
+      const int err = n < 0 ? errno : ENOSPC;
+      // A short write (disk full) took part of a row: cut the file back to the last whole row, so that it
+      // ends on a row boundary and `written` counts exactly the rows on disk.
+      const auto whole = std::upper_bound(row_ends_.begin(), row_ends_.end(), done) - row_ends_.begin();
+      const std::size_t kept = whole > 0 ? row_ends_[static_cast<std::size_t>(whole) - 1] : 0;
+      std::string cut;
+      if (done > kept && ::ftruncate(fd_, static_cast<off_t>(file_bytes_ + kept)) != 0)
+        cut = std::string("; the torn last row could not be removed: ") + std::strerror(errno);
+      written_ += static_cast<std::uint64_t>(whole);
+      file_bytes_ += kept;
+      fail("record: writing " + path_ + " failed: " + std::strerror(err) + cut);
       return;
     }
     done += static_cast<std::size_t>(n);
   }
   file_bytes_ += done;
+  written_ += row_ends_.size();
   out_.clear();
-  if (!regular_) return;
+  row_ends_.clear();
   struct stat st {};
   if (::fstat(fd_, &st) == 0 && static_cast<std::uint64_t>(st.st_size) != file_bytes_) {
-    fail_locked("record: " + path_ + " was truncated or written by another process (" +
-                std::to_string(st.st_size) + " bytes, " + std::to_string(file_bytes_) + " written)");
+    fail("record: " + path_ + " was truncated or written by another process (" + std::to_string(st.st_size) +
+         " bytes, " + std::to_string(file_bytes_) + " written)");
     return;
   }
   if (!check_path) return;
   struct stat named {};
-  if (::stat(path_.c_str(), &named) != 0) {
-    fail_locked("record: " + path_ + " was removed while recording: " + std::strerror(errno));
+  if (::fstatat(dir_fd_, name_.c_str(), &named, AT_SYMLINK_NOFOLLOW) != 0) {
+    fail("record: " + path_ + " was removed while recording: " + std::strerror(errno));
   } else if (named.st_dev != dev_ || named.st_ino != ino_) {
-    fail_locked("record: " + path_ + " was replaced by another file while recording");
+    fail("record: " + path_ + " was replaced by another file while recording");
   }
 }
 
-void SampleRecorder::close_locked() noexcept {
+void SampleRecorder::close_file() noexcept {
   if (fd_ < 0) return;
-  flush_locked(true);
+  flush(true);
   if (fd_ < 0) return;  // the flush failed and closed it
   if (::close(fd_) != 0 && !write_failed_) {
     write_failed_ = true;
@@ -277,9 +427,10 @@ void SampleRecorder::close_locked() noexcept {
     spdlog::error("{}", error_);
   }
   fd_ = -1;
+  close_fds();
 }
 
-void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
+void SampleRecorder::write_row(const rt::TickRecord& r) noexcept {
   if (fd_ < 0) return;
   if (has_last_ && r.seq != last_seq_ + 1) {
     const std::uint64_t gap = r.seq - last_seq_ - 1;
@@ -290,7 +441,7 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
   has_last_ = true;
   last_seq_ = r.seq;
   if (out_.size() + kMaxRecordChars > kBufferBytes) {
-    flush_locked(false);
+    flush(false);
     if (fd_ < 0) return;
   }
   if (format_ == RecordFormat::csv) {
@@ -312,8 +463,8 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
         static_cast<double>(s.read_us), static_cast<double>(s.control_us), static_cast<double>(s.write_us),
         static_cast<unsigned long long>(r.overruns), r.final ? 1 : 0);
     if (n < 0 || static_cast<std::size_t>(n) >= sizeof line) {
-      fail_locked("record: a CSV line for loop seq " + std::to_string(r.seq) + " does not fit " +
-                  std::to_string(sizeof line) + " bytes");
+      fail("record: a CSV line for loop seq " + std::to_string(r.seq) + " does not fit " +
+           std::to_string(sizeof line) + " bytes");
       return;
     }
     out_.insert(out_.end(), line, line + n);
@@ -322,7 +473,22 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
     const char* bytes = reinterpret_cast<const char*>(&b);
     out_.insert(out_.end(), bytes, bytes + sizeof b);
   }
-  ++written_;
+  row_ends_.push_back(out_.size());  // a row counts as written once write(2) took all of it
+}
+
+void SampleRecorder::publish() noexcept {
+  try {
+    const std::lock_guard lock(shared_mutex_);
+    published_.active = fd_ >= 0;
+    if (published_.path != path_) published_.path = path_;
+    published_.format = format_ == RecordFormat::csv ? "csv" : "binary";
+    published_.written = written_;
+    published_.lost = lost_;
+    if (published_.error != error_) published_.error = error_;
+    published_failed_ = lost_ > 0 || write_failed_;
+  } catch (...) {
+    // An allocation failure leaves the previous status; the next publish tries again.
+  }
 }
 
 void SampleRecorder::run() noexcept {
@@ -330,33 +496,36 @@ void SampleRecorder::run() noexcept {
   timespec last_sync{};
   clock_gettime(CLOCK_MONOTONIC, &last_sync);
   for (;;) {
+    carry_out_requests();
     bool any = false;
-    {
-      std::lock_guard lock(mutex_);
-      // Batches of at most 256 so that begin()/status() never wait long for the lock.
-      for (int i = 0; i < 256 && queue_.try_pop(r); ++i) {
-        write_locked(r);
-        any = true;
-      }
-      timespec now{};
-      clock_gettime(CLOCK_MONOTONIC, &now);
-      const bool second = now.tv_sec - last_sync.tv_sec >= 1;
-      // Every batch reaches the kernel: a killed process loses only what is still queued.
-      if (any || second) flush_locked(second);
-      if (second && fd_ >= 0) {
-        ::fdatasync(fd_);  // a power loss loses at most about a second
-        last_sync = now;
-      }
+    // Batches of at most 256 rows, then the requests again: a `record` waits at most one batch.
+    for (int i = 0; i < 256 && queue_.try_pop(r); ++i) {
+      write_row(r);
+      any = true;
     }
+    timespec now{};
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    const bool second = now.tv_sec - last_sync.tv_sec >= 1;
+    // Every batch reaches the kernel: a killed process loses only what is still queued.
+    if (any || second) flush(second);
+    if (second && fd_ >= 0) {
+      ::fdatasync(fd_);  // a power loss loses at most about a second
+      last_sync = now;
+    }
+    publish();
     if (!any) {
       if (stopping_.load(std::memory_order_acquire)) {
-        std::lock_guard lock(mutex_);
-        while (queue_.try_pop(r)) write_locked(r);
-        flush_locked(true);
+        carry_out_requests();
+        while (queue_.try_pop(r)) write_row(r);
+        close_file();
+        publish();
         return;
       }
       pollfd wake{wake_fd_, POLLIN, 0};
-      ::poll(&wake, 1, 20);  // 20 ms: batches of 10 records; the queue holds 32 s
+      if (::poll(&wake, 1, 20) > 0) {  // 20 ms: batches of 10 records; the queue holds 32 s
+        std::uint64_t v = 0;
+        (void)!::read(wake_fd_, &v, sizeof v);
+      }
     }
   }
 }
@@ -368,27 +537,26 @@ void SampleRecorder::stop() {
     (void)!::write(wake_fd_, &one, sizeof one);  // ends the pause at once
     thread_.boost();
     thread_.join();
+    return;
   }
-  std::lock_guard lock(mutex_);
-  close_locked();
+  // No writer thread (never started, or already stopped): this thread is the writer now.
+  carry_out_requests();
+  rt::TickRecord r;
+  while (queue_.try_pop(r)) write_row(r);
+  close_file();
+  publish();
 }
 
 SampleRecorder::Status SampleRecorder::status() const {
-  std::lock_guard lock(mutex_);
-  Status s;
-  s.active = fd_ >= 0;
-  s.path = path_;
-  s.format = format_ == RecordFormat::csv ? "csv" : "binary";
-  s.written = written_;
-  s.lost = lost_;
+  const std::lock_guard lock(shared_mutex_);
+  Status s = published_;
   s.queue_drops = queue_drops_.load(std::memory_order_relaxed);
-  s.error = error_;
   return s;
 }
 
 bool SampleRecorder::failed() const {
-  std::lock_guard lock(mutex_);
-  return lost_ > 0 || write_failed_;
+  const std::lock_guard lock(shared_mutex_);
+  return published_failed_;
 }
 
 }  // namespace aero2::daemon

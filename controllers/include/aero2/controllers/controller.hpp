@@ -16,6 +16,7 @@
 
 #include <cstdint>
 #include <limits>
+#include <string>
 #include <string_view>
 
 namespace aero2::ctl {
@@ -101,9 +102,10 @@ class Controller {
   // Counters for the evaluation summary and telemetry.
   virtual std::uint64_t fallback_count() const noexcept { return 0; }
 
-  // A short, static description of a degraded condition for status (e.g. "controller process
-  // disconnected"); empty when all is well. Thread-safe: status reads it from another thread.
-  virtual std::string_view condition() const noexcept { return {}; }
+  // A short description of a degraded condition for status (e.g. "controller process disconnected", with
+  // counts); empty when all is well. Thread-safe: status reads it from another thread. Not real-time safe
+  // (it may build a string): never called by the loop.
+  virtual std::string condition() const { return {}; }
 };
 
 }  // namespace aero2::ctl

@@ -24,7 +24,12 @@
 //     reply travel through wait-free mailboxes (aero2/base/latest_value.hpp). update() and poll() never wait,
 //     allocate, lock or make a syscall: they are real-time safe. A process that exits or closes the socket is
 //     reported by condition() and replaced by the fallback at its next deadline; a new connection is
-//     accepted.
+//     accepted. The worker never blocks on the process either: its socket is non-blocking, and a state that
+//     cannot be handed to the kernel within kSendBoundMs (the process stopped reading and the socket buffer
+//     is full) disconnects it as misbehaving — the fallback takes over as for a process that exited — so
+//     that the worker, and the destructor that joins it, always finish within kSendBoundMs.
+//     condition() also names a process that stays connected but misbehaves — never replies, replies late,
+//     with wrong ids or malformed — with the counts of each.
 //
 // `command:` (optional) makes the controller start the process itself (posix_spawnp) with the socket path in
 // AERO2_EXTERNAL_SOCKET, in the configuration file's folder, and stop it (SIGTERM, then SIGKILL after 2 s)
@@ -83,15 +88,21 @@ class ExternalController final : public Controller {
   // Bumpless only as far as the process makes it: it is told `"reset": true` and the applied voltage.
   bool bumpless() const noexcept override { return false; }
   std::uint64_t fallback_count() const noexcept override { return misses_.load(std::memory_order_relaxed); }
-  std::string_view condition() const noexcept override;
+  std::string condition() const override;
+
+  // The longest the worker waits to hand one line to a process's socket (then: disconnected).
+  static constexpr int kSendBoundMs = 100;
 
   struct Counters {
-    std::uint64_t requests = 0;  // states sent
-    std::uint64_t replies = 0;   // replies applied
-    std::uint64_t misses = 0;    // = fallbacks
-    std::uint64_t late = 0;      // replies that arrived after their deadline (discarded)
-    std::uint64_t bad = 0;       // malformed or non-finite replies
-    std::uint64_t connects = 0;  // connections accepted
+    std::uint64_t requests = 0;    // states sent
+    std::uint64_t replies = 0;     // replies applied
+    std::uint64_t misses = 0;      // = fallbacks
+    std::uint64_t unanswered = 0;  // states whose deadline passed without any reply to them (so far)
+    std::uint64_t late = 0;        // replies to a state of this connection after its deadline (discarded)
+    std::uint64_t wrong_ids = 0;   // replies naming no state sent on this connection, or one answered
+    std::uint64_t bad = 0;         // malformed or non-finite replies
+    std::uint64_t stalls = 0;      // connections closed because the process stopped reading
+    std::uint64_t connects = 0;    // connections accepted
   };
   Counters counters() const noexcept;
 
@@ -117,8 +128,18 @@ class ExternalController final : public Controller {
   // Takes the next whole line from rx_ (false: none there yet); `parsed` tells a valid reply from a bad one
   // (counted). Worker / lockstep thread only.
   bool pop_reply(std::uint64_t& seq, double& u, bool& parsed);
+  // What happened to the last state or reply (condition() names the last misbehaviour).
+  enum class Outcome : int { none, on_time, unanswered, late, wrong_id, bad };
+  enum class Sent { ok, closed, stalled };
+  // Hands `data` to the client's socket, waiting at most bound_ms for room (stop_ ends the wait).
+  Sent send_bounded(const std::string& data, int bound_ms) noexcept;
+  // send_bounded() with the condition and the closing of a client that failed it; false when closed.
+  bool send_or_drop(const std::string& data, int bound_ms) noexcept;
   void send_hello();
   void close_client() noexcept;
+  // Sorts one reply of the worker's client (seq, arrival) into on time / late / wrong id; true when it is
+  // the awaited one in time.
+  bool classify_reply(std::uint64_t seq, std::int64_t arrived_ns) noexcept;
   // The per-tick part shared by update() and poll(): applies an arrived reply, detects a miss.
   bool step(const ControlInput& input, std::uint64_t tick, ControlOutput& output) noexcept;
   // The fallback LQI follows the plant and the voltage held in this tick (tracking mode).
@@ -146,7 +167,15 @@ class ExternalController final : public Controller {
   std::atomic<bool> stop_{false};
   std::atomic<const char*> condition_{"not started"};
   std::atomic<std::uint64_t> misses_{0}, late_{0}, bad_{0}, connects_{0}, requests_count_{0},
-      replies_count_{0};
+      replies_count_{0}, unanswered_{0}, wrong_ids_{0}, stalls_{0}, on_time_{0};
+  std::atomic<Outcome> last_outcome_{Outcome::none};
+  // The worker's view of its connection (worker / lockstep thread only; reset by close_client()).
+  std::uint64_t conn_first_ = 0;     // seq of the first state sent on this connection (0: none yet)
+  std::uint64_t last_sent_ = 0;      // seq of the last state sent
+  std::uint64_t last_answered_ = 0;  // highest seq answered (in time or late)
+  std::uint64_t waiting_for_ = 0;    // seq of the state whose reply is awaited (0: none)
+  std::int64_t waiting_deadline_ns_ = 0;
+  bool waiting_counted_ = false;  // waiting_for_ was already counted unanswered
   std::thread worker_;
   int listen_fd_ = -1;
   int client_fd_ = -1;

@@ -95,7 +95,10 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   nlohmann::json select(const std::string& name, bool forced);
   nlohmann::json arm(bool arm);
   nlohmann::json stop();
+  // Both are requests to the recorder's writer thread: the reply waits for it without blocking
+  // (AppliedCheck).
   nlohmann::json record(const std::string& file, const std::string& format);
+  nlohmann::json record_stop();
 
   // Physical backends (all three: the caller holds lifecycle_mutex_; the loop thread has ended or is
   // stopped here). latch_fault(): the loop ended faulted: remember and report the cause, keep serving.
