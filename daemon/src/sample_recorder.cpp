@@ -28,9 +28,9 @@ constexpr double kRadToDeg = 180.0 / 3.141592653589793;
 constexpr char kMagic[8] = {'A', 'E', 'R', 'O', '2', 'R', 'E', 'C'};
 constexpr std::uint32_t kVersion = 1;
 constexpr std::uint32_t kMaxHeaderBytes = 1U << 20;
-constexpr int kMaxHeaderDepth = 16;              // the writer's header nests 3 levels
-constexpr std::size_t kMaxRecordChars = 512;     // a CSV line with every number at its widest is < 400
-constexpr std::size_t kBufferBytes = 64 * 1024;  // ≥ a batch of 256 binary records (24 KiB)
+constexpr int kMaxHeaderDepth = 16;           // the writer's header nests 3 levels
+constexpr std::size_t kMaxRecordChars = 512;  // a CSV line with every number at its widest is < 400
+constexpr std::size_t kBufferBytes = std::size_t{64} * 1024;  // ≥ a batch of 256 binary records (24 KiB)
 
 BinaryRecord to_binary(const rt::TickRecord& r) {
   const rt::Sample& s = r.sample;
@@ -236,7 +236,11 @@ void SampleRecorder::carry_out_requests() noexcept {
     }
     std::string error;
     if (r.begin) {
-      error = open_file(r);
+      try {
+        error = open_file(r);
+      } catch (const std::exception& e) {
+        error = std::string("record: ") + e.what();
+      }
     } else {
       close_file();
     }
@@ -248,7 +252,7 @@ void SampleRecorder::carry_out_requests() noexcept {
   }
 }
 
-std::string SampleRecorder::open_file(const Request& r) noexcept {
+std::string SampleRecorder::open_file(const Request& r) {
   const std::string shown = (r.directory / r.name).string();
   try {
     if (r.name.empty() || r.name == "." || r.name == ".." || r.name.find('/') != std::string::npos)

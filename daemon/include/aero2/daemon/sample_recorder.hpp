@@ -150,8 +150,8 @@ class SampleRecorder {
   // All below marked "writer" run on the writer thread only (or on the caller before start(), after
   // stop()): the file and its buffers need no lock.
   void run() noexcept;
-  void carry_out_requests() noexcept;                     // writer
-  std::string open_file(const Request& r) noexcept;       // writer: "" or why the file was refused
+  void carry_out_requests() noexcept;       // writer
+  std::string open_file(const Request& r);  // writer: "" or why the file was refused (throws bad_alloc)
   void write_row(const rt::TickRecord& record) noexcept;  // writer
   // Writer: hands the buffered whole rows to write(2) (a torn tail is cut back to the last whole row), then
   // checks the file (size, identity when check_path).
