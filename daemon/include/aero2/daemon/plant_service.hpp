@@ -97,7 +97,10 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   // hash, unless forced (logged, shown in status.commissioning.report.forced_arms).
   nlohmann::json arm(bool arm, bool forced);
   nlohmann::json stop();
+  // Both are requests to the recorder's writer thread: the reply waits for it without blocking
+  // (AppliedCheck).
   nlohmann::json record(const std::string& file, const std::string& format);
+  nlohmann::json record_stop();
 
   // Physical backends (all three: the caller holds lifecycle_mutex_; the loop thread has ended or is
   // stopped here). latch_fault(): the loop ended faulted: remember and report the cause, keep serving.
