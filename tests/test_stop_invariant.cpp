@@ -182,14 +182,12 @@ TEST_CASE(
 
 // Issue 30's acceptance, all at once: a FIFO as the recording target (case 1), a non-reading external
 // controller process (case 2), 16 non-reading pipelining clients (case 3) and 200 idle metrics connections
-// (case 4). Cases 1 and 2 are fixed on the `rec` branch (recording files opened O_NOFOLLOW|O_NONBLOCK off the
-// control path; the external controller's sends non-blocking with a bound): this test passes once both
-// branches are merged, and is hidden until then ("[.all_at_once]": `make test` skips it; run it with
-// `build/bin/aero2_tests "[all_at_once]"`). Merging `rec`: drop the "." so that it runs in `make test`.
+// (case 4), each fixed on its own (recording files opened O_NOFOLLOW|O_NONBLOCK off the control path; the
+// external controller's sends non-blocking with a bound; the reserved seats; civetweb's timeouts).
 TEST_CASE(
     "all at once, a FIFO recording, a non-reading external peer, 16 non-reading clients and 200 idle "
     "metrics connections, aero2ctl stop brings 0 V within one tick and exit within the bound",
-    "[daemon][abuse][.all_at_once]") {
+    "[daemon][abuse][all_at_once]") {
   TempDir dir;
   TelemetryReceiver rx;
   const auto socket = dir.path() / "ctl.sock";
