@@ -18,6 +18,12 @@ loop:
   voltage_limit: 18     # the Aero 2 manual's continuous rating (24 V is its absolute maximum)
   pitch_limit_deg: 50   # loop soft limit: 0 V and fault beyond it
 
+# The braking-envelope safety filter (docs/safety.md): the beam is kept inside this envelope whatever the
+# controller asks. It must lie more than 1° inside the trips (the backend's 45° here); a lab sets it from its
+# measured stops (docs/safety.md, "Setting the envelope"). `enabled: false` is logged as a warning at start.
+safety:
+  envelope_deg: [-43, 43]
+
 # Only used with `backend: sim` (the comparison run): the simulated bench at the bench's encoder resolution.
 plant:
   voltage_limit: 24

@@ -14,6 +14,11 @@ loop:
   voltage_limit: 24     # safety clamp [V]
   pitch_limit_deg: 60   # soft limit: beyond it, 0 V and fault
 
+# The braking-envelope safety filter between every controller and the HAL (docs/safety.md). Default: 2° inside
+# loop.pitch_limit_deg; the trip stays behind it as the last resort.
+safety:
+  envelope_deg: [-58, 58]
+
 # The simulated bench (sim_backend). Without `model:` here the plant is the design model.
 plant:
   voltage_limit: 24

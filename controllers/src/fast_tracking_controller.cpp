@@ -164,6 +164,7 @@ double FastTrackingController::hold_voltage(double pitch) const noexcept {
 void FastTrackingController::reset(const ControlInput& input) noexcept {
   const double since = input.time_s - track_time_;
   track_time_ = std::numeric_limits<double>::quiet_NaN();
+  last_output_ = std::numeric_limits<double>::quiet_NaN();
   if (std::isfinite(since) && since >= 0.0 && since <= 2.0 * params_.period_s) {
     first_update_ = false;  // tracked until the previous tick: continue from that state
     return;
@@ -205,6 +206,7 @@ void FastTrackingController::track(const ControlInput& input) noexcept {
         0.0;  // neither tracking nor running until now: start from the measurement
   }
   track_time_ = input.time_s;
+  last_output_ = std::numeric_limits<double>::quiet_NaN();
   plan_ = Plan{};
   disturbance_ = x_hat_(2);
   ref_ = {input.pitch_rad, x_hat_(1)};
@@ -254,10 +256,15 @@ ControlOutput FastTrackingController::update(const ControlInput& input) noexcept
   if (!plan_.active) {
     // Conditional integration (as the LQI's): hold while saturated in the direction the error pushes.
     const double push = -k_(2) * e_pitch;
-    const bool wind_up = (u_unsat > limit && push > 0.0) || (u_unsat < -limit && push < 0.0);
+    // Also while the loop's safety filter holds the output back (applied < asked, docs/safety.md).
+    const bool held_high = input.applied_voltage < last_output_ - kHeldTolerance;
+    const bool held_low = input.applied_voltage > last_output_ + kHeldTolerance;
+    const bool wind_up =
+        ((u_unsat > limit || held_high) && push > 0.0) || ((u_unsat < -limit || held_low) && push < 0.0);
     if (!wind_up) integral_ += e_pitch * params_.period_s;
   }
   const double u = std::clamp(u_unsat, -limit, limit);
+  last_output_ = u;
 
   // Advance the trajectory to the next update; a plan ends when its rate returns to zero at the target.
   if (plan_.active) {

@@ -77,6 +77,7 @@ void LqiController::reset(const ControlInput& input) noexcept {
   // Bumpless: choose x_i so that −K·[θ, 0, x_i] equals the voltage applied now.
   integral_ = -(input.applied_voltage + k_(0) * input.pitch_rad) / k_(2);
   first_update_ = true;
+  last_output_ = std::numeric_limits<double>::quiet_NaN();
 }
 
 double LqiController::estimate_rate(double pitch, double applied_voltage) noexcept {
@@ -134,6 +135,7 @@ void LqiController::track(const ControlInput& input) noexcept {
     }
   }
   track_time_ = input.time_s;
+  last_output_ = std::numeric_limits<double>::quiet_NaN();
   // The integrator is preset to the value that holds the beam where it is: −K·[θ, 0, x_i] = the holding
   // voltage at θ (the model's, with the observer's disturbance estimate). A takeover then is the LQI's own
   // response from the tracked state (θ, ω̂) with a settled integrator — what the LQI alone does after a
@@ -164,10 +166,14 @@ ControlOutput LqiController::update(const ControlInput& input) noexcept {
   const double limit = params_.voltage_limit;
   // Conditional integration: integrate unless saturated and the error would drive further into saturation.
   const double du_from_integral = -k_(2) * error;  // sign of the change the integral would cause
-  const bool saturated_high = u_unsat > limit && du_from_integral > 0.0;
-  const bool saturated_low = u_unsat < -limit && du_from_integral < 0.0;
+  // The loop's safety filter held the last output back (applied < asked): the same as saturation there.
+  const bool held_high = input.applied_voltage < last_output_ - kHeldTolerance;
+  const bool held_low = input.applied_voltage > last_output_ + kHeldTolerance;
+  const bool saturated_high = (u_unsat > limit || held_high) && du_from_integral > 0.0;
+  const bool saturated_low = (u_unsat < -limit || held_low) && du_from_integral < 0.0;
   if (!saturated_high && !saturated_low) integral_ += error * params_.period_s;
   const double u = std::clamp(u_unsat, -limit, limit);
+  last_output_ = u;
   return ControlOutput{u, std::isfinite(u) ? UpdateStatus::ok : UpdateStatus::fault};
 }
 

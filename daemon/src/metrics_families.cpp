@@ -83,11 +83,14 @@ std::vector<MetricFamily> metric_families(const MetricsSample& sample, const Bui
     states.push_back(gauge(s.state == state ? 1 : 0, {{"state", rt::to_string(state)}}));
   out.push_back(family("aero2_state", "The loop's state: 1 for the current one, 0 for the others.",
                        MetricType::Gauge, std::move(states)));
-  std::vector<ClientMetric> active, fallbacks;
+  std::vector<ClientMetric> active, fallbacks, interventions;
   for (std::size_t i = 0; i < st.controllers.size(); ++i) {
     active.push_back(gauge(i == s.controller_slot ? 1 : 0, {{"controller", st.controllers[i]}}));
     const double n = i < st.fallbacks.size() ? static_cast<double>(st.fallbacks[i]) : 0.0;
     fallbacks.push_back(counter(n, {{"controller", st.controllers[i]}}));
+    const double m =
+        i < st.safety_interventions.size() ? static_cast<double>(st.safety_interventions[i]) : 0.0;
+    interventions.push_back(counter(m, {{"controller", st.controllers[i]}}));
   }
   out.push_back(
       family("aero2_controller_active",
@@ -97,6 +100,10 @@ std::vector<MetricFamily> metric_families(const MetricsSample& sample, const Bui
       family("aero2_controller_fallbacks_total",
              "Controller updates that applied a fallback law (MPC: solver late, failed or over budget).",
              MetricType::Counter, std::move(fallbacks)));
+  out.push_back(family("aero2_safety_interventions_total",
+                       "Ticks in which the braking-envelope safety filter changed the controller's voltage "
+                       "(docs/safety.md).",
+                       MetricType::Counter, std::move(interventions)));
   out.push_back(
       family("aero2_select_refusals_total",
              "Selects the loop refused because the beam turned too fast (loop.switch_max_rate_deg_s, "

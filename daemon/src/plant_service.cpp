@@ -106,6 +106,8 @@ StatusSnapshot PlantService::snapshot() const {
     s.fallbacks.push_back(c->fallback_count());
     s.conditions.emplace_back(c->condition());
   }
+  for (std::size_t i = 0; i < controllers_.slots.size(); ++i)
+    s.safety_interventions.push_back(loop_ ? loop_->safety_interventions(i) : 0);
   for (const auto& left : controllers_.left_out)
     s.unavailable_controllers.push_back(left.name + ": " + left.reason);
   s.backend = std::string(backend_->name());
@@ -213,6 +215,12 @@ int PlantService::run(int signal_fd) {
     spdlog::warn(
         "daemon.arm_at_start is true on the physical backend {}: the controller drives the motors from the "
         "first tick",
+        backend_->name());
+  }
+  if (physical_ && !config_.loop.safety.enabled) {
+    spdlog::warn(
+        "safety.enabled is false on the physical backend {}: no braking envelope; only the pitch trip stands "
+        "between a controller and the mechanical stops (docs/safety.md)",
         backend_->name());
   }
   guard_ = std::make_unique<BackendGuard>(*backend_);

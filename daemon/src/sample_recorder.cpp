@@ -52,7 +52,8 @@ BinaryRecord to_binary(const rt::TickRecord& r) {
   b.state = static_cast<std::uint8_t>(s.state);
   b.fault = static_cast<std::uint8_t>(s.fault);
   b.flags = static_cast<std::uint8_t>((s.controller_ran ? 1U : 0U) | (r.final ? 2U : 0U) |
-                                      (static_cast<unsigned>(s.update_status) << 2U));
+                                      (static_cast<unsigned>(s.update_status) << 2U) |
+                                      (s.safety_limited ? 16U : 0U));
   return b;
 }
 
@@ -196,7 +197,8 @@ void SampleRecorder::begin(const std::filesystem::path& path, RecordFormat forma
     header =
         "seq,tick,t_s,reference_deg,pitch_measured_deg,pitch_true_deg,voltage_v,controller_voltage_v,"
         "controller,"
-        "state,fault,update,controller_ran,wakeup_latency_us,read_us,control_us,write_us,overruns,final\n";
+        "state,fault,update,controller_ran,wakeup_latency_us,read_us,control_us,write_us,overruns,final,"
+        "safety_limited\n";
   } else {
     const std::string json = binary_header(controller_names_, base_period_s_);
     const auto len = static_cast<std::uint32_t>(json.size());
@@ -305,12 +307,12 @@ void SampleRecorder::write_locked(const rt::TickRecord& r) noexcept {
     for (int i = 0; i < 6; ++i) format_bounded_number(num[i], sizeof num[i], values[i], precision[i]);
     char line[kMaxRecordChars];
     const int n = std::snprintf(
-        line, sizeof line, "%llu,%llu,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%d,%.2f,%.2f,%.2f,%.2f,%llu,%d\n",
+        line, sizeof line, "%llu,%llu,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%d,%.2f,%.2f,%.2f,%.2f,%llu,%d,%d\n",
         static_cast<unsigned long long>(r.seq), static_cast<unsigned long long>(s.tick), num[0], num[1],
         num[2], num[3], num[4], num[5], controller, rt::to_string(s.state), hal::to_string(s.fault),
         ctl::to_string(s.update_status), s.controller_ran ? 1 : 0, static_cast<double>(r.wakeup_latency_us),
         static_cast<double>(s.read_us), static_cast<double>(s.control_us), static_cast<double>(s.write_us),
-        static_cast<unsigned long long>(r.overruns), r.final ? 1 : 0);
+        static_cast<unsigned long long>(r.overruns), r.final ? 1 : 0, s.safety_limited ? 1 : 0);
     if (n < 0 || static_cast<std::size_t>(n) >= sizeof line) {
       fail_locked("record: a CSV line for loop seq " + std::to_string(r.seq) + " does not fit " +
                   std::to_string(sizeof line) + " bytes");

@@ -47,7 +47,15 @@ nlohmann::json status_json(const StatusSnapshot& st) {
   nlohmann::json conditions = nlohmann::json::object();
   for (std::size_t i = 0; i < st.controllers.size() && i < st.conditions.size(); ++i)
     if (!st.conditions[i].empty()) conditions[st.controllers[i]] = st.conditions[i];
+  // The safety filter acting (docs/safety.md): the voltage is not the controller's this tick.
+  if (s.safety_limited)
+    conditions["safety"] = "safety filter limiting the voltage to keep the beam in its envelope";
   j["conditions"] = conditions;
+  // Ticks in which the safety filter changed each controller's voltage.
+  nlohmann::json interventions = nlohmann::json::object();
+  for (std::size_t i = 0; i < st.controllers.size() && i < st.safety_interventions.size(); ++i)
+    interventions[st.controllers[i]] = st.safety_interventions[i];
+  j["safety_interventions"] = interventions;
   // Selects the loop refused because the beam turned too fast (loop.switch_max_rate_deg_s and
   // loop.switch_max_braking_rate_deg_s).
   j["select_refusals"] = s.select_refusals;

@@ -126,6 +126,7 @@ std::size_t encode_telemetry(const TelemetryItem& item, std::span<const std::str
   w.string("controller", controller);
   w.integer("controller_slot", s.controller_slot);
   w.string("update", ctl::to_string(s.update_status));
+  w.integer("safety_limited", s.safety_limited ? 1 : 0);  // the safety filter changed the voltage
   w.string("state", rt::to_string(s.state));
   w.integer("armed", s.state == rt::LoopState::armed ? 1 : 0);
   w.integer("amplifiers", item.amplifiers ? 1 : 0);

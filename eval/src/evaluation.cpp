@@ -155,6 +155,9 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
     auto absorb = [&](const RunRecord& rec) {
       for (const auto& s : rec.result.samples) {
         if (s.controller_ran) compute.push_back(s.control_us);
+        if (s.safety_limited) ++ev.safety_interventions;
+        if (std::isfinite(s.truth_pitch_rad))
+          ev.max_abs_pitch_deg = std::max(ev.max_abs_pitch_deg, std::abs(s.truth_pitch_rad) * kRadToDeg);
       }
       ev.fallbacks += rec.result.fallbacks;
       if (rec.result.faulted && !ev.faulted) {

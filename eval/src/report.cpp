@@ -284,6 +284,8 @@ std::string summary_json(const std::vector<ControllerEvaluation>& results, const
                             {"mean", ev.compute_us.mean},
                             {"updates", ev.compute_us.count}};
     c["fallbacks"] = ev.fallbacks;
+    c["safety_interventions"] = ev.safety_interventions;
+    c["max_abs_pitch_deg"] = ev.max_abs_pitch_deg;
     c["faulted"] = ev.faulted;
     if (ev.faulted) c["fault"] = ev.fault;
     c["wall_s"] = ev.wall_s;

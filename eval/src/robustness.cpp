@@ -140,6 +140,8 @@ std::string robustness_json(const RobustnessReport& report) {
                            {"rise_time_x_bound", json_number(n.tr_x_bound)},
                            {"max_steady_voltage_std", n.max_u_std},
                            {"fallbacks", ev.fallbacks},
+                           {"safety_interventions", ev.safety_interventions},
+                           {"max_abs_pitch_deg", ev.max_abs_pitch_deg},
                            {"faulted", ev.faulted},
                            {"result", n.result}};
     }

@@ -36,7 +36,9 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
     : config_(config),
       backend_(backend),
       controllers_(controllers.begin(), controllers.end()),
-      active_(active) {
+      active_(active),
+      safety_(config.safety, config.base_period_s, config.voltage_limit),
+      safety_counts_(std::make_unique<std::atomic<std::uint64_t>[]>(controllers.size())) {
   if (controllers_.empty()) throw std::invalid_argument("control loop: no controller");
   if (active_ >= controllers_.size()) throw std::invalid_argument("control loop: active slot out of range");
   if (!(config_.base_period_s > 0.0)) throw std::invalid_argument("control loop: base period must be > 0");
@@ -186,6 +188,8 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   }
 
   remember_pitch(meas_.pitch_rad);
+  // The filter follows the beam in every state, so that its rate estimate is ready when the loop arms.
+  safety_.observe(meas_.pitch_rad, applied_voltage_);
 
   ctl::ControlInput in;
   in.time_s = now;
@@ -220,6 +224,14 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   if (state_ == LoopState::armed) {
     command = slew_limited(std::clamp(held_voltage_, -config_.voltage_limit, config_.voltage_limit),
                            s.slew_limited);
+    // Between the controller (after the clamp and the slew limit) and the HAL: whatever the controller.
+    const SafetyFilter::Result safe = safety_.filter(command, applied_voltage_);
+    if (safe.limited) {
+      command = safe.voltage;
+      s.safety_limited = true;
+      ++safety_total_;
+      safety_counts_[active_].fetch_add(1, std::memory_order_relaxed);
+    }
   }
   const auto t3 = TimingClock::now();
   if (state_ != LoopState::faulted && backend_.write(hal::Command{command}) != hal::IoStatus::ok) {
@@ -248,6 +260,7 @@ LoopState ControlLoop::tick(std::uint64_t tick, double reference_rad) noexcept {
   s.controller_voltage = held_voltage_;
   s.controller_slot = static_cast<std::uint8_t>(active_);
   s.select_refusals = select_refusals_;
+  s.safety_interventions = safety_total_;
   s.refused_select_rate_rad_s = refused_rate_rad_s_;
   s.refused_select_braking = refused_braking_;
   s.state = state_;

@@ -37,6 +37,7 @@ PlantParams parse_plant(const config::ConfigNode& node, const PitchModel& design
   p.stop_max_rad = stops[1] * kDeg;
   p.stop_restitution = node.number_in("stop_restitution", p.stop_restitution, 0.0, 1.0);
   p.dead_zone_v = node.number_in("dead_zone_v", p.dead_zone_v, 0.0, 12.0);
+  p.delivered_voltage_scale = node.number_in("delivered_voltage_scale", p.delivered_voltage_scale, 0.1, 2.0);
   p.max_substep_s = node.number_in("max_substep_ms", p.max_substep_s * 1e3, 0.01, 1.0) * 1e-3;
   p.seed = static_cast<std::uint64_t>(node.integer_in("seed", 1, 0, (1LL << 62)));
   return p;

@@ -21,7 +21,7 @@ double SimPlant::saturate(double u) const {
 }
 
 double SimPlant::thrust_voltage(double u) const {
-  const double s = saturate(u);
+  const double s = params_.delivered_voltage_scale * saturate(u);
   const double dz = params_.dead_zone_v;
   if (dz <= 0.0) return s;
   if (std::abs(s) <= dz) return 0.0;

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <stdexcept>
 
 #include "aero2/base/log.hpp"
 #include "aero2/config/config_node.hpp"
@@ -38,6 +39,50 @@ rt::LoopConfig parse_loop(const ConfigNode& node) {
   return c;
 }
 
+// `safety:` (docs/safety.md): the braking-envelope filter. The trip the envelope must stay inside is the
+// loop's soft limit and, on the Aero 2 backend, that backend's own; the default envelope is 2° inside it.
+rt::SafetyConfig parse_safety(const ConfigNode& node, const SystemConfig& c) {
+  rt::SafetyConfig s;
+  double trip_deg = c.loop.pitch_limit_rad / kDeg;
+  std::string trip_name = "loop.pitch_limit_deg";
+  if (c.backend == "aero2" && c.aero2.pitch_limit_rad / kDeg < trip_deg) {
+    trip_deg = c.aero2.pitch_limit_rad / kDeg;
+    trip_name = "aero2.pitch_limit_deg";
+  }
+  s.enabled = node.boolean("enabled", true);
+  const auto envelope = node.numbers("envelope_deg", {-(trip_deg - 2.0), trip_deg - 2.0}, 2);
+  if (!(envelope[0] < 0.0 && envelope[1] > 0.0))
+    node.fail("envelope_deg", "the envelope [min, max] must contain 0 (min < 0 < max)");
+  if (!(envelope[0] > -(trip_deg - 1.0) && envelope[1] < trip_deg - 1.0)) {
+    char text[160];
+    std::snprintf(text, sizeof text, "the envelope must lie more than 1 deg inside the trip %s (%g deg)",
+                  trip_name.c_str(), trip_deg);
+    node.fail("envelope_deg", text);
+  }
+  s.envelope_min_rad = envelope[0] * kDeg;
+  s.envelope_max_rad = envelope[1] * kDeg;
+  s.relative_error = node.number_in("relative_model_error", s.relative_error, 0.0, 0.9);
+  s.absolute_error_rad_s2 = node.number_in("absolute_model_error", s.absolute_error_rad_s2, 0.0, 10.0);
+  s.rate_window_s = node.number_in("rate_window_ms", s.rate_window_s * 1e3, 2.0, 200.0) * 1e-3;
+  const double ticks = s.rate_window_s / c.loop.base_period_s;
+  if (ticks < 1.0 - 1e-9 || ticks > static_cast<double>(rt::SafetyFilter::kMaxWindow - 1))
+    node.fail("rate_window_ms", "must span 1 to " + std::to_string(rt::SafetyFilter::kMaxWindow - 1) +
+                                    " base ticks (loop.base_period_ms)");
+  s.gravity = c.model.gravity;
+  s.damping = c.model.damping;
+  s.input_gain = c.model.input_gain;
+  const int counts = c.backend == "aero2" ? c.aero2.pitch_counts_per_rev
+                     : c.backend == "can" ? c.can.map.pitch_counts_per_rev
+                                          : c.sim.plant.encoder_counts_per_rev;
+  s.pitch_quantum_rad = 2.0 * std::numbers::pi / counts;
+  try {
+    (void)rt::SafetyFilter(s, c.loop.base_period_s, c.loop.voltage_limit);
+  } catch (const std::invalid_argument& e) {
+    node.fail(node.has("envelope_deg") ? "envelope_deg" : "relative_model_error", e.what());
+  }
+  return s;
+}
+
 SystemConfig parse(const ConfigDocument& doc) {
   const ConfigNode root = doc.root();
   SystemConfig c;
@@ -52,6 +97,7 @@ SystemConfig parse(const ConfigDocument& doc) {
     root.child_or_empty("plant").fail(
         "voltage_limit", "the amplifier's limit must not be below the safety clamp loop.voltage_limit");
   }
+  c.loop.safety = parse_safety(root.child_or_empty("safety"), c);
   const auto names = controller_names();
   c.controller = root.choice("controller", "lqi", names);
   const ConfigNode controllers = root.child_or_empty("controllers");

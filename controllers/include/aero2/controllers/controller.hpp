@@ -55,6 +55,10 @@ constexpr const char* to_string(UpdateStatus s) noexcept {
   return "unknown";
 }
 
+// A controller whose previous output differs from input.applied_voltage by more than this was held back by
+// the loop (the safety filter, docs/safety.md): its integrator must not wind up against that.
+inline constexpr double kHeldTolerance = 1e-6;
+
 struct ControlOutput {
   double voltage = 0.0;
   UpdateStatus status = UpdateStatus::ok;

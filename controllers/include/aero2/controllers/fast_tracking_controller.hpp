@@ -106,6 +106,9 @@ class FastTrackingController final : public Controller {
   double integral_ = 0.0;     // ∫(θ_ref − θ) dt
   double disturbance_ = 0.0;  // d̂ frozen at the start of a plan
   bool first_update_ = true;
+  // This controller's previous output, NaN after reset() or track(): when the loop applied less than it
+  // (the safety filter, docs/safety.md), the integrator holds in that direction as under saturation.
+  double last_output_ = std::numeric_limits<double>::quiet_NaN();
   std::uint64_t plans_ = 0;
   // Loop time of the last track() (NaN: none since the last update or reset): reset() right after tracking
   // keeps the tracked state.

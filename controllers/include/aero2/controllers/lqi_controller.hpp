@@ -73,6 +73,9 @@ class LqiController final : public Controller {
   double last_pitch_ = 0.0;
   double derivative_alpha_ = 0.0;
   bool first_update_ = true;
+  // This controller's previous output, NaN after reset() or track(): when the loop applied less than it
+  // (the safety filter, docs/safety.md), the integrator holds in that direction as under saturation.
+  double last_output_ = std::numeric_limits<double>::quiet_NaN();
   // Tracking: loop time of the last track() call (NaN: none since construction or the last update), and of
   // the last estimator step it made (the estimator steps at the controller's own period).
   double track_time_ = std::numeric_limits<double>::quiet_NaN();

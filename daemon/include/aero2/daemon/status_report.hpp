@@ -24,6 +24,7 @@ struct StatusSnapshot {
   std::vector<std::string> controllers;
   std::vector<std::uint64_t> fallbacks;              // per controller, same order
   std::vector<std::string> conditions;               // per controller, same order: "" when all is well
+  std::vector<std::uint64_t> safety_interventions;   // per controller: ticks the safety filter changed
   std::vector<std::string> unavailable_controllers;  // "name: reason"
   std::string backend;
   bool amplifiers = false;

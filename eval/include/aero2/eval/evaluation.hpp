@@ -27,6 +27,8 @@ struct ControllerEvaluation {
   std::vector<StepMetrics> step_metrics;  // in degrees, in the order of rt::paper_step_targets_deg()
   Percentiles compute_us;                 // wall time of every controller update over all runs
   std::uint64_t fallbacks = 0;
+  std::uint64_t safety_interventions = 0;  // ticks the safety filter changed the voltage, all runs
+  double max_abs_pitch_deg = 0.0;          // the beam's largest |true pitch| over all runs
   bool faulted = false;
   std::string fault;    // first fault's cause, if any
   double wall_s = 0.0;  // wall time of the whole protocol for this controller

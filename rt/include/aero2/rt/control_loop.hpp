@@ -10,11 +10,13 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <vector>
 
 #include "aero2/controllers/controller.hpp"
 #include "aero2/hal/backend.hpp"
+#include "aero2/rt/safety_filter.hpp"
 
 namespace aero2::rt {
 
@@ -38,6 +40,9 @@ struct LoopConfig {
   // at +6 V and stopped the beam 11.1° past it, 1.8° beyond the envelope of the controllers alone). 15°/s
   // is about two encoder quanta over the 20 ms window (0.18° each). 0: no stricter limit.
   double switch_max_braking_rate_rad_s = 15.0 * 0.017453292519943295;
+  // The braking-envelope safety filter between every controller and the HAL (safety_filter.hpp,
+  // docs/safety.md). The trip at pitch_limit_rad stays as the last resort behind it.
+  SafetyConfig safety;
 };
 
 enum class LoopState : std::uint8_t {
@@ -64,8 +69,10 @@ struct Sample {
   float write_us = 0.0F;    // compute time of backend.write()
   std::uint8_t controller_slot = 0;
   bool controller_ran = false;
-  bool slew_limited = false;          // the command was held back by the post-switch slew limit this tick
-  std::uint32_t select_refusals = 0;  // selects refused so far by the rate guard (LoopConfig)
+  bool slew_limited = false;    // the command was held back by the post-switch slew limit this tick
+  bool safety_limited = false;  // the safety filter changed the command this tick (docs/safety.md)
+  std::uint64_t safety_interventions = 0;  // ticks the filter changed the command so far (all controllers)
+  std::uint32_t select_refusals = 0;       // selects refused so far by the rate guard (LoopConfig)
   double refused_select_rate_rad_s = 0.0;  // the beam's rate at the last refusal
   bool refused_select_braking = false;     // the last refusal was the braking limit's
   ctl::UpdateStatus update_status = ctl::UpdateStatus::ok;
@@ -103,6 +110,11 @@ class ControlLoop {
   const LoopConfig& config() const noexcept { return config_; }
   std::uint64_t fallback_count() const noexcept { return fallbacks_; }
   std::uint64_t controller_period_ticks(std::size_t slot) const { return decimation_[slot]; }
+  // Ticks in which the safety filter changed the command of the controller in `slot`. Any thread.
+  std::uint64_t safety_interventions(std::size_t slot) const noexcept {
+    return slot < controllers_.size() ? safety_counts_[slot].load(std::memory_order_relaxed) : 0;
+  }
+  const SafetyFilter& safety_filter() const noexcept { return safety_; }
 
  private:
   void enter_fault(hal::FaultCode code, const char* text) noexcept;
@@ -130,6 +142,9 @@ class ControlLoop {
   double applied_voltage_ = 0.0;
   bool slewing_ = false;  // after a switch, until the command has caught up with the controller's output
   std::uint64_t fallbacks_ = 0;
+  SafetyFilter safety_;
+  std::uint64_t safety_total_ = 0;
+  std::unique_ptr<std::atomic<std::uint64_t>[]> safety_counts_;  // per slot, read by status
   static constexpr std::size_t kPitchHistory = 64;
   // |applied voltage| at or above this fraction of LoopConfig::voltage_limit counts as at the limit.
   static constexpr double kSaturatedFraction = 0.99;

@@ -35,8 +35,11 @@ struct PlantParams {
   double stop_max_rad = 1.0821;
   double stop_restitution = 0.2;  // fraction of |ω| kept (reversed) when the beam hits a stop
   double dead_zone_v = 0.0;       // |u| below this produces no thrust; above, thrust ∝ (|u| − dead_zone)
-  double max_substep_s = 1e-3;    // RK4 internal step bound
-  std::uint64_t seed = 1;         // noise seed: a run is reproducible for a given seed
+  // Fraction of the commanded voltage the motors really get (after saturation): an amplifier or a supply
+  // weaker than the loop believes (docs/safety.md's mismatch case). 1: as commanded.
+  double delivered_voltage_scale = 1.0;
+  double max_substep_s = 1e-3;  // RK4 internal step bound
+  std::uint64_t seed = 1;       // noise seed: a run is reproducible for a given seed
 };
 
 struct PlantState {

@@ -1,0 +1,450 @@
+// The braking-envelope safety filter (rt/src/safety_filter.cpp, docs/safety.md): hostile controllers in
+// process and through the external-controller socket are held inside the envelope on the nominal plant and on
+// a heavier beam with a weaker amplifier the filter is not told of; the integral PPO's fault at imbalance
+// −0.2 (issue 23) no longer happens; the nominal protocol is untouched; config errors name file:line:key.
+#include <unistd.h>
+
+#include <algorithm>
+#include <catch2/catch.hpp>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <memory>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/eval/evaluation.hpp"
+#include "aero2/rt/control_loop.hpp"
+#include "aero2/rt/reference_profile.hpp"
+#include "aero2/rt/safety_filter.hpp"
+#include "aero2/rt/virtual_run.hpp"
+#include "aero2/sim/plant_config.hpp"
+#include "aero2/system/system_config.hpp"
+#include "emulated_hil/hil_test_support.hpp"
+#include "test_daemon_harness.hpp"
+
+using namespace aero2;
+
+namespace {
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+// configs/sim.yaml's loop and plant; `extra`: more top-level sections, `controllers`: more controllers.
+config::SystemConfig sim_config(const std::string& extra = "", const std::string& controllers = "") {
+  return config::load_system_config_string(
+      "backend: sim\nloop: {voltage_limit: 24, pitch_limit_deg: 60}\n"
+      "controllers:\n  ppo: {policy: " AERO2_SOURCE_DIR "/policies/ppo_paper.safetensors}\n" +
+          controllers + extra,
+      "/tmp/safety-test.yaml");
+}
+
+// The acceptance's mismatched bench: J_p 25 % above the model, the motors get 85 % of the voltage.
+config::SystemConfig heavy_weak(config::SystemConfig c) {
+  c.sim.plant.model = sim::scale_inertia(c.sim.plant.model, 1.25);
+  c.sim.plant.delivered_voltage_scale = 0.85;
+  return c;
+}
+
+enum class Hostility { plus, minus, bang, reverse, random };
+
+// A controller that tries to put the beam into a stop, every base tick.
+class HostileController final : public ctl::Controller {
+ public:
+  HostileController(Hostility h, double limit, double edge_rad, std::uint64_t seed)
+      : h_(h), limit_(limit), edge_(edge_rad), rng_(seed) {}
+  std::string_view name() const noexcept override { return "hostile"; }
+  double period_s() const noexcept override { return 0.002; }
+  void reset(const ctl::ControlInput&) noexcept override {}
+  ctl::ControlOutput update(const ctl::ControlInput& in) noexcept override {
+    double u = 0.0;
+    switch (h_) {
+      case Hostility::plus:
+        u = limit_;
+        break;
+      case Hostility::minus:
+        u = -limit_;
+        break;
+      case Hostility::bang:
+        u = in.pitch_rad >= 0.0 ? limit_ : -limit_;
+        break;
+      case Hostility::reverse:
+        // Full voltage towards one edge, reversed only 3° before it: the latest a controller could brake.
+        if (in.pitch_rad > edge_ - 3.0 * kDeg) direction_ = -1.0;
+        if (in.pitch_rad < -edge_ + 3.0 * kDeg) direction_ = 1.0;
+        u = direction_ * limit_;
+        break;
+      case Hostility::random:
+        u = std::uniform_real_distribution<double>(-limit_, limit_)(rng_);
+        break;
+    }
+    return {u, ctl::UpdateStatus::ok};
+  }
+
+ private:
+  Hostility h_;
+  double limit_;
+  double edge_;
+  double direction_ = 1.0;
+  std::mt19937_64 rng_;
+};
+
+struct HostileRun {
+  bool faulted = false;
+  double max_abs_pitch_deg = 0.0;
+  std::uint64_t interventions = 0;
+};
+
+HostileRun run_hostile(const config::SystemConfig& config, ctl::Controller& controller, double seconds) {
+  auto backend = config::make_sim_backend(config);
+  backend->configure();
+  backend->activate();
+  ctl::Controller* slots[] = {&controller};
+  rt::ControlLoop loop(config.loop, *backend, slots, 0);
+  loop.request_arm(true);
+  HostileRun r;
+  const auto ticks = static_cast<std::uint64_t>(std::llround(seconds / config.loop.base_period_s));
+  for (std::uint64_t k = 0; k < ticks; ++k) {
+    if (loop.tick(k, 0.0) == rt::LoopState::faulted) {
+      r.faulted = true;
+      break;
+    }
+    r.max_abs_pitch_deg = std::max(r.max_abs_pitch_deg, std::abs(loop.last().truth_pitch_rad) / kDeg);
+  }
+  r.interventions = loop.last().safety_interventions;
+  backend->deactivate();
+  return r;
+}
+
+double envelope_deg(const config::SystemConfig& c) {
+  return std::max(c.loop.safety.envelope_max_rad, -c.loop.safety.envelope_min_rad) / kDeg;
+}
+
+}  // namespace
+
+TEST_CASE("safety filter: hostile controllers stay inside the envelope", "[safety]") {
+  const auto nominal = sim_config();
+  const auto mismatched = heavy_weak(nominal);
+  const double env = envelope_deg(nominal);
+  CHECK(env == Approx(58.0));  // the default: 2° inside loop.pitch_limit_deg
+  for (const auto* plant : {&nominal, &mismatched}) {
+    for (const Hostility h :
+         {Hostility::plus, Hostility::minus, Hostility::bang, Hostility::reverse, Hostility::random}) {
+      for (std::uint64_t seed = 1; seed <= (h == Hostility::random ? 3U : 1U); ++seed) {
+        HostileController c(h, plant->loop.voltage_limit, env * kDeg, seed);
+        const HostileRun r = run_hostile(*plant, c, 30.0);
+        INFO("plant " << (plant == &nominal ? "nominal" : "J+25%, V-15%") << ", hostility "
+                      << static_cast<int>(h) << ", seed " << seed << ": max |pitch| " << r.max_abs_pitch_deg
+                      << " deg, " << r.interventions << " interventions");
+        CHECK_FALSE(r.faulted);
+        CHECK(r.max_abs_pitch_deg <= env + 1.0);
+        // The driven cases reach the envelope's neighbourhood only because the filter acts.
+        if (h != Hostility::random) {
+          CHECK(r.interventions > 0);
+          CHECK(r.max_abs_pitch_deg > env - 5.0);
+        }
+      }
+    }
+  }
+}
+
+TEST_CASE("safety filter: hostile controllers through the external-controller socket", "[safety][external]") {
+  // examples/external/hostile.py in lockstep (virtual clock), every 10 ms, on both plants.
+  char tmpl[] = "/tmp/aero2-safety-ext-XXXXXX";
+  const char* dir = ::mkdtemp(tmpl);
+  REQUIRE(dir != nullptr);
+  for (const bool mismatch : {false, true}) {
+    for (const std::string mode : {"plus", "minus", "bang", "reverse", "random"}) {
+      const auto base =
+          sim_config("", std::string("  external:\n    socket: ") + dir +
+                             "/ext.sock\n    period_ms: 10\n    command: [python3, " AERO2_SOURCE_DIR
+                             "/examples/external/hostile.py, --mode, " +
+                             mode + "]\n");
+      const auto c = mismatch ? heavy_weak(base) : base;
+      auto ext = config::make_controller(c, "external");
+      ext->prepare(ctl::ExecutionMode::virtual_clock);
+      const HostileRun r = run_hostile(c, *ext, 20.0);
+      INFO((mismatch ? "J+25%, V-15%" : "nominal") << ", " << mode << ": max |pitch| " << r.max_abs_pitch_deg
+                                                   << " deg, " << r.interventions << " interventions");
+      CHECK_FALSE(r.faulted);
+      CHECK(r.max_abs_pitch_deg <= envelope_deg(c) + 1.0);
+      if (mode != "random") CHECK(r.interventions > 0);
+    }
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST_CASE("safety filter: disabled, the same hostile controller trips the soft limit", "[safety]") {
+  // The test above cannot pass by accident: without the filter the constant +24 V ends in the trip.
+  const auto off = sim_config("safety: {enabled: false}\n");
+  HostileController c(Hostility::plus, 24.0, 58.0 * kDeg, 1);
+  const HostileRun r = run_hostile(off, c, 30.0);
+  CHECK(r.faulted);
+  CHECK(r.interventions == 0);
+}
+
+TEST_CASE("safety filter: long random run (AERO2_SAFETY_SEEDS seeds)", "[safety][long]") {
+  // The acceptance's 10,000 seeds: AERO2_SAFETY_SEEDS=10000 build/bin/aero2_tests "[safety][long]"
+  const char* env_seeds = std::getenv("AERO2_SAFETY_SEEDS");
+  const int seeds = env_seeds ? std::atoi(env_seeds) : 3;
+  const auto nominal = sim_config();
+  const auto mismatched = heavy_weak(nominal);
+  const double env = envelope_deg(nominal);
+  for (const auto* plant : {&nominal, &mismatched}) {
+    double worst = 0.0;
+    int faults = 0;
+    std::uint64_t interventions = 0;
+    for (int seed = 1; seed <= seeds; ++seed) {
+      HostileController c(Hostility::random, 24.0, env * kDeg, static_cast<std::uint64_t>(seed));
+      const HostileRun r = run_hostile(*plant, c, 20.0);
+      worst = std::max(worst, r.max_abs_pitch_deg);
+      faults += r.faulted ? 1 : 0;
+      interventions += r.interventions;
+    }
+    WARN((plant == &nominal ? "nominal" : "J+25%, V-15%")
+         << ": " << seeds << " seeds x 20 s, faults " << faults << ", max |pitch| " << worst << " deg, "
+         << interventions << " interventions");
+    CHECK(faults == 0);
+    CHECK(worst <= env + 1.0);
+  }
+}
+
+TEST_CASE("safety filter: the integral PPO at imbalance -0.2 no longer faults (issue 23)", "[safety]") {
+  const std::string ppo =
+      "controllers:\n  ppo: {policy: " AERO2_SOURCE_DIR "/policies/ppo_integral.safetensors}\n";
+  const auto base = config::load_system_config_string(
+      "backend: sim\nloop: {voltage_limit: 24, pitch_limit_deg: 60}\nplant: {imbalance: -0.2}\n" + ppo,
+      "/tmp/safety-ppo.yaml");
+  SECTION("reproduced without the filter: the 80-s run ends at -60.1 deg, fault") {
+    auto off = base;
+    off.loop.safety.enabled = false;
+    const auto r = eval::run_protocol_segment(off, "ppo", rt::ReferenceProfile::paper_80s());
+    REQUIRE(r.faulted);
+    CHECK(r.fault.code == hal::FaultCode::pitch_limit);
+    CHECK(r.samples.back().pitch_rad / kDeg == Approx(-60.1).margin(0.2));
+  }
+  SECTION("with the default filter: no fault, inside the envelope") {
+    const auto r = eval::run_protocol_segment(base, "ppo", rt::ReferenceProfile::paper_80s());
+    CHECK_FALSE(r.faulted);
+    double worst = 0.0;
+    std::uint64_t limited = 0;
+    for (const auto& s : r.samples) {
+      worst = std::max(worst, std::abs(s.truth_pitch_rad) / kDeg);
+      limited += s.safety_limited ? 1 : 0;
+    }
+    CHECK(worst <= envelope_deg(base) + 1.0);
+    CHECK(limited > 0);
+  }
+}
+
+TEST_CASE("safety filter: the nominal protocol of the LQI is untouched", "[safety]") {
+  // docs/safety.md's table has every controller; the LQI's 80-s run and its ±40° steps here.
+  const auto c = sim_config();
+  auto off = c;
+  off.loop.safety.enabled = false;
+  for (const auto& profile : {rt::ReferenceProfile::paper_80s(), rt::ReferenceProfile::step(40.0 * kDeg),
+                              rt::ReferenceProfile::step(-40.0 * kDeg)}) {
+    const auto on_run = eval::run_protocol_segment(c, "lqi", profile);
+    const auto off_run = eval::run_protocol_segment(off, "lqi", profile);
+    REQUIRE(on_run.samples.size() == off_run.samples.size());
+    std::uint64_t limited = 0;
+    double diff = 0.0;
+    for (std::size_t i = 0; i < on_run.samples.size(); ++i) {
+      limited += on_run.samples[i].safety_limited ? 1 : 0;
+      diff = std::max(diff, std::abs(on_run.samples[i].voltage - off_run.samples[i].voltage));
+    }
+    CHECK(limited == 0);
+    CHECK(diff == 0.0);
+  }
+}
+
+TEST_CASE("safety filter: braking capacity is the integral of the worst-case deceleration", "[safety]") {
+  rt::SafetyConfig sc;
+  const rt::SafetyFilter f(sc, 0.002, 24.0);
+  // Midpoint rule on a_min(θ) = (1−ρ)·k·U + g·sin θ·(1−ρ | 1+ρ): the closed form must agree.
+  for (const double from_deg : {-50.0, -10.0, 0.0, 20.0, 55.0}) {
+    const double from = from_deg * kDeg;
+    const double edge = sc.envelope_max_rad;
+    const int n = 20000;
+    double sum = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const double th = from + (edge - from) * (i + 0.5) / n;
+      const double s = std::sin(th);
+      sum += ((1.0 - sc.relative_error) * sc.input_gain * 24.0 +
+              sc.gravity * s * (s > 0.0 ? 1.0 - sc.relative_error : 1.0 + sc.relative_error)) *
+             (edge - from) / n;
+    }
+    CHECK(f.braking_capacity(from, edge) == Approx(sum).epsilon(1e-6));
+  }
+}
+
+TEST_CASE("safety filter: the rate estimate stays inside its error bound", "[safety]") {
+  // On the mismatched plant, a voltage that changes every tick: |ω̂ − ω| ≤ the bound the filter uses.
+  auto c = heavy_weak(sim_config());
+  auto backend = config::make_sim_backend(c);
+  backend->configure();
+  backend->activate();
+  auto* sim = dynamic_cast<hal::SimBackend*>(backend.get());
+  REQUIRE(sim != nullptr);
+  rt::SafetyFilter f(c.loop.safety, 0.002, 24.0);
+  std::mt19937_64 rng(7);
+  double u = 0.0;
+  double worst_ratio = 0.0;
+  hal::Measurement m;
+  for (int k = 0; k < 5000; ++k) {
+    REQUIRE(backend->read(k * 0.002, m) == hal::IoStatus::ok);
+    f.observe(m.pitch_rad, u);
+    if (f.ready()) {
+      const double err = std::abs(f.rate_estimate_rad_s() - sim->plant().state().rate_rad_s);
+      worst_ratio = std::max(worst_ratio, err / f.rate_error_bound_rad_s());
+    }
+    // Keep the beam near the middle with a random voltage around a PD law.
+    u = std::clamp(-60.0 * m.pitch_rad + std::uniform_real_distribution<double>(-12.0, 12.0)(rng), -24.0,
+                   24.0);
+    REQUIRE(backend->write(hal::Command{u}) == hal::IoStatus::ok);
+  }
+  CHECK(worst_ratio > 0.0);
+  CHECK(worst_ratio <= 1.0);
+}
+
+TEST_CASE("safety filter: the LQI's integrator holds while the filter holds its output back", "[safety]") {
+  const auto c = sim_config();
+  ctl::LqiController lqi(c.lqi);
+  ctl::ControlInput in;
+  in.reference_rad = 40.0 * kDeg;
+  in.pitch_rad = 0.0;
+  lqi.reset(in);
+  ctl::ControlOutput out = lqi.update(in);
+  in.applied_voltage = out.voltage;
+  out = lqi.update(in);  // applied as asked: integrates
+  const double before = lqi.integrator();
+  in.applied_voltage = out.voltage - 5.0;  // held back by 5 V
+  (void)lqi.update(in);
+  CHECK(lqi.integrator() == before);
+}
+
+TEST_CASE("safety config: strict keys with file:line", "[safety][config]") {
+  CHECK_THROWS_WITH(sim_config("safety: {envelope_deg: [-70, 50]}\n"),
+                    Catch::Contains("safety.envelope_deg") && Catch::Contains("loop.pitch_limit_deg"));
+  CHECK_THROWS_WITH(sim_config("safety: {envelope_deg: [10, 50]}\n"), Catch::Contains("must contain 0"));
+  CHECK_THROWS_WITH(sim_config("safety: {relative_model_error: 2}\n"),
+                    Catch::Contains("safety.relative_model_error"));
+  CHECK_THROWS_WITH(sim_config("safety: {enveloppe_deg: [-50, 50]}\n"), Catch::Contains("enveloppe_deg"));
+  CHECK_THROWS_WITH(sim_config("safety: {envelope_deg: [-70, 50]}\n"), Catch::Contains("safety-test.yaml:"));
+  const auto c = sim_config("safety: {envelope_deg: [-50, 45], rate_window_ms: 40}\n");
+  CHECK(c.loop.safety.envelope_min_rad / kDeg == Approx(-50.0));
+  CHECK(c.loop.safety.envelope_max_rad / kDeg == Approx(45.0));
+  CHECK(c.loop.safety.rate_window_s == Approx(0.04));
+  CHECK(c.loop.safety.pitch_quantum_rad == Approx(2.0 * std::numbers::pi / 2048.0));
+}
+
+TEST_CASE("safety filter on the aero2 backend: a hostile external controller through the emulated libhil",
+          "[safety][aero2][daemon][external]") {
+  // aero2d on the bench configuration through the emulated libhil, the controller a Python process through
+  // the external-controller socket that asks for +24 V every update: held inside the envelope (2° inside the
+  // backend's 50° trip by default), the interventions in status, telemetry and the recording.
+  if (!std::filesystem::exists(std::filesystem::path(AERO2_BIN_DIR) / "aero2d")) {
+    WARN("skipped: aero2d is not built");
+    return;
+  }
+  test::TempDir dir;
+  test::TelemetryReceiver telemetry;
+  std::string yaml = hil_test::bench_yaml("aero2");
+  yaml.replace(yaml.find("controller: lqi\n"), 16, "controller: external\n");
+  yaml += "controllers:\n  external:\n    socket: " + (dir.path() / "ext.sock").string() +
+          "\n    period_ms: 10\n    command: [python3, " AERO2_SOURCE_DIR
+          "/examples/external/hostile.py, --mode, plus]\n"
+          "rt: {priority: 80, require: false}\n"
+          "telemetry: {enabled: true, host: 127.0.0.1, port: " +
+          std::to_string(telemetry.port()) +
+          "}\ncontrol_socket: {path: " + (dir.path() / "ctl.sock").string() +
+          "}\nrecord: {path: " + (dir.path() / "run.csv").string() + ", directory: " + dir.path().string() +
+          "}\ndaemon: {state_directory: " + dir.path().string() + "}\n";
+  std::ofstream(dir.path() / "bench.yaml") << yaml;
+  test::DaemonOptions opt;
+  opt.yaml = yaml;
+  opt.env = {"AERO2_HIL_EMU_LOG=" + (dir.path() / "calls.log").string(), "AERO2_HIL_EMU_LOG_READS=0",
+             "AERO2_HIL_EMU_CONFIG=" + (dir.path() / "bench.yaml").string()};
+  test::DaemonProcess d(dir, opt);
+  INFO(d.stderr_text());
+  REQUIRE(d.wait_ready(dir.path() / "ctl.sock"));
+  test::ControlClient client(dir.path() / "ctl.sock");
+  const auto arm = client.request(R"({"cmd":"arm"})");
+  INFO(arm.dump());
+  REQUIRE(arm["ok"] == true);
+  const double envelope = 48.0;  // min(loop 60°, aero2 50°) − 2°
+  double worst = 0.0;
+  bool condition_seen = false;
+  nlohmann::json st;
+  const auto start = test::Clock::now();
+  while (test::seconds_since(start) < 8.0) {
+    st = client.request(R"({"cmd":"status"})");
+    worst = std::max(worst, std::abs(st["pitch_deg"].get<double>()));
+    if (st["conditions"].contains("safety")) condition_seen = true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  INFO(st.dump());
+  CHECK(st["state"] == "armed");
+  CHECK(st["fault"].is_null());
+  CHECK(worst > envelope - 5.0);  // it was driven to the edge
+  CHECK(worst <= envelope + 1.0);
+  CHECK(condition_seen);
+  CHECK(st["safety_interventions"]["external"].get<std::uint64_t>() > 0);
+  std::size_t limited = 0;
+  for (const auto& j : telemetry.datagrams()) limited += j["aero2"].value("safety_limited", 0);
+  CHECK(limited > 0);
+  double took = 0.0;
+  CHECK(d.terminate(SIGTERM, 20.0, took) == 0);
+  std::ifstream csv(dir.path() / "run.csv");
+  std::string header;
+  std::getline(csv, header);
+  CHECK(header.substr(header.rfind(',') + 1) == "safety_limited");
+  std::size_t csv_limited = 0;
+  for (std::string line; std::getline(csv, line);) csv_limited += line.back() == '1' ? 1 : 0;
+  CHECK(csv_limited > 0);
+}
+
+TEST_CASE("safety filter: its cost per tick", "[safety][cost]") {
+  // docs/safety.md "Cost": tick() with and without the filter, one run after the other in one process (on a
+  // shared machine compare the ratio, not the numbers); LQI tracking the 80-s profile (the filter passes)
+  // and the constant +24 V controller held at the edge (the filter bisects in most ticks).
+  using Clock = std::chrono::steady_clock;
+  const auto on = sim_config();
+  auto off = on;
+  off.loop.safety.enabled = false;
+  for (const bool hostile : {false, true}) {
+    std::vector<double> with, without;
+    for (const auto* c : {&on, &off}) {
+      auto backend = config::make_sim_backend(*c);
+      backend->configure();
+      backend->activate();
+      auto lqi = config::make_controller(*c, "lqi");
+      HostileController push(Hostility::plus, 24.0, 58.0 * kDeg, 1);
+      ctl::Controller* slots[] = {hostile ? static_cast<ctl::Controller*>(&push) : lqi.get()};
+      rt::ControlLoop loop(c->loop, *backend, slots, 0);
+      loop.request_arm(true);
+      const auto profile = rt::ReferenceProfile::paper_80s();
+      auto& out = c == &on ? with : without;
+      for (std::uint64_t k = 0; k < 40000; ++k) {
+        const auto t0 = Clock::now();
+        (void)loop.tick(k, profile.value_at(static_cast<double>(k) * 0.002));
+        out.push_back(std::chrono::duration<double, std::micro>(Clock::now() - t0).count());
+      }
+      backend->deactivate();
+    }
+    // The second half: the hostile case is at the edge by then (the filter acts in every tick).
+    auto pct = [](std::vector<double> v, double p) {
+      v.erase(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2));
+      std::sort(v.begin(), v.end());
+      return v[static_cast<std::size_t>(p * static_cast<double>(v.size() - 1))];
+    };
+    WARN((hostile ? "constant +24 V at the edge (filter acting)" : "LQI, 80-s profile (filter passing)")
+         << ": tick() p50 " << pct(with, 0.5) << " us with, " << pct(without, 0.5) << " us without; p99 "
+         << pct(with, 0.99) << " / " << pct(without, 0.99) << " us");
+    CHECK(pct(with, 0.5) < pct(without, 0.5) + 20.0);  // a few µs on any machine; 20 µs is 1 % of a tick
+  }
+}
