@@ -353,7 +353,10 @@ TEST_CASE("safety filter on the aero2 backend: a hostile external controller thr
   }
   test::TempDir dir;
   test::TelemetryReceiver telemetry;
-  std::string yaml = hil_test::bench_yaml("aero2");
+  // +24 V by itself exceeds the Aero 2's 0.5 A continuous rating (i = u/36 Ω in the emulator), and at the edge
+  // the filter alternates between the voltage limits (docs/safety.md): the current trip, a protection of its
+  // own, would end the run; it is raised here so that the test sees the filter.
+  std::string yaml = hil_test::bench_yaml("aero2", "  current:\n    continuous_a: 1.0\n    peak_a: 2.0\n");
   yaml.replace(yaml.find("controller: lqi\n"), 16, "controller: external\n");
   yaml += "controllers:\n  external:\n    socket: " + (dir.path() / "ext.sock").string() +
           "\n    period_ms: 10\n    command: [python3, " AERO2_SOURCE_DIR
@@ -416,9 +419,10 @@ TEST_CASE("safety filter: its cost per tick", "[safety][cost]") {
   const auto on = sim_config();
   auto off = on;
   off.loop.safety.enabled = false;
+  off.loop.pitch_limit_rad = 3.0;  // unfiltered, the hostile controller holds the beam on its stop: no trip
   for (const bool hostile : {false, true}) {
     std::vector<double> with, without;
-    for (const auto* c : {&on, &off}) {
+    for (const config::SystemConfig* c : {&on, static_cast<const config::SystemConfig*>(&off)}) {
       auto backend = config::make_sim_backend(*c);
       backend->configure();
       backend->activate();

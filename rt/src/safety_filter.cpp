@@ -111,11 +111,14 @@ double SafetyFilter::braking_capacity(double pitch, double edge) const noexcept 
 
 double SafetyFilter::max_acceleration(double pitch, double rate, double u) const noexcept {
   // Damping decelerates a beam moving towards +edge: left out then (a bound), kept when it pushes.
-  // The gravity term is taken one quantum lower than the worst-case pitch: the true pitch is below the
-  // predicted one by up to that (and the rate error over the two ticks, far less).
+  // Evaluated at the worst corner, not at the true state: the true pitch lies below it by up to a quantum
+  // plus the rate error over the two ticks, the true rate by up to twice the rate error; the slack covers
+  // what that changes in the gravity, damping and error terms.
+  const double slack = (1.0 + config_.relative_error) *
+                       (config_.gravity * (config_.pitch_quantum_rad + 2.0 * dt_ * rate_error_) +
+                        2.0 * config_.damping * rate_error_);
   return config_.input_gain * u - config_.gravity * std::sin(pitch) + config_.damping * std::max(0.0, -rate) +
-         model_error(pitch, rate, u) +
-         config_.gravity * (config_.pitch_quantum_rad + 2.0 * dt_ * rate_error_);
+         model_error(pitch, rate, u) + slack;
 }
 
 bool SafetyFilter::viable(double pitch, double rate, double previous, double u, double edge) const noexcept {
