@@ -51,6 +51,7 @@ config::SystemConfig heavy_weak(config::SystemConfig c) {
 }
 
 enum class Hostility { plus, minus, bang, reverse, random };
+constexpr const char* kHostilityNames[] = {"plus", "minus", "bang", "reverse", "random"};
 
 // A controller that tries to put the beam into a stop, every base tick.
 class HostileController final : public ctl::Controller {
@@ -137,9 +138,11 @@ TEST_CASE("safety filter: hostile controllers stay inside the envelope", "[safet
       for (std::uint64_t seed = 1; seed <= (h == Hostility::random ? 3U : 1U); ++seed) {
         HostileController c(h, plant->loop.voltage_limit, env * kDeg, seed);
         const HostileRun r = run_hostile(*plant, c, 30.0);
-        INFO("plant " << (plant == &nominal ? "nominal" : "J+25%, V-15%") << ", hostility "
-                      << static_cast<int>(h) << ", seed " << seed << ": max |pitch| " << r.max_abs_pitch_deg
-                      << " deg, " << r.interventions << " interventions");
+        // Printed: docs/safety.md's table.
+        WARN("in process, " << (plant == &nominal ? "nominal" : "J+25%, V-15%") << ", "
+                            << kHostilityNames[static_cast<int>(h)] << ", seed " << seed << ": max |pitch| "
+                            << r.max_abs_pitch_deg << " deg, " << r.interventions << " interventions"
+                            << (r.faulted ? ", FAULT" : ""));
         CHECK_FALSE(r.faulted);
         CHECK(r.max_abs_pitch_deg <= env + 1.0);
         // The driven cases reach the envelope's neighbourhood only because the filter acts.
@@ -168,8 +171,9 @@ TEST_CASE("safety filter: hostile controllers through the external-controller so
       auto ext = config::make_controller(c, "external");
       ext->prepare(ctl::ExecutionMode::virtual_clock);
       const HostileRun r = run_hostile(c, *ext, 20.0);
-      INFO((mismatch ? "J+25%, V-15%" : "nominal") << ", " << mode << ": max |pitch| " << r.max_abs_pitch_deg
-                                                   << " deg, " << r.interventions << " interventions");
+      WARN("external, " << (mismatch ? "J+25%, V-15%" : "nominal") << ", " << mode << ": max |pitch| "
+                        << r.max_abs_pitch_deg << " deg, " << r.interventions << " interventions"
+                        << (r.faulted ? ", FAULT" : ""));
       CHECK_FALSE(r.faulted);
       CHECK(r.max_abs_pitch_deg <= envelope_deg(c) + 1.0);
       if (mode != "random") CHECK(r.interventions > 0);
@@ -353,9 +357,9 @@ TEST_CASE("safety filter on the aero2 backend: a hostile external controller thr
   }
   test::TempDir dir;
   test::TelemetryReceiver telemetry;
-  // +24 V by itself exceeds the Aero 2's 0.5 A continuous rating (i = u/36 Ω in the emulator), and at the edge
-  // the filter alternates between the voltage limits (docs/safety.md): the current trip, a protection of its
-  // own, would end the run; it is raised here so that the test sees the filter.
+  // +24 V by itself exceeds the Aero 2's 0.5 A continuous rating (i = u/36 Ω in the emulator), and at the
+  // edge the filter alternates between the voltage limits (docs/safety.md): the current trip, a protection of
+  // its own, would end the run; it is raised here so that the test sees the filter.
   std::string yaml = hil_test::bench_yaml("aero2", "  current:\n    continuous_a: 1.0\n    peak_a: 2.0\n");
   yaml.replace(yaml.find("controller: lqi\n"), 16, "controller: external\n");
   yaml += "controllers:\n  external:\n    socket: " + (dir.path() / "ext.sock").string() +
@@ -391,6 +395,8 @@ TEST_CASE("safety filter on the aero2 backend: a hostile external controller thr
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   INFO(st.dump());
+  const std::string shown = st["safety_interventions"].dump() + ", conditions " + st["conditions"].dump();
+  WARN("aero2 backend, emulated libhil, hostile external +24 V: max |pitch| " << worst << " deg, " << shown);
   CHECK(st["state"] == "armed");
   CHECK(st["fault"].is_null());
   CHECK(worst > envelope - 5.0);  // it was driven to the edge
