@@ -35,12 +35,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bin_dir")
     ap.add_argument("--imbalance", default="-0.5:0.5:0.1")
-    ap.add_argument("--inertia", default="0.75,1,1.25")
+    ap.add_argument("--inertia", default="1,1.25,0.75")
     ap.add_argument("--threads", default="2")
     a = ap.parse_args()
     base = open(os.path.join(SRC, "configs", "sim.yaml")).read()
     envelope = max(abs(float(x)) for x in re.search(r"envelope_deg: \[(.*?)\]", base).group(1).split(","))
-    rows, bad = [], 0
+    bad = runs = 0
+    print("| J_p × | imbalance [rad/s²] | controller | max \\|θ\\| [°] | interventions [ticks] | fault |")
+    print("|---|---|---|---|---|---|", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for inertia in (float(x) for x in a.inertia.split(",")):
             for imbalance in frange(a.imbalance):
@@ -56,14 +58,11 @@ def main():
                 for name, c in summary["controllers"].items():
                     beyond = c["max_abs_pitch_deg"] > envelope + 1.0
                     bad += 1 if (c["faulted"] or beyond) else 0
-                    rows.append((inertia, imbalance, name, c["max_abs_pitch_deg"], c["safety_interventions"],
-                                 c["faulted"]))
-    print(f"| J_p × | imbalance [rad/s²] | controller | max \\|θ\\| [°] | interventions [ticks] | fault |")
-    print("|---|---|---|---|---|---|")
-    for inertia, imbalance, name, peak, n, faulted in rows:
-        print(f"| {inertia:g} | {imbalance:+.1f} | {name} | {peak:.1f} | {n} | {'yes' if faulted else '–'} |")
-    print(f"\n{len(rows)} runs of the protocol, envelope ±{envelope:g}°: {bad} faulted or beyond envelope + 1°",
-          file=sys.stderr)
+                    runs += 1
+                    print(f"| {inertia:g} | {imbalance:+.1f} | {name} | {c['max_abs_pitch_deg']:.1f} | "
+                          f"{c['safety_interventions']} | {'yes' if c['faulted'] else '–'} |", flush=True)
+    print(f"\n{runs} protocols (each the 80-s run and eight steps), envelope ±{envelope:g}°: {bad} faulted or "
+          "beyond envelope + 1°", file=sys.stderr)
     return 1 if bad else 0
 
 

@@ -200,7 +200,7 @@ TEST_CASE("aero2d's metrics endpoint parses and agrees with status and telemetry
           "aero2_reference_degrees", "aero2_voltage_volts", "aero2_motor_current_amperes", "aero2_loop_tick",
           "aero2_loop_ticks_total", "aero2_loop_overruns_total", "aero2_loop_skipped_periods_total",
           "aero2_loop_wakeup_latency_seconds", "aero2_fault", "aero2_faults_total",
-          "aero2_amplifiers_enabled", "aero2_rt_degraded"}) {
+          "aero2_amplifiers_enabled", "aero2_rt_degraded", "aero2_safety_interventions_total"}) {
       INFO(name);
       REQUIRE(e.families.count(name) == 1);
       CHECK(e.families.at(name).has_help);

@@ -30,6 +30,7 @@ TEST_CASE("the metric families of a latched fault serialize to a valid expositio
   st.controllers = {"lqi", "mpc"};
   st.fallbacks = {0, 7};
   st.conditions = {"", ""};
+  st.safety_interventions = {0, 42};
   st.backend = "aero2";
   st.physical = true;
   st.latched = true;
@@ -66,6 +67,8 @@ TEST_CASE("the metric families of a latched fault serialize to a valid expositio
   CHECK(e.value("aero2_motor_current_amperes", {{"motor", "0"}}) == 2.1);
   CHECK(e.value("aero2_loop_tick") == 1234.0);
   CHECK(e.value("aero2_select_refusals_total") == 5.0);
+  CHECK(e.value("aero2_safety_interventions_total", {{"controller", "mpc"}}) == 42.0);
+  CHECK(e.value("aero2_safety_interventions_total", {{"controller", "lqi"}}) == 0.0);
   CHECK(e.value("aero2_loop_overruns_total") == 3.0);
   CHECK(e.value("aero2_build_info", {{"version", "0.1.0"}, {"git", "0123456789ab"}}) == 1.0);
   // 40..49 µs: none below 20 µs, all below 50 µs; +Inf added by the serializer equals _count.
