@@ -14,10 +14,8 @@ loop:
   voltage_limit: 24     # safety clamp [V]
   pitch_limit_deg: 60   # soft limit: beyond it, 0 V and fault
 
-# The braking-envelope safety filter between every controller and the HAL (docs/safety.md). Default: 2° inside
-# loop.pitch_limit_deg; the trip stays behind it as the last resort.
-safety:
-  envelope_deg: [-58, 58]
+# The braking-envelope safety filter between every controller and the HAL (docs/safety.md) is on with its
+# defaults: safety.envelope_deg 2° inside loop.pitch_limit_deg (here ±58°); the trip stays the last resort.
 
 # The simulated bench (sim_backend). Without `model:` here the plant is the design model.
 plant:

@@ -39,7 +39,8 @@ def main():
     ap.add_argument("--threads", default="2")
     a = ap.parse_args()
     base = open(os.path.join(SRC, "configs", "sim.yaml")).read()
-    envelope = max(abs(float(x)) for x in re.search(r"envelope_deg: \[(.*?)\]", base).group(1).split(","))
+    # The default envelope: 2° inside loop.pitch_limit_deg (configs/sim.yaml sets no safety section).
+    envelope = float(re.search(r"pitch_limit_deg: *([0-9.]+)", base).group(1)) - 2.0
     bad = runs = 0
     print("| J_p × | imbalance [rad/s²] | controller | max \\|θ\\| [°] | interventions [ticks] | fault |")
     print("|---|---|---|---|---|---|", flush=True)

@@ -514,7 +514,9 @@ TEST_CASE("aero2: the rate check stays quiet through the whole protocol without 
 
 TEST_CASE("aero2: the backend's pitch limit trips before the loop's soft limit", "[aero2][trip]") {
   const auto r =
-      run_emulated("  pitch_limit_deg: 30\n", {}, rt::ReferenceProfile::step(35 * kDeg, 1.0, 10.0));
+      // The backend's trip itself: the safety filter, which would hold the beam inside 28°, is off.
+      run_emulated("  pitch_limit_deg: 30\nsafety: {enabled: false}\n", {},
+                   rt::ReferenceProfile::step(35 * kDeg, 1.0, 10.0));
   REQUIRE(r.run.result.faulted);
   CHECK(r.run.result.fault.code == hal::FaultCode::pitch_limit);
   CHECK_THAT(std::string(r.run.result.fault.message()),

@@ -95,6 +95,7 @@ TEST_CASE("the safety layer clamps the voltage to the configured limit", "[loop]
   ctl::Controller* slots[] = {&c};
   rt::LoopConfig cfg;
   cfg.voltage_limit = 18.0;
+  cfg.safety.enabled = false;  // the clamp alone (the filter's ±58° default needs more than 18 V: safety.md)
   rt::ControlLoop loop(cfg, backend, slots, 0);
   loop.request_arm(true);
   loop.tick(0, 0.0);

@@ -95,7 +95,7 @@ TEST_CASE("SIGKILL at random moments: every recording opens and holds every comp
           break;
         }
         const std::string line = text.substr(pos, nl - pos);
-        REQUIRE(std::count(line.begin(), line.end(), ',') == 18);
+        REQUIRE(std::count(line.begin(), line.end(), ',') == 19);
         REQUIRE(line.rfind(std::to_string(complete) + ",", 0) == 0);
         ++complete;
         pos = nl + 1;

@@ -121,7 +121,7 @@ TEST_CASE("the CSV recorder writes whole lines only", "[daemon][recording]") {
   const auto lines = lines_of(text);
   REQUIRE(lines.size() == 301);
   for (std::size_t i = 1; i < lines.size(); ++i) {
-    REQUIRE(fields(lines[i]) == 19);
+    REQUIRE(fields(lines[i]) == 20);
     CHECK(lines[i].rfind(std::to_string(i - 1) + ",", 0) == 0);
   }
   rec.stop();
@@ -271,7 +271,7 @@ TEST_CASE("extreme values (±1e308, ±inf, NaN) are recorded exactly in binary a
   REQUIRE(lines.size() == std::size(values) + 1);
   for (std::size_t i = 1; i < lines.size(); ++i) {
     INFO(lines[i]);
-    CHECK(fields(lines[i]) == 19);
+    CHECK(fields(lines[i]) == 20);
     CHECK(lines[i].size() < 400);  // "%.4f" of 1e308 alone was 314 characters
   }
   CHECK_THAT(lines[1], Catch::Contains(",1.0000e+308,"));

@@ -36,7 +36,7 @@ SafetyFilter::SafetyFilter(const SafetyConfig& config, double base_period_s, dou
   const double thrust = config_.input_gain * limit_;
   const double c = (1.0 - rho) * thrust - std::max(0.0, config_.absolute_error_rad_s2 - rho * thrust);
   const double far = std::max(-config_.envelope_min_rad, config_.envelope_max_rad);
-  if (!(c - (1.0 + rho) * config_.gravity * std::sin(far) > 0.0))
+  if (config_.enabled && !(c - (1.0 + rho) * config_.gravity * std::sin(far) > 0.0))
     throw std::invalid_argument(
         "safety filter: with these model-error margins the voltage limit cannot decelerate the beam at the "
         "envelope's edge (narrow the envelope or check the margins)");

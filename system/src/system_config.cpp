@@ -1,5 +1,6 @@
 #include "aero2/system/system_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -50,7 +51,17 @@ rt::SafetyConfig parse_safety(const ConfigNode& node, const SystemConfig& c) {
     trip_name = "aero2.pitch_limit_deg";
   }
   s.enabled = node.boolean("enabled", true);
-  const auto envelope = node.numbers("envelope_deg", {-(trip_deg - 2.0), trip_deg - 2.0}, 2);
+  s.relative_error = node.number_in("relative_model_error", s.relative_error, 0.0, 0.9);
+  s.absolute_error_rad_s2 = node.number_in("absolute_model_error", s.absolute_error_rad_s2, 0.0, 10.0);
+  // The default envelope: 2° inside the trip, and 1° inside the widest pitch from which full voltage can
+  // still brake the worst-case beam against gravity (a lower loop.voltage_limit narrows it: docs/safety.md).
+  const double thrust = c.model.input_gain * c.loop.voltage_limit;
+  const double braking =
+      (1.0 - s.relative_error) * thrust - std::max(0.0, s.absolute_error_rad_s2 - s.relative_error * thrust);
+  const double hold = braking / ((1.0 + s.relative_error) * c.model.gravity);
+  const double brakeable_deg = hold >= 1.0 ? 90.0 : std::asin(std::max(0.0, hold)) / kDeg;
+  const double edge_deg = std::min(trip_deg - 2.0, brakeable_deg - 1.0);
+  const auto envelope = node.numbers("envelope_deg", {-edge_deg, edge_deg}, 2);
   if (!(envelope[0] < 0.0 && envelope[1] > 0.0))
     node.fail("envelope_deg", "the envelope [min, max] must contain 0 (min < 0 < max)");
   if (!(envelope[0] > -(trip_deg - 1.0) && envelope[1] < trip_deg - 1.0)) {
@@ -61,8 +72,6 @@ rt::SafetyConfig parse_safety(const ConfigNode& node, const SystemConfig& c) {
   }
   s.envelope_min_rad = envelope[0] * kDeg;
   s.envelope_max_rad = envelope[1] * kDeg;
-  s.relative_error = node.number_in("relative_model_error", s.relative_error, 0.0, 0.9);
-  s.absolute_error_rad_s2 = node.number_in("absolute_model_error", s.absolute_error_rad_s2, 0.0, 10.0);
   s.rate_window_s = node.number_in("rate_window_ms", s.rate_window_s * 1e3, 2.0, 200.0) * 1e-3;
   const double ticks = s.rate_window_s / c.loop.base_period_s;
   if (ticks < 1.0 - 1e-9 || ticks > static_cast<double>(rt::SafetyFilter::kMaxWindow - 1))

@@ -42,11 +42,20 @@ class PaperEnvironment(unittest.TestCase):
         policy = aero2.Policy(POLICY)
         steps, measured, true, volts = rollout(policy)
         self.assertEqual(steps, 800)  # the 80-s profile at 0.1 s
-        with tempfile.TemporaryDirectory() as out:
-            subprocess.run([os.path.join(BIN, "aero2-eval"), "--config", SIM, "--controller", "ppo", "--out", out,
-                            "--no-figures", "--quiet"], check=True, stdout=subprocess.DEVNULL)
-            with open(os.path.join(out, "ppo_profile80.csv")) as f:
-                rows = list(csv.DictReader(f))
+        out_dir = tempfile.TemporaryDirectory()  # kept for aero2.evaluate below
+        self.addCleanup(out_dir.cleanup)
+        out = out_dir.name
+        # The environment is the plant without the loop's safety filter (docs/safety.md), which changes the
+        # paper PPO's 80-s run in 45 ticks: compare with the filter off.
+        with open(SIM) as f:
+            text = f.read().replace("../policies/", os.path.join(SRC, "policies") + "/")
+        cfg = os.path.join(out, "sim-no-filter.yaml")
+        with open(cfg, "w") as f:
+            f.write(text + "\nsafety:\n  enabled: false\n")
+        subprocess.run([os.path.join(BIN, "aero2-eval"), "--config", cfg, "--controller", "ppo", "--out", out,
+                        "--no-figures", "--quiet"], check=True, stdout=subprocess.DEVNULL)
+        with open(os.path.join(out, "ppo_profile80.csv")) as f:
+            rows = list(csv.DictReader(f))
         # One row per 2-ms tick; the policy's steps are every 50th.
         self.assertEqual(len(rows), 40001)
         grid = rows[::50]
@@ -62,7 +71,7 @@ class PaperEnvironment(unittest.TestCase):
         # The run moved (a policy that did nothing would also "match"): it tracks the profile to a few degrees.
         self.assertGreater(np.max(np.abs(true)) * DEG, 35.0)
         # The same through aero2.evaluate's full-precision samples, voltages included.
-        run = aero2.evaluate(SIM, "ppo", samples=True)["runs"]["profile80"]
+        run = aero2.evaluate(cfg, "ppo", samples=True)["runs"]["profile80"]
         self.assertLess(np.max(np.abs(run["true_pitch_rad"][::50] - true)), 1e-9)
         self.assertTrue(np.array_equal(run["pitch_rad"][::50], measured))
         self.assertLess(np.max(np.abs(run["voltage"][::50][:800] - volts)), 1e-9)
