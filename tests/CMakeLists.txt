@@ -46,9 +46,17 @@ set_tests_properties(sweep.slurm_scripts_quote_hostile_out PROPERTIES TIMEOUT 30
 
 # The runnable examples of docs/external.md and docs/evaluation.md (--policy): aero2-eval in lockstep with the
 # Python PD (configs/sim-external.yaml), and a second PPO policy as one more controller of the table.
+# docs/external.md's command as written (only --out in the build folder). Issue 25 item 2: with worker
+# processes (--runs-in process, or auto when MPC is on MUMPS) the runs bound the one socket path side by side
+# and failed ("'python3' exited before it connected"); the second entry pins that path on any core count.
 add_test(NAME examples.external_pd_in_aero2_eval
-         COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim-external.yaml --controller external --out ${CMAKE_BINARY_DIR}/example-external --no-figures --runs-in thread --quiet && grep -q '\"external\"' ${CMAKE_BINARY_DIR}/example-external/summary.json"
+         COMMAND bash -c "rm -rf ${CMAKE_BINARY_DIR}/example-external && $<TARGET_FILE:aero2-eval> --config configs/sim-external.yaml --controller external --out ${CMAKE_BINARY_DIR}/example-external && grep -q '\"external\"' ${CMAKE_BINARY_DIR}/example-external/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+add_test(NAME examples.external_pd_in_worker_processes_one_at_a_time
+         COMMAND bash -c "rm -rf ${CMAKE_BINARY_DIR}/example-external-proc && $<TARGET_FILE:aero2-eval> --config configs/sim-external.yaml --controller external --out ${CMAKE_BINARY_DIR}/example-external-proc --threads 2 --runs-in process --no-figures && grep -q '\"external\"' ${CMAKE_BINARY_DIR}/example-external-proc/summary.json"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(examples.external_pd_in_aero2_eval examples.external_pd_in_worker_processes_one_at_a_time
+                     PROPERTIES RESOURCE_LOCK aero2_external_socket)
 # Issue 25 item 7: the unit's command run by hand as another user, the socket's folder still root's, said a
 # bare "Permission denied". The error names the user, the folder and the two ways out.
 add_test(NAME aero2d_names_an_unwritable_socket_folder

@@ -1,9 +1,14 @@
 // The protocol's runs in worker processes (eval/src/parallel_runs.cpp, aero2-eval --runs-in process): the
 // merged results are the in-process ones, bit for bit, and a worker's record is checked before it is used.
+#include <algorithm>
 #include <catch2/catch.hpp>
+#include <chrono>
 #include <cstring>
+#include <map>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/parallel_runs.hpp"
@@ -123,4 +128,39 @@ TEST_CASE("A worker spec names a controller and a run of the protocol", "[parall
   CHECK_THROWS_AS(eval::parse_worker_spec(":1"), std::invalid_argument);
   CHECK_THROWS_AS(eval::parse_worker_spec("lqi:-1"), std::invalid_argument);
   CHECK_THROWS_AS(eval::parse_worker_spec("lqi:99999999999999999999"), std::invalid_argument);
+}
+
+// Issue 25 item 2: the external controller binds one socket path per configuration, so its runs must never
+// overlap, in threads or in worker processes (a runner that isolates runs). Before the fix the registry
+// marked it "solver serialised", which processes lift: aero2-eval --runs-in process started its nine runs two
+// at a time and the second replaced the first one's socket ("'python3' exited before it connected").
+TEST_CASE("The external controller's runs never overlap, even with a process per run", "[parallel_runs]") {
+  const auto config =
+      config::load_system_config(std::filesystem::path(AERO2_SOURCE_DIR) / "configs/sim.yaml");
+  std::mutex mutex;
+  std::map<std::string, int> active, most;
+  int active_all = 0, most_all = 0;
+  eval::EvaluationOptions options;
+  options.threads = 2;
+  options.runner_isolates_runs = true;  // as with process_runner (--runs-in process)
+  // Stands in for the worker process: counts the runs in flight, runs an LQI run (the record's contents do
+  // not matter here; the runner never builds the controller it is named for).
+  options.runner = [&](const std::string& controller, std::size_t run) {
+    {
+      const std::lock_guard<std::mutex> lock(mutex);
+      most[controller] = std::max(most[controller], ++active[controller]);
+      most_all = std::max(most_all, ++active_all);
+    }
+    // Long enough that two runs started together overlap even on a loaded machine (a sleep, not CPU).
+    std::this_thread::sleep_for(std::chrono::milliseconds(30));
+    auto result = eval::run_protocol_segment(config, "lqi", eval::protocol_run_profile(run));
+    const std::lock_guard<std::mutex> lock(mutex);
+    --active[controller];
+    --active_all;
+    return result;
+  };
+  const auto results = eval::evaluate(config, {"external", "lqi"}, options);
+  REQUIRE(results.size() == 2);
+  CHECK(most["external"] == 1);
+  CHECK(most_all == 2);  // the LQI's runs went on beside it: the counter does see an overlap
 }

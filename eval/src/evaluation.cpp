@@ -68,7 +68,8 @@ std::vector<ControllerEvaluation> evaluate(const config::SystemConfig& config,
   std::vector<ControllerSource> sources;
   for (const auto& n : names) {
     sources.push_back({n, [&config, n] { return config::make_controller(config, n); },
-                       config::controller_solver_serialised(config, n), config::controller_costly(n)});
+                       config::controller_solver_serialised(config, n), config::controller_costly(n),
+                       config::controller_one_instance(n)});
   }
   return evaluate_controllers(config, sources, options);
 }
@@ -91,13 +92,15 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
   // process, a controller whose solver is serialised process-wide (MPC on MUMPS: one at a time,
   // mpc_solver.cpp) gets one item for all its runs, so that its compute-time figures measure solving, not
   // waiting for another run's lock. Otherwise every run is an item, and the runs of costly controllers (an
-  // optimisation per update, or serialised) go first so that no long run is left alone at the end.
+  // optimisation per update, or serialised) go first so that no long run is left alone at the end. A
+  // one-instance controller (the external one: its socket path is the machine's) gets one item in any
+  // runner: its runs in separate processes would bind the same socket side by side (issue 25).
   struct Item {
     std::size_t controller, first, last;
   };
   std::vector<Item> items;
   for (std::size_t c = 0; c < names.size(); ++c) {
-    if (controllers[c].serialised && !options.runner_isolates_runs) {
+    if (controllers[c].one_instance || (controllers[c].serialised && !options.runner_isolates_runs)) {
       items.push_back({c, 0, runs_per});
     } else {
       for (std::size_t r = 0; r < runs_per; ++r) items.push_back({c, r, r + 1});
@@ -105,7 +108,7 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
   }
   std::stable_partition(items.begin(), items.end(), [&](const Item& i) {
     const auto& c = controllers[i.controller];
-    return c.costly || c.serialised;
+    return c.costly || c.serialised || c.one_instance;
   });
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;

@@ -55,16 +55,20 @@ std::vector<ControllerEntry> builtin_controllers() {
        {},
        {},
        false},
-      // external: one socket path per configuration, so one instance at a time (serialised).
-      {"external", "a controller in another process, any language, over a Unix socket (docs/external.md)",
+      // external: one socket path per configuration, so one instance at a time on the machine (a second
+      // would replace the first one's socket): one_instance, which separate processes do not lift.
+      {"external",
+       "a controller in another process, any language, over a Unix socket (docs/external.md)",
        [](const SystemConfig& c) -> std::unique_ptr<Controller> {
          if (!c.external) {
            throw ConfigError(c.file.string() + ": controllers.external: not configured (needs socket: PATH)");
          }
          return std::make_unique<ctl::ExternalController>(*c.external);
        },
-       [](const SystemConfig& c) { return c.external.has_value(); }, [](const SystemConfig&) { return true; },
-       false},
+       [](const SystemConfig& c) { return c.external.has_value(); },
+       {},
+       false,
+       true},
   };
 }
 
@@ -203,6 +207,11 @@ bool controller_configured(const SystemConfig& config, std::string_view name) {
 bool controller_solver_serialised(const SystemConfig& config, std::string_view name) {
   const auto e = find_controller(name);
   return e && e->solver_serialised && e->solver_serialised(config);
+}
+
+bool controller_one_instance(std::string_view name) {
+  const auto e = find_controller(name);
+  return e && e->one_instance;
 }
 
 bool controller_costly(std::string_view name) {

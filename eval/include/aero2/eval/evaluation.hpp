@@ -77,6 +77,9 @@ struct ControllerSource {
   std::function<std::unique_ptr<ctl::Controller>()> make;
   bool serialised = false;
   bool costly = false;  // its runs are scheduled first, so that no long run is left alone at the end
+  // one_instance: all its runs on one thread, one after the other, whatever the runner: a resource of the
+  // machine (the external controller's socket path) that separate processes would share too.
+  bool one_instance = false;
 };
 std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfig& config,
                                                        const std::vector<ControllerSource>& controllers,

@@ -34,11 +34,15 @@ struct ControllerEntry {
   // the daemon's selectable set hold only configured controllers.
   std::function<bool(const SystemConfig&)> configured;
   // Whether, under this configuration, it solves through a process-wide serialised solver (MPC when its
-  // Ipopt uses MUMPS, which is not thread-safe; the external controller's one socket): callers that run many
-  // instances in parallel keep those on one thread. Empty: never.
+  // Ipopt uses MUMPS, which is not thread-safe): callers that run many instances in parallel keep those on
+  // one thread, or put each in its own process. Empty: never.
   std::function<bool(const SystemConfig&)> solver_serialised;
   // Solves an optimisation problem every update (MPC): schedulers start its runs first.
   bool costly = false;
+  // One instance at a time on the whole machine, whatever the process (the external controller: one socket
+  // path per configuration, which a second instance would replace): its runs go one after the other, never
+  // side by side, neither in threads nor in separate processes.
+  bool one_instance = false;
 };
 
 // Every registered controller, built-in ones first in the order of the paper's table. Thread-safe.

@@ -66,6 +66,9 @@ bool controller_configured(const SystemConfig& config, std::string_view name);
 // when Ipopt uses MUMPS, which is not thread-safe, mpc_solver.cpp). Callers running many instances in
 // parallel keep those on one thread.
 bool controller_solver_serialised(const SystemConfig& config, std::string_view name);
+// Whether controller `name` runs one instance at a time on the machine (the external controller's socket):
+// its runs go one after the other, in threads or in processes alike.
+bool controller_one_instance(std::string_view name);
 // Whether controller `name` solves an optimisation problem every update (its runs are scheduled first).
 bool controller_costly(std::string_view name);
 
