@@ -529,3 +529,68 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
   CHECK(::read_text(out / "merged.md") == md);
   CHECK(::read_text(out / "merged.csv") == csv);
 }
+
+// Issue 25 item 11: an error a variant shows in a swept key was reported at the generated file
+// (`variants/task-0000.yaml:20:3: plant.imbalence: unknown key`), not at the sweep file's line that
+// docs/sweeps.md promises; an error of the base itself is reported at the base file's line.
+TEST_CASE("a variant's error in a swept key names the sweep file's line; the base's the base's", "[sweep]") {
+  TempDir tmp;
+  auto error_of = [&](const std::string& body) { return config_error_of(tmp.path(), body); };
+  const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
+  const std::string misspelt = error_of(head + "grid:\n  plant.imbalence: [0.5, 1]\n");
+  INFO(misspelt);
+  CHECK_THAT(misspelt, Catch::StartsWith((tmp.path() / "bad.yaml").string() + ":4:") &&
+                           Catch::Contains(": grid.plant.imbalence: unknown key") &&
+                           Catch::Contains("task-0000") && Catch::Contains("plant.imbalence=0.5"));
+  // A value of `set` the configuration refuses: the set line, the variant as context.
+  const std::string refused =
+      error_of(head + "set:\n  loop.pitch_limit_deg: 500\ngrid:\n  plant.imbalance: [0]\n");
+  INFO(refused);
+  CHECK_THAT(refused, Catch::StartsWith((tmp.path() / "bad.yaml").string() + ":4:") &&
+                          Catch::Contains(": set.loop.pitch_limit_deg: ") && Catch::Contains("task-0000"));
+  // A grid value refused in the second variant only: that variant is named.
+  const std::string second = error_of(
+      head + "set:\n  control_socket.max_reference_deg: 25\ngrid:\n  loop.pitch_limit_deg: [30, 500]\n");
+  INFO(second);
+  CHECK_THAT(second, Catch::StartsWith((tmp.path() / "bad.yaml").string() + ":6:") &&
+                         Catch::Contains("grid.loop.pitch_limit_deg") && Catch::Contains("task-0001.yaml:"));
+  // The base itself is wrong (a key not swept): its own file and line.
+  const auto base = write(tmp.path() / "base.yaml", "plant:\n  seed: 1\nplant_typo: 1\n");
+  const std::string in_base =
+      error_of("base: " + base.string() + "\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [0]\n");
+  INFO(in_base);
+  CHECK_THAT(in_base, Catch::StartsWith(base.string() + ":3:1: plant_typo: unknown key"));
+}
+
+// Issue 25 item 11: reusing an --out that holds another sweep, or files that are no sweep's, exited 1 (as a
+// failed task would); it is a usage error (exit 2) with the folder named, and nothing there is changed.
+TEST_CASE("aero2-sweep refuses an --out that holds another sweep or other files, exit 2", "[sweep][cli]") {
+  TempDir tmp;
+  const std::string bin = (kBin / "aero2-sweep").string();
+  const auto one = write(tmp.path() / "one.yaml",
+                         "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [0]\n");
+  const auto two = write(tmp.path() / "two.yaml",
+                         "base: " + kSim + "\ncontrollers: [lqi]\ngrid:\n  plant.imbalance: [1]\n");
+  const fs::path out = tmp.path() / "out";
+  const std::string log = (tmp.path() / "log").string();
+  auto expand_into = [&](const fs::path& sweep, const fs::path& dir) {
+    const int rc = std::system(
+        (bin + " expand " + sweep.string() + " --out " + dir.string() + " >/dev/null 2>" + log).c_str());
+    return WEXITSTATUS(rc);
+  };
+  REQUIRE(expand_into(one, out) == 0);
+  const std::string plan = read_text(out / "plan.json");
+  CHECK(expand_into(one, out) == 0);  // the same sweep again: resuming, as documented
+  CHECK(expand_into(two, out) == 2);
+  CHECK_THAT(::read_text(log), Catch::Contains(out.string()) && Catch::Contains("holds another sweep") &&
+                                   Catch::Contains("use another --out"));
+  CHECK(read_text(out / "plan.json") == plan);
+  // A folder with files that are no sweep's (results of aero2-eval, say).
+  const fs::path other = tmp.path() / "other";
+  fs::create_directories(other);
+  write(other / "summary.json", "{}\n");
+  CHECK(expand_into(one, other) == 2);
+  CHECK_THAT(::read_text(log), Catch::Contains(other.string()) && Catch::Contains("not empty"));
+  CHECK_FALSE(fs::exists(other / "plan.json"));
+  CHECK_FALSE(fs::exists(other / "variants"));
+}

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
@@ -57,6 +58,90 @@ void check_key(const ConfigNode& node, const std::string& key) {
 void check_value(const ConfigNode& node, const std::string& key, const std::string& value) {
   if (const auto why = unwritable_reason(value); !why.empty())
     node.fail(key, "a value has " + why + ": it cannot be written into the variant's header comment");
+}
+
+// Where the sweep file writes `key` under `node`: "FILE:LINE:COLUMN: section.key", the head of the error
+// node.fail() raises there (the one place that knows a key's position).
+std::string where_written(const ConfigNode& node, const std::string& key) {
+  try {
+    node.fail(key, "");
+  } catch (const ConfigError& e) {
+    const std::string text = e.what();
+    return text.substr(0, text.size() - 2);  // without the ": " before the empty message
+  }
+  return {};
+}
+
+// A ConfigError's text about `file` split into its parts: "FILE[:LINE:COLUMN]: KEY: REASON". The text may
+// hold it after a prefix (aero2-train --check's last line). nullopt when no such part is there.
+struct LocatedError {
+  std::string where;  // FILE[:LINE:COLUMN]
+  std::string key;    // dotted
+  std::string reason;
+};
+std::optional<LocatedError> split_error(const std::string& text, const std::string& file) {
+  for (auto at = text.find(file + ":"); at != std::string::npos; at = text.find(file + ":", at + 1)) {
+    std::size_t i = at + file.size();
+    const auto digits = [&] {
+      const std::size_t from = i;
+      while (i < text.size() && text[i] >= '0' && text[i] <= '9') ++i;
+      return i > from;
+    };
+    const std::size_t after_file = i;
+    if (!(text[i] == ':' && (++i, digits()) && i < text.size() && text[i] == ':' && (++i, digits()))) {
+      i = after_file;  // no line and column
+    }
+    if (text.compare(i, 2, ": ") != 0) continue;
+    const std::size_t key_from = i + 2;
+    const std::size_t key_end = text.find(": ", key_from);
+    if (key_end == std::string::npos || key_end == key_from) continue;
+    const std::string key = text.substr(key_from, key_end - key_from);
+    if (key.find(' ') != std::string::npos) continue;
+    return LocatedError{text.substr(at, i - at), key, text.substr(key_end + 2)};
+  }
+  return std::nullopt;
+}
+
+// Whether an error about configuration key `error_key` is about swept key `key`: the same key, a key inside
+// it (a swept mapping), or a mapping on its way (a swept key that made a mapping the configuration lacks).
+bool same_branch(const std::string& error_key, const std::string& key) {
+  const auto under = [](const std::string& a, const std::string& b) {
+    return a.size() > b.size() && a.compare(0, b.size(), b) == 0 && a[b.size()] == '.';
+  };
+  return error_key == key || under(error_key, key) || under(key, error_key);
+}
+
+// "task-0003: plant.imbalance=0.5, loop.pitch_limit_deg=30", the variant's name and its swept values.
+std::string variant_context(const Plan& plan, const Task& task) {
+  std::string values;
+  for (std::size_t k = 0; k < plan.keys.size(); ++k)
+    values += (k ? ", " : "") + plan.keys[k] + "=" + task.values[k];
+  return task_name(task.index) + (values.empty() ? "" : ": " + values);
+}
+
+// The error a variant's check raised (`text`, naming `variant`), reported where the cause is written: at
+// the sweep file's line of the swept (or set) key the error is about, the variant named as context; else,
+// when the base configuration alone fails on the same key, at the base file's line; else as it was, with
+// the variant's values as context.
+std::string locate_variant_error(const SweepSpec& spec, const Plan& plan, const Task& task,
+                                 const fs::path& variant, const std::string& text) {
+  const auto err = split_error(text, variant.string());
+  const std::string context = variant_context(plan, task);
+  if (!err) return text + " (" + context + ")";
+  // The last writer of a key wins in the variant (grid or random over set), so it is looked up first.
+  for (auto it = spec.key_where.rbegin(); it != spec.key_where.rend(); ++it)
+    if (same_branch(err->key, it->first))
+      return it->second + ": " + err->reason + " (in " + context + "; " + err->where + ")";
+  if (!spec.train) {
+    try {
+      (void)config::load_system_config(spec.base);
+    } catch (const ConfigError& e) {
+      const auto in_base = split_error(e.what(), spec.base.string());
+      if (in_base && in_base->key == err->key)
+        return std::string(e.what()) + " (the base configuration of " + spec.file.string() + ")";
+    }
+  }
+  return text + " (" + context + ")";
 }
 
 // SplitMix64 (Steele, Lea, Flood 2014): a fixed, portable stream, unlike the standard distributions whose
@@ -279,6 +364,7 @@ SweepSpec load_sweep(const fs::path& file) {
   if (const auto set = root.optional_child("set")) {
     for (const auto& k : set->keys()) {
       check_key(*set, k);
+      spec.key_where.emplace_back(k, where_written(*set, k));
       spec.set.emplace_back(k, set->string(k));
       check_value(*set, k, spec.set.back().second);
     }
@@ -291,6 +377,7 @@ SweepSpec load_sweep(const fs::path& file) {
     if (grid->keys().empty()) grid->fail_here("a grid needs at least one key");
     for (const auto& k : grid->keys()) {
       check_key(*grid, k);
+      spec.key_where.emplace_back(k, where_written(*grid, k));
       GridAxis axis{k, grid->strings(k, {})};
       if (axis.values.empty()) grid->fail(k, "expected a non-empty list of values");
       for (const auto& v : axis.values) check_value(*grid, k, v);
@@ -309,6 +396,7 @@ SweepSpec load_sweep(const fs::path& file) {
       if (const auto axes = random->optional_child(section)) {
         for (const auto& k : axes->keys()) {
           check_key(*axes, k);
+          spec.key_where.emplace_back(k, where_written(*axes, k));
           if (is_train_argument(k))
             axes->fail(k, "aero2-train's --" + k + " is a whole number: sweep it in a grid, not at random");
           const auto range = axes->numbers(k, 2);
@@ -453,32 +541,51 @@ void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir, co
   if (plan.train && train_program.empty())
     throw std::logic_error("write_plan: a training sweep needs aero2-train");
   std::error_code ec;
-  fs::create_directories(dir / "variants", ec);
-  if (ec) throw std::runtime_error((dir / "variants").string() + ": cannot create: " + ec.message());
   const std::string json = plan_json(plan);
   const fs::path plan_file = dir / "plan.json";
   const bool existing = fs::is_regular_file(plan_file, ec);
+  // --out is this sweep's folder (run again: resumed), a new or empty one, or one whose expansion stopped at
+  // a bad variant (only variants/, no plan.json yet). Anything else is a usage error, found before anything
+  // is written there (exit 2, not the exit 1 of a failed task).
   if (existing && read_text(plan_file) != json)
-    throw std::runtime_error(plan_file.string() +
-                             ": this folder holds another sweep (its plan differs); use another --out");
+    throw ConfigError(dir.string() + ": this folder holds another sweep (its plan.json differs from " +
+                      spec.file.string() + "'s); use another --out, or remove the folder to start again");
+  if (!existing && fs::is_directory(dir, ec)) {
+    for (const auto& e : fs::directory_iterator(dir, ec))
+      if (e.path().filename() != "variants")
+        throw ConfigError(dir.string() + ": not empty and holds no sweep (no plan.json; it has " +
+                          e.path().filename().string() + "); use an empty or new --out");
+  }
+  fs::create_directories(dir / "variants", ec);
+  if (ec) throw std::runtime_error((dir / "variants").string() + ": cannot create: " + ec.message());
   const auto known = config::controller_names();
   for (const auto& task : plan.tasks) {
     const std::string text = variant_yaml(spec, plan, task);
     const fs::path path = variant_path(dir, task.index);
     if (existing && fs::is_regular_file(path, ec)) {
       if (read_text(path) != text)
-        throw std::runtime_error(path.string() +
-                                 ": differs from the variant the sweep makes now (the base configuration "
-                                 "changed?); use another --out");
+        throw ConfigError(path.string() +
+                          ": differs from the variant the sweep makes now (the base configuration "
+                          "changed?); use another --out, or remove the folder to start again");
       continue;
     }
     write_text_atomically(path, text);
     // Every variant is checked before any task runs: a bad value is found now, not hours later.
     if (plan.train) {
-      check_training_variant(train_program, path, train_arguments(plan, task), task_dir(dir, task.index));
+      try {
+        check_training_variant(train_program, path, train_arguments(plan, task), task_dir(dir, task.index));
+      } catch (const ConfigError& e) {
+        throw ConfigError(locate_variant_error(spec, plan, task, path, e.what()));
+      }
       continue;
     }
-    const auto system = config::load_system_config(path);
+    const auto system = [&] {
+      try {
+        return config::load_system_config(path);
+      } catch (const ConfigError& e) {
+        throw ConfigError(locate_variant_error(spec, plan, task, path, e.what()));
+      }
+    }();
     for (const auto& c : plan.controllers)
       if (!config::controller_configured(system, c))
         throw ConfigError(path.string() + ": controller '" + c + "' is not configured in this variant");

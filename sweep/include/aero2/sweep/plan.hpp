@@ -63,6 +63,9 @@ struct SweepSpec {
   std::size_t samples = 0;                               // random: the number of variants ...
   std::uint64_t seed = 0;                                // ... drawn from this seed
   std::vector<RandomAxis> random;
+  // Each key of `set`, `grid` or `random`, in file order, and where the sweep file writes it
+  // ("FILE:LINE:COLUMN: grid.KEY"): a variant's error in that key is reported there (issue 25).
+  std::vector<std::pair<std::string, std::string>> key_where;
 };
 
 // Parses a sweep file strictly (unknown keys, a missing base, an empty grid are ConfigErrors naming file,
