@@ -105,7 +105,7 @@ TEST_CASE("a grid expands in file order, the last key fastest, with stable indic
 TEST_CASE("random samples are drawn from the seed alone, inside their ranges", "[sweep]") {
   TempDir tmp;
   auto sweep = [&](int seed) {
-    const auto f = write(tmp.path() / ("r" + std::to_string(seed) + ".yaml"),
+    const auto f = write(tmp.path() / (std::string("r") + std::to_string(seed) + ".yaml"),
                          "base: " + kSim +
                              "\ncontrollers: [lqi]\nrandom:\n  samples: 50\n  seed: " + std::to_string(seed) +
                              "\n  uniform:\n    plant.imbalance: [0, 2]\n"
@@ -579,18 +579,19 @@ TEST_CASE("aero2-sweep refuses an --out that holds another sweep or other files,
     return WEXITSTATUS(rc);
   };
   REQUIRE(expand_into(one, out) == 0);
-  const std::string plan = read_text(out / "plan.json");
+  const std::string plan = aero2::test::read_text(out / "plan.json");
   CHECK(expand_into(one, out) == 0);  // the same sweep again: resuming, as documented
   CHECK(expand_into(two, out) == 2);
-  CHECK_THAT(::read_text(log), Catch::Contains(out.string()) && Catch::Contains("holds another sweep") &&
-                                   Catch::Contains("use another --out"));
-  CHECK(read_text(out / "plan.json") == plan);
+  CHECK_THAT(aero2::test::read_text(log), Catch::Contains(out.string()) &&
+                                              Catch::Contains("holds another sweep") &&
+                                              Catch::Contains("use another --out"));
+  CHECK(aero2::test::read_text(out / "plan.json") == plan);
   // A folder with files that are no sweep's (results of aero2-eval, say).
   const fs::path other = tmp.path() / "other";
   fs::create_directories(other);
   write(other / "summary.json", "{}\n");
   CHECK(expand_into(one, other) == 2);
-  CHECK_THAT(::read_text(log), Catch::Contains(other.string()) && Catch::Contains("not empty"));
+  CHECK_THAT(aero2::test::read_text(log), Catch::Contains(other.string()) && Catch::Contains("not empty"));
   CHECK_FALSE(fs::exists(other / "plan.json"));
   CHECK_FALSE(fs::exists(other / "variants"));
 }
