@@ -533,7 +533,8 @@ TEST_CASE("a training sweep runs resumably; a failed training is a result, marke
 // Issue 25 item 11: an error a variant shows in a swept key was reported at the generated file
 // (`variants/task-0000.yaml:20:3: plant.imbalence: unknown key`), not at the sweep file's line that
 // docs/sweeps.md promises; an error of the base itself is reported at the base file's line.
-TEST_CASE("a variant's error in a swept key names the sweep file's line; the base's the base's", "[sweep]") {
+TEST_CASE("a variant's error in a swept key names the sweep file's line, one of the base the base's",
+          "[sweep]") {
   TempDir tmp;
   auto error_of = [&](const std::string& body) { return config_error_of(tmp.path(), body); };
   const std::string head = "base: " + kSim + "\ncontrollers: [lqi]\n";
