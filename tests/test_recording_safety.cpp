@@ -242,8 +242,10 @@ std::size_t csv_rows(const std::filesystem::path& path, bool& ends_whole) {
   ends_whole = !text.empty() && text.back() == '\n';
   const auto lines = lines_of(text);
   std::size_t rows = 0;
+  if (lines.empty()) return 0;
+  const auto columns = fields(lines[0]);  // as many as the header names
   for (std::size_t i = 1; i < lines.size(); ++i)
-    if (fields(lines[i]) == 19 && (i + 1 < lines.size() || ends_whole)) ++rows;
+    if (fields(lines[i]) == columns && (i + 1 < lines.size() || ends_whole)) ++rows;
   return rows;
 }
 

@@ -380,7 +380,8 @@ TEST_CASE("safety filter on the aero2 backend: a hostile external controller thr
   INFO(d.stderr_text());
   REQUIRE(d.wait_ready(dir.path() / "ctl.sock"));
   test::ControlClient client(dir.path() / "ctl.sock");
-  const auto arm = client.request(R"({"cmd":"arm"})");
+  // Uncommissioned on purpose (the arm gate of docs/bench.md): the filter is what is under test.
+  const auto arm = client.request(R"({"cmd":"arm","force":true})");
   INFO(arm.dump());
   REQUIRE(arm["ok"] == true);
   const double envelope = 48.0;  // min(loop 60°, aero2 50°) − 2°
