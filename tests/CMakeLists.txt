@@ -18,6 +18,11 @@ add_dependencies(aero2_tests aero2-sweep)
 target_compile_definitions(aero2_tests PRIVATE AERO2_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                AERO2_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
 catch_discover_tests(aero2_tests PROPERTIES TIMEOUT 300)
+# A test name with ';' is cut by CMake's lists: its ctest entry runs nothing and passes (16 did).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME test_names_are_whole_for_ctest COMMAND Python3::Interpreter
+                                                     ${PROJECT_SOURCE_DIR}/scripts/check_test_names.py
+                                                     $<TARGET_FILE:aero2_tests>)
 add_subdirectory(emulated_hil)
 
 # The layers (docs/architecture.md "Layers"): no include or link points upward, the RT-path folders do not

@@ -496,7 +496,7 @@ TEST_CASE("aero2d on the aero2 backend starts disarmed: 0 V and amplifiers off u
   CHECK(aero2::hil_test::check_safe_end(calls) == "");
 }
 
-TEST_CASE("aero2d on the aero2 backend: a fault latches; arm is refused until reset, then reset + arm resume",
+TEST_CASE("aero2d on the aero2 backend: a fault latches, arm is refused until reset, then reset + arm resume",
           "[aero2][daemon]") {
   if (!have_aero2d()) return;
   TempDir dir("d_latch");

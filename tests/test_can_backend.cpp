@@ -377,7 +377,7 @@ TEST_CASE("CAN backend: configure() without a plant fails in bounded time, namin
 }
 
 TEST_CASE(
-    "CAN plant node (lockstep): a controller boot-up resets the plant; each command advances one period",
+    "CAN plant node (lockstep): a controller boot-up resets the plant, each command advances one period",
     "[can][plant_node]") {
   auto config = test::can_test_config();
   config.sim.plant.imbalance = 0.5;  // so that the plant moves at 0 V and a reset is visible

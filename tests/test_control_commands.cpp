@@ -75,7 +75,7 @@ TEST_CASE("the command table refuses unknown commands, unknown fields and wrong 
   CHECK(checked(R"({"cmd":"record","file":"a.bin","format":"binary"})").empty());
 }
 
-TEST_CASE("the table's gates: only status and record_stop after stop; commissioning refuses arm, reset, stop",
+TEST_CASE("the table's gates: only status and record_stop after stop, commissioning refuses arm, reset, stop",
           "[control_socket][commands]") {
   std::set<std::string> after_stop, not_during_commission;
   for (const auto& c : daemon::control_commands()) {

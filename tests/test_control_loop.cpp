@@ -159,7 +159,7 @@ TEST_CASE("fallback updates are counted and their voltage applied", "[loop]") {
   CHECK(loop.state() == rt::LoopState::armed);
 }
 
-TEST_CASE("disarmed writes 0 V; selecting resets the new controller with the applied voltage", "[loop]") {
+TEST_CASE("disarmed writes 0 V, selecting resets the new controller with the applied voltage", "[loop]") {
   hal::SimBackend backend(sim_params());
   backend.configure();
   backend.activate();

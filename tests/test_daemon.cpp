@@ -201,7 +201,7 @@ TEST_CASE("aero2d keeps running when the telemetry receiver never reads or is ab
   REQUIRE(d2.terminate(SIGINT, 10.0, took) == 0);
 }
 
-TEST_CASE("aero2d says which real-time set-up was refused and why; rt.require makes it fatal", "[daemon]") {
+TEST_CASE("aero2d says which real-time set-up was refused and why, rt.require makes it fatal", "[daemon]") {
   TempDir dir;
   TelemetryReceiver rx;
   const auto socket = dir.path() / "ctl.sock";

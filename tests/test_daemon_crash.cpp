@@ -142,7 +142,7 @@ TEST_CASE("aero2d exits 2 naming file, line and key for a mapping used as a YAML
 // started disarmed; set-reference then answered applied while nothing moved, and status gave no reason.
 // Each daemon now keeps the file of its control socket, and only a physical backend turns a previous crash
 // into a disarmed start (test_aero2_backend_daemon.cpp); status says first why nothing moves.
-TEST_CASE("daemons on one host keep their own run state; a crashed sim run does not disarm the next",
+TEST_CASE("daemons on one host keep their own run state, a crashed sim run does not disarm the next",
           "[daemon]") {
   TempDir state;
   TempDir a;

@@ -58,7 +58,7 @@ int stop_within_bounds(DaemonProcess& d, const std::filesystem::path& socket, do
 
 }  // namespace
 
-TEST_CASE("a FIFO named in `record` is refused at once; status, stop and SIGTERM keep working",
+TEST_CASE("a FIFO named in `record` is refused at once, status, stop and SIGTERM keep working",
           "[daemon][recording][hostile]") {
   TempDir dir;
   TelemetryReceiver rx;
@@ -89,7 +89,7 @@ TEST_CASE("a FIFO named in `record` is refused at once; status, stop and SIGTERM
   CHECK(stop_within_bounds(d, socket, 2.0) == 0);
 }
 
-TEST_CASE("`record` on a symbolic link in the recordings folder is refused; the link's target is untouched",
+TEST_CASE("`record` on a symbolic link in the recordings folder is refused, the link's target is untouched",
           "[daemon][recording][hostile]") {
   TempDir dir;
   TempDir elsewhere;
@@ -179,7 +179,7 @@ std::string wait_for_stall(const std::filesystem::path& socket) {
 
 }  // namespace
 
-TEST_CASE("an external controller process that stops reading is disconnected; SIGTERM exits within 1 s",
+TEST_CASE("an external controller process that stops reading is disconnected, SIGTERM exits within 1 s",
           "[daemon][external][hostile]") {
   TempDir dir;
   TelemetryReceiver rx;

@@ -145,13 +145,26 @@ TEST_CASE("aero2d's metrics endpoint parses and agrees with status and telemetry
     REQUIRE(after.value("ok", false));
 
     // Every family of docs/metrics.md is there, with HELP and TYPE.
-    for (const char* name :
-         {"aero2_build_info", "aero2_uptime_seconds", "aero2_state", "aero2_controller_active",
-          "aero2_controller_fallbacks_total", "aero2_select_refusals_total", "aero2_pitch_degrees",
-          "aero2_reference_degrees", "aero2_voltage_volts", "aero2_motor_current_amperes", "aero2_loop_tick",
-          "aero2_loop_ticks_total", "aero2_loop_overruns_total", "aero2_loop_skipped_periods_total",
-          "aero2_loop_wakeup_latency_seconds", "aero2_fault", "aero2_faults_total",
-          "aero2_amplifiers_enabled", "aero2_rt_degraded", "aero2_safety_interventions_total"}) {
+    for (const char* name : {"aero2_build_info",
+                             "aero2_uptime_seconds",
+                             "aero2_state",
+                             "aero2_controller_active",
+                             "aero2_controller_fallbacks_total",
+                             "aero2_select_refusals_total",
+                             "aero2_pitch_degrees",
+                             "aero2_reference_degrees",
+                             "aero2_voltage_volts",
+                             "aero2_motor_current_amperes",
+                             "aero2_loop_tick",
+                             "aero2_loop_ticks_total",
+                             "aero2_loop_overruns_total",
+                             "aero2_loop_skipped_periods_total",
+                             "aero2_loop_wakeup_latency_seconds",
+                             "aero2_fault",
+                             "aero2_faults_total",
+                             "aero2_amplifiers_enabled",
+                             "aero2_rt_degraded",
+                             "aero2_safety_interventions_total"}) {
       INFO(name);
       REQUIRE(e.families.count(name) == 1);
       CHECK(e.families.at(name).has_help);
@@ -306,7 +319,7 @@ TEST_CASE("a bad metrics.listen is a configuration error naming file, line and k
   CHECK(remote.host == "0.0.0.0");
 }
 
-TEST_CASE("aero2d exits 2 naming file, line and key for a non-loopback metrics.listen; 1 for a port in use",
+TEST_CASE("aero2d exits 2 naming file, line and key for a non-loopback metrics.listen, 1 for a port in use",
           "[metrics][daemon]") {
   TempDir dir;
   {

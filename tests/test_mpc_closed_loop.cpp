@@ -90,7 +90,7 @@ TEST_CASE("MPC on the default simulated plant meets the acceptance bands", "[mpc
   }
 }
 
-TEST_CASE("MPC tracks a target beyond the soft pitch range up to the limit and not past it; LQI overshoots",
+TEST_CASE("MPC tracks a target beyond the soft pitch range up to the limit and not past it, LQI overshoots",
           "[mpc][closed_loop]") {
   auto c = load(AERO2_SOURCE_DIR "/configs/sim.yaml");
   c.mpc.pitch_constrained = true;

@@ -158,7 +158,7 @@ void write_bytes(const std::filesystem::path& p, const std::string& bytes) {
 
 }  // namespace
 
-TEST_CASE("a checkpoint is a safetensors file with a versioned header; other files are refused clearly",
+TEST_CASE("a checkpoint is a safetensors file with a versioned header, other files are refused clearly",
           "[ppo][train]") {
   const auto dir = temp_dir("aero2_ppo_ckpt_format_test");
   PpoTrainer a(tiny_config(), 9, 1);

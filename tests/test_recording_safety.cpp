@@ -85,7 +85,7 @@ std::size_t fields(const std::string& line) {
 
 }  // namespace
 
-TEST_CASE("the recorder hands whole records to the kernel after each batch; the reader reports a torn tail",
+TEST_CASE("the recorder hands whole records to the kernel after each batch, the reader reports a torn tail",
           "[daemon][recording]") {
   test::TempDir dir;
   const auto path = dir.path() / "r.bin";
@@ -128,7 +128,7 @@ TEST_CASE("the CSV recorder writes whole lines only", "[daemon][recording]") {
   rec.stop();
 }
 
-TEST_CASE("a second recorder refuses a file being recorded; the first one's file stays intact",
+TEST_CASE("a second recorder refuses a file being recorded, the first one's file stays intact",
           "[daemon][recording]") {
   test::TempDir dir;
   const auto path = dir.path() / "shared.bin";

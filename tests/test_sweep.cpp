@@ -272,12 +272,14 @@ TEST_CASE("the Slurm scripts: a job array over the variants and a merge after it
         std::string::npos);
 }
 
-TEST_CASE("run is resumable: a finished task is not redone; a faulted run is a result, marked", "[sweep]") {
+TEST_CASE("run is resumable: a finished task is not redone, a faulted run is a result, marked", "[sweep]") {
   TempDir tmp;
-  // loop.pitch_limit_deg 30: the ±40° steps leave the soft limit, so task 0 faults (0 V, latched) by design.
+  // loop.pitch_limit_deg 30: the ±40° steps leave the soft limit, so task 0 faults (0 V, latched) by design;
+  // with the safety filter off, which would otherwise hold the beam inside its envelope (docs/safety.md).
   const auto file =
       write(tmp.path() / "s.yaml", "base: " + kSim +
                                        "\ncontrollers: [lqi]\nset:\n  control_socket.max_reference_deg: 25\n"
+                                       "  safety.enabled: false\n"
                                        "grid:\n  loop.pitch_limit_deg: [30, 60]\n");
   const fs::path out = tmp.path() / "out";
   const SweepSpec spec = load_sweep(file);
@@ -466,7 +468,7 @@ TEST_CASE("a bad training sweep or variant is a config error naming file, line a
              Catch::Contains("'0' is not a whole number ≥ 1"));
 }
 
-TEST_CASE("a training sweep runs resumably; a failed training is a result, marked", "[sweep][train]") {
+TEST_CASE("a training sweep runs resumably, a failed training is a result, marked", "[sweep][train]") {
   TempDir tmp;
   const fs::path out = tmp.path() / "out";
   const SweepSpec spec = load_sweep(kTrainSweep);
