@@ -16,6 +16,8 @@ inline double display_number(double v, int decimals) noexcept {
 }
 
 // v with a negative zero turned positive (for formats that show every significant digit, such as %g).
-inline double display_number(double v) noexcept { return v + 0.0; }
+inline double display_number(double v) noexcept {
+  return v + 0.0;
+}
 
 }  // namespace aero2
