@@ -74,18 +74,39 @@ endif()
 # ../policies/ppo_paper.safetensors) is looked up beside the file first, then under share/aero2/ (ConfigNode).
 # With the Aero 2's USB id given to the build (AERO2_USB_VENDOR_ID/PRODUCT_ID, `make package USB_ID=...`),
 # configs/aero2.yaml is installed with it as aero2.usb.vid/pid: the udev rule and the configuration agree.
+#
+# The configurations shipped are the committed ones only: a lab's own configs/my-*.yaml in the work tree stays
+# out of the package (issue 25 item 3). sim-external.yaml is left out too: its controller is an example of the
+# source tree (examples/external/), not part of the package. Outside a git checkout (a source tarball): every
+# *.yaml there.
+execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} ls-files -- ":(glob)configs/*.yaml" ":(glob)configs/sweeps/*.yaml"
+                OUTPUT_VARIABLE AERO2_TRACKED_CONFIGS RESULT_VARIABLE AERO2_GIT_RC
+                OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(AERO2_GIT_RC EQUAL 0 AND AERO2_TRACKED_CONFIGS)
+  string(REPLACE "\n" ";" AERO2_SHIPPED_CONFIGS "${AERO2_TRACKED_CONFIGS}")
+else()
+  file(GLOB AERO2_SHIPPED_CONFIGS RELATIVE ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/configs/*.yaml
+       ${PROJECT_SOURCE_DIR}/configs/sweeps/*.yaml)
+endif()
+list(REMOVE_ITEM AERO2_SHIPPED_CONFIGS configs/sim-external.yaml)
+set(AERO2_BENCH_USB_IDS OFF)
 if(AERO2_USB_VENDOR_ID MATCHES "^[0-9a-f][0-9a-f][0-9a-f][0-9a-f]$" AND AERO2_USB_PRODUCT_ID MATCHES "^[0-9a-f][0-9a-f][0-9a-f][0-9a-f]$")
+  set(AERO2_BENCH_USB_IDS ON)
   file(READ ${PROJECT_SOURCE_DIR}/configs/aero2.yaml AERO2_BENCH_YAML)
   set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/configs/aero2.yaml)
   string(REPLACE "vid: \"0000\"" "vid: \"${AERO2_USB_VENDOR_ID}\"" AERO2_BENCH_YAML "${AERO2_BENCH_YAML}")
   string(REPLACE "pid: \"0000\"" "pid: \"${AERO2_USB_PRODUCT_ID}\"" AERO2_BENCH_YAML "${AERO2_BENCH_YAML}")
   file(WRITE ${CMAKE_BINARY_DIR}/configs/aero2.yaml "${AERO2_BENCH_YAML}")
-  install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml"
-          PATTERN "aero2.yaml" EXCLUDE)
-  install(FILES ${CMAKE_BINARY_DIR}/configs/aero2.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2)
-else()
-  install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2 FILES_MATCHING PATTERN "*.yaml")
 endif()
+foreach(f IN LISTS AERO2_SHIPPED_CONFIGS)
+  get_filename_component(AERO2_CONFIG_DIR ${f} DIRECTORY)
+  string(REGEX REPLACE "^configs/?" "" AERO2_CONFIG_DIR "${AERO2_CONFIG_DIR}")
+  if(f STREQUAL "configs/aero2.yaml" AND AERO2_BENCH_USB_IDS)
+    install(FILES ${CMAKE_BINARY_DIR}/configs/aero2.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2)
+  else()
+    install(FILES ${PROJECT_SOURCE_DIR}/${f} DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/aero2/${AERO2_CONFIG_DIR})
+  endif()
+endforeach()
 install(DIRECTORY policies/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/policies FILES_MATCHING
         PATTERN "*.safetensors" PATTERN "*.md" PATTERN "*.csv")
 install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aero2/docs FILES_MATCHING PATTERN "*.md" PATTERN "*.png")
@@ -106,11 +127,13 @@ set(CPACK_SET_DESTDIR ON)  # absolute destinations (/etc) are staged too
 # Shared-library dependencies (Ipopt, yaml-cpp, libusb, libsystemd, libpng, ...) found by dpkg-shlibdeps; the
 # rest by name. Quanser's SDK (libhil) is loaded at run time and is not a Debian package: docs/bench.md.
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
-set(CPACK_DEBIAN_PACKAGE_DEPENDS "systemd, udev")
+# Beyond the libraries: PLplot's cairo driver (without it aero2-eval's figures abort: "No device drivers found"),
+# and Debian's python3 with numpy for the shipped Python module and aero2-import-sb3 (issue 25 item 4).
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "systemd, udev, plplot-driver-cairo, python3, python3-numpy")
 configure_file(${PROJECT_SOURCE_DIR}/systemd/debian/postinst.in ${CMAKE_BINARY_DIR}/debian/postinst @ONLY)
-file(GLOB AERO2_CONFFILES RELATIVE ${PROJECT_SOURCE_DIR}/configs ${PROJECT_SOURCE_DIR}/configs/*.yaml)
 set(AERO2_CONFFILES_TEXT "")
-foreach(f IN LISTS AERO2_CONFFILES)
+foreach(f IN LISTS AERO2_SHIPPED_CONFIGS)  # every file the package puts under /etc is a conffile
+  string(REGEX REPLACE "^configs/" "" f "${f}")
   string(APPEND AERO2_CONFFILES_TEXT "${CMAKE_INSTALL_FULL_SYSCONFDIR}/aero2/${f}\n")
 endforeach()
 file(WRITE ${CMAKE_BINARY_DIR}/debian/conffiles "${AERO2_CONFFILES_TEXT}")

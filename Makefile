@@ -5,8 +5,10 @@ JOBS ?= $(shell nproc)
 CONFIG ?= configs/sim.yaml
 OUT ?= results
 
-# ccache where it is installed: a clean clone (CI) then reuses the objects of earlier builds.
+# ccache where it is installed: a clean clone (CI) then reuses the objects of earlier builds. Paths below this
+# folder are hashed relative to it, so a clone in another folder hits the same entries.
 CCACHE_FLAG = $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+export CCACHE_BASEDIR ?= $(CURDIR)
 
 .PHONY: all deps configure build run test bench clean format sanitize fuzz soak package
 

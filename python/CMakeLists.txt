@@ -36,7 +36,13 @@ endif()
 set(AERO2_PYTHON_INSTALL_DIR ${AERO2_PYTHON_INSTALL_DIR_DEFAULT} CACHE STRING "Where `aero2` is installed")
 install(TARGETS aero2_python LIBRARY DESTINATION ${AERO2_PYTHON_INSTALL_DIR}/aero2)
 install(FILES ${AERO2_PYTHON_SOURCES} DESTINATION ${AERO2_PYTHON_INSTALL_DIR}/aero2)
-install(PROGRAMS ${PROJECT_SOURCE_DIR}/scripts/aero2-import-sb3 DESTINATION ${CMAKE_INSTALL_BINDIR})
+# Installed with the interpreter the package depends on (Debian's python3 and python3-numpy), not whatever
+# `python3` comes first on a user's PATH (a virtualenv without numpy; issue 25 item 4).
+file(READ ${PROJECT_SOURCE_DIR}/scripts/aero2-import-sb3 AERO2_IMPORT_SB3)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scripts/aero2-import-sb3)
+string(REGEX REPLACE "^#![^\n]*" "#!/usr/bin/python3" AERO2_IMPORT_SB3 "${AERO2_IMPORT_SB3}")
+file(WRITE ${CMAKE_BINARY_DIR}/installed/aero2-import-sb3 "${AERO2_IMPORT_SB3}")
+install(PROGRAMS ${CMAKE_BINARY_DIR}/installed/aero2-import-sb3 DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 if(AERO2_BUILD_TESTS)
   # Python tests (tests/python/test_*.py, unittest, Debian's python3). They import aero2 from the build

@@ -66,6 +66,11 @@ TEST_CASE("the installed aero2d starts on every installed configuration", "[inst
   }
   CHECK_THAT(read_all(prefix / "lib/systemd/system/aero2d.service"),
              Catch::Contains("RestartPreventExitStatus=2 4") && Catch::Contains("Documentation=file:"));
+  // Issue 25 items 3 and 4: only committed configurations are shipped, not sim-external.yaml (its example
+  // controller is not installed), and the importer runs Debian's python3, not the first on PATH.
+  CHECK_FALSE(fs::exists(prefix / "etc/aero2/sim-external.yaml"));
+  CHECK(fs::exists(prefix / "etc/aero2/sweeps/robustness.yaml"));
+  CHECK(read_all(prefix / "bin/aero2-import-sb3").rfind("#!/usr/bin/python3\n", 0) == 0);
   int configs = 0;
   for (const auto& entry : fs::directory_iterator(prefix / "etc/aero2")) {
     if (entry.path().extension() != ".yaml") continue;
