@@ -143,7 +143,17 @@ struct HilCall {
 
 inline std::vector<HilCall> read_call_log(const std::filesystem::path& path) {
   std::vector<HilCall> calls;
-  std::ifstream in(path);
+  // The emulator may be writing a line while a test reads a running daemon's log: only whole lines count (a
+  // torn "rc=" made std::stoi throw in CI, "arm ... needs a passed commissioning report").
+  std::string text;
+  {
+    std::ifstream file(path);
+    std::ostringstream all;
+    all << file.rdbuf();
+    text = all.str();
+  }
+  text.erase(text.find_last_of('\n') == std::string::npos ? 0 : text.find_last_of('\n') + 1);
+  std::istringstream in(text);
   std::string line;
   while (std::getline(in, line)) {
     std::istringstream ls(line);
