@@ -14,7 +14,7 @@
 
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/config_node.hpp"
+#include "aero2/config/program_exit.hpp"
 #include "aero2/daemon/plant_service.hpp"
 #include "aero2/system/system_config.hpp"
 
@@ -68,22 +68,19 @@ int main(int argc, char** argv) {
     return kExitFault;
   }
 
-  try {
-    aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
-    auto config = aero2::config::load_system_config(config_file);
-    aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
-    aero2::daemon::PlantService service(std::move(config), options);
-    return service.run(signal_fd);
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return kExitUsage;
-  } catch (const std::invalid_argument& e) {
-    spdlog::error("{}", e.what());
-    return kExitUsage;
-  } catch (const std::exception& e) {
-    // Every object that touched the plant has been destroyed on the way here: the loop thread joined,
-    // the backend guard has commanded 0 V and disabled the amplifiers.
-    spdlog::critical("fault: {}", e.what());
-    return kExitFault;
-  }
+  // Any other exception is a fault: every object that touched the plant has been destroyed on the way out
+  // of the body, the loop thread joined, the backend guard has commanded 0 V and disabled the amplifiers.
+  const aero2::config::ProgramExits exits{.usage = kExitUsage,
+                                          .failure = kExitFault,
+                                          .invalid_argument_is_usage = true,
+                                          .failure_is_fault = true};
+  return aero2::config::run_program(
+      [&] {
+        aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
+        auto config = aero2::config::load_system_config(config_file);
+        aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
+        aero2::daemon::PlantService service(std::move(config), options);
+        return service.run(signal_fd);
+      },
+      exits);
 }

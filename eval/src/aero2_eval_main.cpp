@@ -11,7 +11,7 @@
 
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/config_node.hpp"
+#include "aero2/config/program_exit.hpp"
 #include "aero2/eval/baseline.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/parallel_runs.hpp"
@@ -65,12 +65,11 @@ int main(int argc, char** argv) {
   aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
   aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
-  try {
-    aero2::eval::register_policies(modes);
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return 2;
-  }
+  if (const int rc = aero2::config::run_program([&] {
+        aero2::eval::register_policies(modes);
+        return 0;
+      }))
+    return rc;
   if (!modes.worker.empty()) return aero2::eval::run_worker(config_path, modes);
   if (!quiet) {
     options.progress = [](const aero2::eval::RunProgress& p) {
@@ -79,7 +78,7 @@ int main(int argc, char** argv) {
     };
   }
 
-  try {
+  return aero2::config::run_program([&] {
     const auto config = aero2::config::load_system_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     std::vector<std::string> names;
@@ -116,11 +115,5 @@ int main(int argc, char** argv) {
       }
     }
     return rc;
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
-    return 1;
-  }
+  });
 }

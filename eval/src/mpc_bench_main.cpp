@@ -30,7 +30,7 @@
 #include "aero2/base/log.hpp"
 #include "aero2/base/rt_thread.hpp"
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/config_node.hpp"
+#include "aero2/config/program_exit.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/eval/metrics.hpp"
 #include "aero2/rt/control_loop.hpp"
@@ -293,7 +293,7 @@ int main(int argc, char** argv) {
   aero2::cli::add_log_level(app, log_level);
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
   aero2::log::set_level(aero2::log::pick_level(log_level, "info"));
-  try {
+  return aero2::config::run_program([&] {
     const auto config = aero2::config::load_system_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     MpcParams params = config.mpc;
@@ -370,11 +370,5 @@ int main(int argc, char** argv) {
       if (!out) throw std::runtime_error(json_path + ": write failed");
     }
     return 0;
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
-    return 1;
-  }
+  });
 }

@@ -17,6 +17,7 @@
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/config/program_exit.hpp"
 #include "aero2/sweep/merge.hpp"
 #include "aero2/sweep/plan.hpp"
 #include "aero2/sweep/runner.hpp"
@@ -111,7 +112,7 @@ int main(int argc, char** argv) {
 
   if (const auto code = aero2::cli::parse(app, argc, argv)) return *code;
 
-  try {
+  return aero2::config::run_program([&] {
     const fs::path self = self_program();
     const fs::path eval =
         eval_program.empty() ? self.parent_path() / "aero2-eval" : fs::absolute(eval_program);
@@ -176,12 +177,6 @@ int main(int argc, char** argv) {
       print_merge(out, m);
       return m.missing > 0 ? 1 : 0;
     }
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
     return 1;
-  }
-  return 1;
+  });
 }

@@ -17,7 +17,7 @@
 
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
-#include "aero2/config/config_node.hpp"
+#include "aero2/config/program_exit.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plot.hpp"
 #include "aero2/system/system_config.hpp"
@@ -182,7 +182,7 @@ int main(int argc, char** argv) {
     curve_prefix = (p.parent_path() / p.stem()).string() + "_curve";
   }
 
-  try {
+  return aero2::config::run_program([&] {
     const auto config = aero2::train::load_train_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     if (check_only) return 0;  // aero2-sweep checks each training variant so before any task runs
@@ -293,11 +293,5 @@ int main(int argc, char** argv) {
       out << summary.dump(2) << "\n";
     }
     return 0;
-  } catch (const aero2::config::ConfigError& e) {
-    spdlog::error("{}", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
-    return 1;
-  }
+  });
 }
