@@ -1,4 +1,4 @@
 add_library(aero2_sim STATIC src/plant_model.cpp src/plant_config.cpp src/can_plant_node.cpp)
 target_include_directories(aero2_sim PUBLIC include)
 # aero2_can is the frame codec and links only; aero2_sim does not depend on aero2_hal.
-target_link_libraries(aero2_sim PUBLIC aero2_config aero2_can PRIVATE aero2_warnings)
+target_link_libraries(aero2_sim PUBLIC aero2_base aero2_config aero2_can PRIVATE aero2_warnings)

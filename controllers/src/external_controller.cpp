@@ -220,7 +220,7 @@ bool ExternalController::send_or_drop(const std::string& data, int bound_ms) noe
       condition_.store("controller process disconnected (send failed)", std::memory_order_relaxed);
       break;
     case Sent::stalled:
-      stalls_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::stalls);
       condition_.store("controller process stopped reading (its socket stayed full): disconnected",
                        std::memory_order_relaxed);
       break;
@@ -244,7 +244,7 @@ bool ExternalController::classify_reply(std::uint64_t seq, std::int64_t arrived_
   // Each state sent ends in one bucket: answered in time, late (answered after its deadline or after the
   // next state was sent), or unanswered (its deadline passed without an answer, so far).
   if (conn_first_ == 0 || seq < conn_first_ || seq > last_sent_ || seq <= last_answered_) {
-    wrong_ids_.fetch_add(1, std::memory_order_relaxed);  // never sent on this connection, or answered already
+    counters_.add(&Counters::wrong_ids);  // never sent on this connection, or answered already
     last_outcome_.store(Outcome::wrong_id, std::memory_order_relaxed);
     return false;
   }
@@ -258,10 +258,9 @@ bool ExternalController::classify_reply(std::uint64_t seq, std::int64_t arrived_
   }
   // Late: it was counted unanswered when its deadline passed or the next state superseded it.
   const bool counted = !awaited || waiting_counted_;
-  if (counted && unanswered_.load(std::memory_order_relaxed) > 0)
-    unanswered_.fetch_sub(1, std::memory_order_relaxed);
+  if (counted && counters_.load(&Counters::unanswered) > 0) counters_.subtract(&Counters::unanswered);
   if (awaited) waiting_for_ = 0;
-  late_.fetch_add(1, std::memory_order_relaxed);
+  counters_.add(&Counters::late);
   last_outcome_.store(Outcome::late, std::memory_order_relaxed);
   return false;
 }
@@ -275,7 +274,7 @@ void ExternalController::accept_blocking(double timeout_s) {
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC | SOCK_NONBLOCK);
     if (fd >= 0) {
       client_fd_ = fd;
-      connects_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::connects);
       last_outcome_.store(Outcome::none, std::memory_order_relaxed);
       send_hello();
       if (client_fd_ >= 0) condition_.store("", std::memory_order_relaxed);
@@ -317,7 +316,7 @@ bool ExternalController::pop_reply(std::uint64_t& seq, double& u, bool& parsed) 
   if (nl == std::string::npos) return false;
   parsed = parse_reply(rx_.substr(0, nl), seq, u);
   rx_.erase(0, nl + 1);
-  if (!parsed) bad_.fetch_add(1, std::memory_order_relaxed);
+  if (!parsed) counters_.add(&Counters::bad);
   return true;
 }
 
@@ -328,7 +327,7 @@ bool ExternalController::exchange_lockstep(const Request& req, Reply& reply) {
                                       req.omega, req.r, req.u_last);
   // A process that does not read is given as long as it is given to reply (lockstep has no deadline).
   if (!send_or_drop(line, static_cast<int>(params_.connect_timeout_s * 1e3))) return false;
-  requests_count_.fetch_add(1, std::memory_order_relaxed);
+  counters_.add(&Counters::requests);
   const auto until = Clock::now() + std::chrono::duration<double>(params_.connect_timeout_s);
   char buf[4096];
   while (Clock::now() < until) {
@@ -341,7 +340,7 @@ bool ExternalController::exchange_lockstep(const Request& req, Reply& reply) {
         reply = Reply{seq, u, true};
         return true;
       }
-      late_.fetch_add(1, std::memory_order_relaxed);  // an answer to an earlier state
+      counters_.add(&Counters::late);  // an answer to an earlier state
     }
     pollfd p{client_fd_, POLLIN, 0};
     (void)::poll(&p, 1, 50);
@@ -369,14 +368,14 @@ void ExternalController::worker_main() {
     }
     if (requests_.fetch(req)) {
       if (waiting_for_ != 0 && !waiting_counted_) {
-        unanswered_.fetch_add(1, std::memory_order_relaxed);  // superseded without any answer
+        counters_.add(&Counters::unanswered);  // superseded without any answer
         last_outcome_.store(Outcome::unanswered, std::memory_order_relaxed);
       }
       if (!send_or_drop(state_line(req.reset ? "true" : "false", req.seq, req.tick, req.t, req.theta,
                                    req.omega, req.r, req.u_last),
                         kSendBoundMs))
         continue;
-      requests_count_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::requests);
       if (conn_first_ == 0) conn_first_ = req.seq;
       last_sent_ = req.seq;
       waiting_for_ = req.seq;
@@ -385,7 +384,7 @@ void ExternalController::worker_main() {
     }
     if (waiting_for_ != 0 && !waiting_counted_ && now_ns() > waiting_deadline_ns_) {
       waiting_counted_ = true;
-      unanswered_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::unanswered);
       last_outcome_.store(Outcome::unanswered, std::memory_order_relaxed);
     }
     // Wait for input for at most 100 µs (the next request may come any tick), then read what is there.
@@ -403,7 +402,7 @@ void ExternalController::worker_main() {
     if (n < 0) continue;
     rx_.append(buf, static_cast<std::size_t>(n));
     if (rx_.size() > 65536) {  // no newline in 64 KiB: not our protocol
-      bad_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::bad);
       condition_.store("controller process sent a line over 64 KiB: disconnected", std::memory_order_relaxed);
       close_client();
       continue;
@@ -455,14 +454,14 @@ bool ExternalController::step(const ControlInput& input, std::uint64_t tick, Con
     }
     if (arrived && tick <= deadline_tick_) {
       awaiting_ = false;
-      replies_count_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::replies);
       held_ = std::clamp(r.u, -params_.voltage_limit, params_.voltage_limit);
       in_fallback_ = false;
       output = ControlOutput{held_, UpdateStatus::ok};
       changed = true;
     } else if (tick >= deadline_tick_) {
       awaiting_ = false;
-      misses_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&Counters::misses);
       if (params_.on_miss == ExternalMissPolicy::lqi && !in_fallback_) {
         in_fallback_ = true;
         fallback_.reset(input);  // tracked until the previous tick: continues bumplessly
@@ -553,17 +552,7 @@ std::string ExternalController::condition() const {
 }
 
 ExternalController::Counters ExternalController::counters() const noexcept {
-  Counters c;
-  c.requests = requests_count_.load(std::memory_order_relaxed);
-  c.replies = replies_count_.load(std::memory_order_relaxed);
-  c.misses = misses_.load(std::memory_order_relaxed);
-  c.unanswered = unanswered_.load(std::memory_order_relaxed);
-  c.late = late_.load(std::memory_order_relaxed);
-  c.wrong_ids = wrong_ids_.load(std::memory_order_relaxed);
-  c.bad = bad_.load(std::memory_order_relaxed);
-  c.stalls = stalls_.load(std::memory_order_relaxed);
-  c.connects = connects_.load(std::memory_order_relaxed);
-  return c;
+  return counters_.snapshot();
 }
 
 }  // namespace aero2::ctl

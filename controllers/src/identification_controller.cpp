@@ -29,12 +29,7 @@ void IdentificationController::choose_plan(std::size_t index) {
 }
 
 IdentificationController::Progress IdentificationController::progress() const noexcept {
-  Progress p;
-  p.plan = started_plan_.load(std::memory_order_acquire);
-  p.start_tick = start_tick_.load(std::memory_order_acquire);
-  p.played = played_.load(std::memory_order_acquire);
-  p.finished = finished_.load(std::memory_order_acquire);
-  return p;
+  return progress_.snapshot(std::memory_order_acquire);
 }
 
 void IdentificationController::reset(const ControlInput& input) noexcept {
@@ -42,11 +37,11 @@ void IdentificationController::reset(const ControlInput& input) noexcept {
   running_ = plans_.empty() ? nullptr : &plans_[static_cast<std::size_t>(chosen)];
   start_time_s_ = input.time_s;
   last_excitation_v_ = 0.0;
-  played_.store(0, std::memory_order_relaxed);
-  finished_.store(running_ == nullptr, std::memory_order_relaxed);
-  start_tick_.store(static_cast<std::uint64_t>(std::llround(input.time_s / period_s_)),
-                    std::memory_order_relaxed);
-  started_plan_.store(running_ ? chosen : -1, std::memory_order_release);
+  progress_.store(&Progress::played, 0, std::memory_order_relaxed);
+  progress_.store(&Progress::finished, running_ == nullptr, std::memory_order_relaxed);
+  progress_.store(&Progress::start_tick, static_cast<std::uint64_t>(std::llround(input.time_s / period_s_)),
+                  std::memory_order_relaxed);
+  progress_.store(&Progress::plan, running_ ? chosen : -1, std::memory_order_release);
   if (running_ != nullptr && running_->spec().closed_loop) {
     ControlInput in = input;
     in.reference_rad = running_->spec().set_point_rad;
@@ -60,13 +55,13 @@ ControlOutput IdentificationController::update(const ControlInput& input) noexce
   const double elapsed = (input.time_s - start_time_s_) / period_s_;
   const auto k = static_cast<std::uint64_t>(std::max(0.0, std::round(elapsed)));
   if (k >= running_->ticks()) {
-    played_.store(running_->ticks(), std::memory_order_relaxed);
-    finished_.store(true, std::memory_order_release);
+    progress_.store(&Progress::played, running_->ticks(), std::memory_order_relaxed);
+    progress_.store(&Progress::finished, true, std::memory_order_release);
     last_excitation_v_ = 0.0;
     return {0.0, UpdateStatus::ok};  // the safe hold until aero2d disarms: 0 V, as `disarm` holds
   }
   const double excitation = running_->voltage(k);
-  played_.store(k + 1, std::memory_order_release);
+  progress_.store(&Progress::played, k + 1, std::memory_order_release);
   if (!running_->spec().closed_loop) return {excitation, UpdateStatus::ok};
   ControlInput in = input;
   in.reference_rad = running_->spec().set_point_rad;

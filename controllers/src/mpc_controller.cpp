@@ -147,19 +147,16 @@ SolveRequest MpcController::to_solve_request(const Request& r) noexcept {
 void MpcController::record(const SolveOutcome& o) noexcept {
   wall_us_.record(o.wall_us);
   cpu_us_.record(o.cpu_us);
-  status_counts_[static_cast<std::size_t>(o.status)].fetch_add(1, std::memory_order_relaxed);
-  if (o.warm) warm_count_.fetch_add(1, std::memory_order_relaxed);
-  iteration_sum_.fetch_add(static_cast<std::uint64_t>(std::max(o.iterations, 0)), std::memory_order_relaxed);
-  int prev = iteration_max_.load(std::memory_order_relaxed);
-  while (o.iterations > prev &&
-         !iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
-  }
-  if (o.status == SolveStatus::deadline) {
-    prev = deadline_iteration_max_.load(std::memory_order_relaxed);
-    while (o.iterations > prev &&
-           !deadline_iteration_max_.compare_exchange_weak(prev, o.iterations, std::memory_order_relaxed)) {
-    }
-  }
+  // The count of each SolveStatus, in the enum's order.
+  static constexpr std::uint64_t MpcSolveStats::*kStatusCount[] = {
+      &MpcSolveStats::optimal, &MpcSolveStats::acceptable, &MpcSolveStats::iteration_limit,
+      &MpcSolveStats::deadline, &MpcSolveStats::failed};
+  counters_.add(kStatusCount[static_cast<std::size_t>(o.status)]);
+  if (o.warm) counters_.add(&MpcSolveStats::warm);
+  counters_.add(&MpcSolveStats::iterations, static_cast<std::uint64_t>(std::max(o.iterations, 0)));
+  counters_.raise_max(&MpcSolveStats::max_iterations, o.iterations);
+  if (o.status == SolveStatus::deadline)
+    counters_.raise_max(&MpcSolveStats::max_deadline_iterations, o.iterations);
 }
 
 void MpcController::reset(const ControlInput& input) noexcept {
@@ -269,14 +266,14 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
       r = inline_result_;
     } else {
       (void)results_.fetch(r);
-      if (r.seq != seq_) late_.fetch_add(1, std::memory_order_relaxed);
+      if (r.seq != seq_) counters_.add(&MpcSolveStats::late);
     }
     if (r.seq == seq_ && r.usable) {
       u = r.u;
     } else {
       // x̂_{k|k−1} and the target are exactly what the missing solve was for.
       u = lqr_fallback(design_, params_, x_hat_.head<2>(), target_);
-      fallbacks_.fetch_add(1, std::memory_order_relaxed);
+      counters_.add(&MpcSolveStats::fallbacks);
       out.status = UpdateStatus::fallback;
     }
   }
@@ -324,22 +321,8 @@ ControlOutput MpcController::update(const ControlInput& input) noexcept {
 }
 
 MpcSolveStats MpcController::solve_stats() const noexcept {
-  MpcSolveStats s;
+  MpcSolveStats s = counters_.snapshot();
   s.solves = wall_us_.count();
-  s.optimal = status_counts_[static_cast<std::size_t>(SolveStatus::optimal)].load(std::memory_order_relaxed);
-  s.acceptable =
-      status_counts_[static_cast<std::size_t>(SolveStatus::acceptable)].load(std::memory_order_relaxed);
-  s.iteration_limit =
-      status_counts_[static_cast<std::size_t>(SolveStatus::iteration_limit)].load(std::memory_order_relaxed);
-  s.deadline =
-      status_counts_[static_cast<std::size_t>(SolveStatus::deadline)].load(std::memory_order_relaxed);
-  s.failed = status_counts_[static_cast<std::size_t>(SolveStatus::failed)].load(std::memory_order_relaxed);
-  s.warm = warm_count_.load(std::memory_order_relaxed);
-  s.late = late_.load(std::memory_order_relaxed);
-  s.fallbacks = fallbacks_.load(std::memory_order_relaxed);
-  s.iterations = iteration_sum_.load(std::memory_order_relaxed);
-  s.max_iterations = iteration_max_.load(std::memory_order_relaxed);
-  s.max_deadline_iterations = deadline_iteration_max_.load(std::memory_order_relaxed);
   return s;
 }
 

@@ -224,26 +224,25 @@ void TelemetrySender::offer(const rt::TickRecord& record, bool amplifiers) noexc
   item.record = record;
   item.seq = next_seq_++;
   item.amplifiers = amplifiers;
-  offered_.store(next_seq_, std::memory_order_relaxed);
-  if (!queue_.try_push(item))
-    queue_drops_.store(queue_drops_.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
+  counters_.store(&Counters::offered, next_seq_);
+  if (!queue_.try_push(item)) counters_.add_single_writer(&Counters::queue_drops);
 }
 
 void TelemetrySender::send(const TelemetryItem& item) noexcept {
   char buf[1536];  // one Ethernet MTU: no IP fragmentation
   const std::size_t n = encode_telemetry(item, controller_names_, buf, sizeof buf);
   if (n == 0) {
-    send_errors_.fetch_add(1, std::memory_order_relaxed);
+    counters_.add(&Counters::send_errors);
     return;
   }
   const ssize_t rc = ::sendto(socket_, buf, n, MSG_DONTWAIT | MSG_NOSIGNAL,
                               reinterpret_cast<const sockaddr*>(&address_), address_len_);
   if (rc == static_cast<ssize_t>(n)) {
-    sent_.fetch_add(1, std::memory_order_relaxed);
+    counters_.add(&Counters::sent);
   } else if (rc < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS)) {
-    send_drops_.fetch_add(1, std::memory_order_relaxed);
+    counters_.add(&Counters::send_drops);
   } else {
-    send_errors_.fetch_add(1, std::memory_order_relaxed);
+    counters_.add(&Counters::send_errors);
   }
 }
 
@@ -279,13 +278,7 @@ void TelemetrySender::stop() {
 }
 
 TelemetrySender::Counters TelemetrySender::counters() const noexcept {
-  Counters c;
-  c.offered = offered_.load(std::memory_order_relaxed);
-  c.queue_drops = queue_drops_.load(std::memory_order_relaxed);
-  c.sent = sent_.load(std::memory_order_relaxed);
-  c.send_drops = send_drops_.load(std::memory_order_relaxed);
-  c.send_errors = send_errors_.load(std::memory_order_relaxed);
-  return c;
+  return counters_.snapshot();
 }
 
 }  // namespace aero2::daemon

@@ -26,12 +26,6 @@ const char* errno_text(int err) noexcept {
   return d != nullptr ? d : "unknown error";
 }
 
-void raise_max(std::atomic<std::int64_t>& slot, std::int64_t v) noexcept {
-  std::int64_t cur = slot.load(std::memory_order_relaxed);
-  while (v > cur && !slot.compare_exchange_weak(cur, v, std::memory_order_relaxed)) {
-  }
-}
-
 std::vector<canid_t> controller_side_ids(const CanFrameMap& map) {
   return {wire_id(map, map.ids.measurement), wire_id(map, map.ids.plant_heartbeat)};
 }
@@ -188,8 +182,8 @@ void CanBackend::activate() {
   enabled_ = true;
   resync_ = true;
   zero_sent_ = false;
-  stats_.max_age_ns.store(0, std::memory_order_relaxed);
-  stats_.max_wait_ns.store(0, std::memory_order_relaxed);
+  stats_.store(&CanBackendStats::max_age_ns, 0);
+  stats_.store(&CanBackendStats::max_wait_ns, 0);
   send_heartbeat(NodeState::operational);
 }
 
@@ -232,7 +226,7 @@ CanBackend::DrainResult CanBackend::drain(double now_s, bool& answered) noexcept
         return DrainResult::fault;
     }
     if ((rf.frame.can_id & CAN_ERR_FLAG) != 0) {
-      stats_.error_frames.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanBackendStats::error_frames);
       if ((rf.frame.can_id & CAN_ERR_BUSOFF) != 0) {
         fault_.set(FaultCode::device_error, "can: %s is bus-off: check wiring, termination and bit rate",
                    link_->describe());
@@ -264,12 +258,12 @@ CanBackend::DrainResult CanBackend::drain(double now_s, bool& answered) noexcept
       newest_ = m;
       newest_rx_ns_ = rf.rx_time_ns;
       ticks_since_meas_ = 0;
-      stats_.measurements.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanBackendStats::measurements);
       if (awaiting_answer_ && m.command_echo == cmd_counter_) answered = true;
     } else if (kind == FrameKind::plant_heartbeat) {
       HeartbeatFrame hb;
       if (!decode_heartbeat(params_.map, rf.frame, hb)) continue;  // a short heartbeat is only a missed beat
-      stats_.plant_heartbeats.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanBackendStats::plant_heartbeats);
       last_plant_hb_s_ = now_s;
       if (hb.state == NodeState::stopped) {
         (void)lost(FaultCode::device_lost, "the plant node reports state stopped");
@@ -329,12 +323,12 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
         return IoStatus::fault;
       }
     }
-    raise_max(stats_.max_wait_ns, clock_ns(CLOCK_MONOTONIC) - start);
+    stats_.raise_max(&CanBackendStats::max_wait_ns, clock_ns(CLOCK_MONOTONIC) - start);
   }
   if (answered) awaiting_answer_ = false;
   resync_ = false;
 
-  stats_.ticks_since_measurement.store(ticks_since_meas_, std::memory_order_relaxed);
+  stats_.store(&CanBackendStats::ticks_since_measurement, ticks_since_meas_);
   if (params_.timing == CanTiming::realtime &&
       ticks_since_meas_ >= static_cast<std::uint32_t>(params_.lost_plant_ticks)) {
     (void)lost(FaultCode::device_lost, "no measurement");
@@ -349,8 +343,8 @@ IoStatus CanBackend::read(double now_s, Measurement& out) noexcept {
     return IoStatus::fault;
   }
   const std::int64_t age = clock_ns(CLOCK_REALTIME) - newest_rx_ns_;
-  stats_.last_age_ns.store(age, std::memory_order_relaxed);
-  raise_max(stats_.max_age_ns, age);
+  stats_.store(&CanBackendStats::last_age_ns, age);
+  stats_.raise_max(&CanBackendStats::max_age_ns, age);
   fill(now_s, out);
   return IoStatus::ok;
 }
@@ -384,10 +378,10 @@ IoStatus CanBackend::write(const Command& command) noexcept {
       zero_sent_ = !c.amplifiers_enabled && c.voltage == 0.0;
       busy_run_ = 0;
       awaiting_answer_ = params_.timing == CanTiming::lockstep;
-      stats_.commands.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanBackendStats::commands);
       break;
     case LinkStatus::busy:
-      stats_.tx_busy.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanBackendStats::tx_busy);
       // Lockstep cannot skip a command (the plant would stop advancing); realtime rides out a short
       // queue-full.
       if (params_.timing == CanTiming::lockstep ||
@@ -460,17 +454,7 @@ void CanBackend::cleanup() noexcept {
 }
 
 CanBackendStats CanBackend::stats() const noexcept {
-  CanBackendStats s;
-  s.measurements = stats_.measurements.load(std::memory_order_relaxed);
-  s.commands = stats_.commands.load(std::memory_order_relaxed);
-  s.tx_busy = stats_.tx_busy.load(std::memory_order_relaxed);
-  s.plant_heartbeats = stats_.plant_heartbeats.load(std::memory_order_relaxed);
-  s.error_frames = stats_.error_frames.load(std::memory_order_relaxed);
-  s.last_age_ns = stats_.last_age_ns.load(std::memory_order_relaxed);
-  s.max_age_ns = stats_.max_age_ns.load(std::memory_order_relaxed);
-  s.max_wait_ns = stats_.max_wait_ns.load(std::memory_order_relaxed);
-  s.ticks_since_measurement = stats_.ticks_since_measurement.load(std::memory_order_relaxed);
-  return s;
+  return stats_.snapshot();
 }
 
 }  // namespace aero2::hal

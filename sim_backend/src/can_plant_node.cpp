@@ -47,16 +47,7 @@ void CanPlantNode::reset_plant() {
 }
 
 CanPlantNodeStats CanPlantNode::stats() const noexcept {
-  CanPlantNodeStats s;
-  s.commands = stats_.commands.load(std::memory_order_relaxed);
-  s.measurements = stats_.measurements.load(std::memory_order_relaxed);
-  s.resets = stats_.resets.load(std::memory_order_relaxed);
-  s.command_timeouts = stats_.command_timeouts.load(std::memory_order_relaxed);
-  s.overruns = stats_.overruns.load(std::memory_order_relaxed);
-  s.sessions = stats_.sessions.load(std::memory_order_relaxed);
-  s.bad_frames = stats_.bad_frames.load(std::memory_order_relaxed);
-  s.tx_refused = stats_.tx_refused.load(std::memory_order_relaxed);
-  return s;
+  return stats_.snapshot();
 }
 
 void CanPlantNode::send_measurement(hal::CanLink& link) {
@@ -71,9 +62,9 @@ void CanPlantNode::send_measurement(hal::CanLink& link) {
   // default) was never sent: the controller sees a missing period, not a jump.
   if (link.send(hal::encode_measurement(can_.map, m)) == hal::LinkStatus::ok) {
     ++meas_counter_;
-    stats_.measurements.fetch_add(1, std::memory_order_relaxed);
+    stats_.add(&CanPlantNodeStats::measurements);
   } else {
-    stats_.tx_refused.fetch_add(1, std::memory_order_relaxed);
+    stats_.add(&CanPlantNodeStats::tx_refused);
   }
 }
 
@@ -91,7 +82,7 @@ void CanPlantNode::maybe_heartbeat(hal::CanLink& link) {
 }
 
 void CanPlantNode::on_command(hal::CanLink& link, const hal::CommandFrame& c) {
-  stats_.commands.fetch_add(1, std::memory_order_relaxed);
+  stats_.add(&CanPlantNodeStats::commands);
   const bool drive = c.amplifiers_enabled && controller_state_ != hal::NodeState::stopped;
   if (can_.timing == hal::CanTiming::lockstep) {
     plant_.advance(drive ? c.voltage : 0.0, can_.plant.period_s);
@@ -115,7 +106,7 @@ void CanPlantNode::on_controller_heartbeat(hal::CanLink& link, const hal::Heartb
     // that the controller's configure() sees the plant without waiting a period.
     if (can_.timing == hal::CanTiming::lockstep) {
       reset_plant();
-      stats_.resets.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanPlantNodeStats::resets);
     }
     send_heartbeat(link, hal::NodeState::operational);
     next_hb_s_ = time_s_ + can_.heartbeat_period_s;
@@ -136,7 +127,7 @@ bool CanPlantNode::handle_frames(hal::CanLink& link, End& end) {
       return false;
     }
     if (st == hal::LinkStatus::malformed) {
-      stats_.bad_frames.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanPlantNodeStats::bad_frames);
       continue;
     }
     if (st != hal::LinkStatus::ok) {
@@ -149,7 +140,7 @@ bool CanPlantNode::handle_frames(hal::CanLink& link, End& end) {
         if (hal::decode_command(can_.map, rf.frame, c)) {
           on_command(link, c);
         } else {
-          stats_.bad_frames.fetch_add(1, std::memory_order_relaxed);
+          stats_.add(&CanPlantNodeStats::bad_frames);
         }
         break;
       }
@@ -158,7 +149,7 @@ bool CanPlantNode::handle_frames(hal::CanLink& link, End& end) {
         if (hal::decode_heartbeat(can_.map, rf.frame, h)) {
           on_controller_heartbeat(link, h);
         } else {
-          stats_.bad_frames.fetch_add(1, std::memory_order_relaxed);
+          stats_.add(&CanPlantNodeStats::bad_frames);
         }
         break;
       }
@@ -180,7 +171,7 @@ CanPlantNode::End CanPlantNode::run(hal::CanLink* fixed, hal::SeqpacketListener*
                                     const std::atomic<bool>& stop) {
   std::unique_ptr<hal::CanLink> accepted;
   hal::CanLink* link = fixed;
-  if (link != nullptr) stats_.sessions.fetch_add(1, std::memory_order_relaxed);
+  if (link != nullptr) stats_.add(&CanPlantNodeStats::sessions);
   End end = End::stopped;
   auto drop_link = [&]() {
     accepted.reset();
@@ -193,7 +184,7 @@ CanPlantNode::End CanPlantNode::run(hal::CanLink* fixed, hal::SeqpacketListener*
     accepted = listener->accept(accept_, timeout_ms);
     if (accepted) {
       link = accepted.get();
-      stats_.sessions.fetch_add(1, std::memory_order_relaxed);
+      stats_.add(&CanPlantNodeStats::sessions);
     }
   };
 
@@ -229,7 +220,7 @@ CanPlantNode::End CanPlantNode::run(hal::CanLink* fixed, hal::SeqpacketListener*
         timed_out_ = true;
         enabled_ = false;
         voltage_ = 0.0;
-        stats_.command_timeouts.fetch_add(1, std::memory_order_relaxed);
+        stats_.add(&CanPlantNodeStats::command_timeouts);
       }
       plant_.advance(enabled_ ? voltage_ : 0.0, can_.plant.period_s);
       time_s_ += can_.plant.period_s;
@@ -247,7 +238,7 @@ CanPlantNode::End CanPlantNode::run(hal::CanLink* fixed, hal::SeqpacketListener*
           next = add_ns(next, period_ns);
           plant_.advance(enabled_ ? voltage_ : 0.0, can_.plant.period_s);
           time_s_ += can_.plant.period_s;
-          stats_.overruns.fetch_add(1, std::memory_order_relaxed);
+          stats_.add(&CanPlantNodeStats::overruns);
         }
       }
       while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr) == EINTR) {

@@ -44,6 +44,7 @@
 #include <thread>
 #include <vector>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/base/latest_value.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
@@ -87,7 +88,7 @@ class ExternalController final : public Controller {
   void track(const ControlInput& input) noexcept override;
   // Bumpless only as far as the process makes it: it is told `"reset": true` and the applied voltage.
   bool bumpless() const noexcept override { return false; }
-  std::uint64_t fallback_count() const noexcept override { return misses_.load(std::memory_order_relaxed); }
+  std::uint64_t fallback_count() const noexcept override { return counters_.load(&Counters::misses); }
   std::string condition() const override;
 
   // The longest the worker waits to hand one line to a process's socket (then: disconnected).
@@ -166,8 +167,11 @@ class ExternalController final : public Controller {
   base::LatestValue<Reply> replies_;
   std::atomic<bool> stop_{false};
   std::atomic<const char*> condition_{"not started"};
-  std::atomic<std::uint64_t> misses_{0}, late_{0}, bad_{0}, connects_{0}, requests_count_{0},
-      replies_count_{0}, unanswered_{0}, wrong_ids_{0}, stalls_{0}, on_time_{0};
+  base::AtomicCounters<Counters, &Counters::requests, &Counters::replies, &Counters::misses,
+                       &Counters::unanswered, &Counters::late, &Counters::wrong_ids, &Counters::bad,
+                       &Counters::stalls, &Counters::connects>
+      counters_;
+  std::atomic<std::uint64_t> on_time_{0};  // replies in time (condition(): answered share)
   std::atomic<Outcome> last_outcome_{Outcome::none};
   // The worker's view of its connection (worker / lockstep thread only; reset by close_client()).
   std::uint64_t conn_first_ = 0;     // seq of the first state sent on this connection (0: none yet)

@@ -25,6 +25,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/excitation_plan.hpp"
 #include "aero2/controllers/lqi_controller.hpp"
@@ -67,10 +68,11 @@ class IdentificationController final : public Controller {
   double start_time_s_ = 0.0;                // RT thread
   double last_excitation_v_ = 0.0;           // RT thread: the excitation in the last output
   std::atomic<int> chosen_{0};
-  std::atomic<int> started_plan_{-1};
-  std::atomic<std::uint64_t> start_tick_{0};
-  std::atomic<std::uint64_t> played_{0};
-  std::atomic<bool> finished_{false};
+  // Written by update()/reset() on the loop thread; plan, played and finished are published with release
+  // stores, read by progress() with acquire loads.
+  base::AtomicCounters<Progress, &Progress::plan, &Progress::start_tick, &Progress::played,
+                       &Progress::finished>
+      progress_;
 };
 
 }  // namespace aero2::ctl

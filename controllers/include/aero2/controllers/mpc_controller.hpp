@@ -30,6 +30,7 @@
 #include <memory>
 #include <thread>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/base/latest_value.hpp"
 #include "aero2/controllers/controller.hpp"
 #include "aero2/controllers/mpc_design.hpp"
@@ -92,9 +93,7 @@ class MpcController final : public Controller {
   // Runs the observer at the controller's period on the measured pitch and the mean applied voltage of the
   // period (no solve: a few multiply-adds per tick). reset() then starts from the tracked estimate.
   void track(const ControlInput& input) noexcept override;
-  std::uint64_t fallback_count() const noexcept override {
-    return fallbacks_.load(std::memory_order_relaxed);
-  }
+  std::uint64_t fallback_count() const noexcept override { return counters_.load(&MpcSolveStats::fallbacks); }
 
   // Diagnostics; any thread (not real-time critical).
   MpcSolveStats solve_stats() const noexcept;
@@ -169,8 +168,6 @@ class MpcController final : public Controller {
   Eigen::Vector3d filter_gain_ = Eigen::Vector3d::Zero();
   bool has_estimate_ = false;  // x_hat_ came from an update or tracking (not the constructor's zero)
   Result inline_result_;       // virtual clock: the result waiting for the next update
-  std::atomic<std::uint64_t> fallbacks_{0};
-  std::atomic<std::uint64_t> late_{0};
 
   // Solver-thread state and statistics (written by the solving thread).
   base::LatestValue<Request> requests_;
@@ -180,11 +177,13 @@ class MpcController final : public Controller {
   std::thread worker_;
   SolveTimeHistogram wall_us_;
   SolveTimeHistogram cpu_us_;
-  std::array<std::atomic<std::uint64_t>, 5> status_counts_{};
-  std::atomic<std::uint64_t> warm_count_{0};
-  std::atomic<std::uint64_t> iteration_sum_{0};
-  std::atomic<int> iteration_max_{0};
-  std::atomic<int> deadline_iteration_max_{0};
+  // late and fallbacks: the loop thread (update()); the rest: the solving thread. solves comes from wall_us_.
+  base::AtomicCounters<MpcSolveStats, &MpcSolveStats::optimal, &MpcSolveStats::acceptable,
+                       &MpcSolveStats::iteration_limit, &MpcSolveStats::deadline, &MpcSolveStats::failed,
+                       &MpcSolveStats::warm, &MpcSolveStats::late, &MpcSolveStats::fallbacks,
+                       &MpcSolveStats::iterations, &MpcSolveStats::max_iterations,
+                       &MpcSolveStats::max_deadline_iterations>
+      counters_;
 };
 
 }  // namespace aero2::ctl

@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/base/spsc_queue.hpp"
 #include "aero2/daemon/worker_thread.hpp"
 #include "aero2/rt/realtime_runner.hpp"
@@ -76,14 +77,11 @@ class TelemetrySender {
   base::SpscQueue<TelemetryItem> queue_;
   WorkerThread thread_;
   std::atomic<bool> stopping_{false};
-  // Producer-side counters (RT thread).
-  std::uint64_t next_seq_ = 0;
-  std::atomic<std::uint64_t> offered_{0};
-  std::atomic<std::uint64_t> queue_drops_{0};
-  // Sender-side counters.
-  std::atomic<std::uint64_t> sent_{0};
-  std::atomic<std::uint64_t> send_drops_{0};
-  std::atomic<std::uint64_t> send_errors_{0};
+  std::uint64_t next_seq_ = 0;  // RT thread
+  // offered and queue_drops: the RT thread (producer side); the rest: the sender thread.
+  base::AtomicCounters<Counters, &Counters::offered, &Counters::queue_drops, &Counters::sent,
+                       &Counters::send_drops, &Counters::send_errors>
+      counters_;
 };
 
 }  // namespace aero2::daemon

@@ -24,6 +24,7 @@
 #include <cstdint>
 #include <memory>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/can/can_link.hpp"
 #include "aero2/can/can_params.hpp"
 #include "aero2/hal/backend.hpp"
@@ -99,12 +100,11 @@ class CanBackend final : public Backend {
   double last_plant_hb_s_ = 0.0;
   double next_hb_s_ = 0.0;
 
-  struct AtomicStats {
-    std::atomic<std::uint64_t> measurements{0}, commands{0}, tx_busy{0}, plant_heartbeats{0}, error_frames{0};
-    std::atomic<std::int64_t> last_age_ns{0}, max_age_ns{0}, max_wait_ns{0};
-    std::atomic<std::uint32_t> ticks_since_measurement{0};
-  };
-  AtomicStats stats_;
+  // Written on the loop thread (relaxed atomics), read by stats() from any thread.
+  using S = CanBackendStats;
+  base::AtomicCounters<S, &S::measurements, &S::commands, &S::tx_busy, &S::plant_heartbeats, &S::error_frames,
+                       &S::last_age_ns, &S::max_age_ns, &S::max_wait_ns, &S::ticks_since_measurement>
+      stats_;
 };
 
 }  // namespace aero2::hal

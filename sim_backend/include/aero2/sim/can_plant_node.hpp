@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "aero2/base/atomic_counters.hpp"
 #include "aero2/can/can_link.hpp"
 #include "aero2/can/can_params.hpp"
 #include "aero2/sim/plant_model.hpp"
@@ -86,11 +87,11 @@ class CanPlantNode {
   std::uint8_t hb_counter_ = 0;
   std::atomic<bool> mute_{false};
 
-  struct AtomicStats {
-    std::atomic<std::uint64_t> commands{0}, measurements{0}, resets{0}, command_timeouts{0}, overruns{0},
-        sessions{0}, bad_frames{0}, tx_refused{0};
-  };
-  AtomicStats stats_;
+  // Written by the serving thread (relaxed atomics), read by stats() from any thread.
+  using S = CanPlantNodeStats;
+  base::AtomicCounters<S, &S::commands, &S::measurements, &S::resets, &S::command_timeouts, &S::overruns,
+                       &S::sessions, &S::bad_frames, &S::tx_refused>
+      stats_;
 };
 
 }  // namespace aero2::sim
