@@ -10,13 +10,12 @@
 #include <mutex>
 #include <stdexcept>
 #include <system_error>
+#include <type_traits>
 
 namespace aero2::eval {
 
 namespace {
 
-// Okabe–Ito colours: distinguishable with the common colour-vision deficiencies and in greyscale print.
-constexpr std::uint32_t kPalette[] = {0x0072B2, 0xD55E00, 0x009E73, 0xCC79A7, 0xE69F00, 0x56B4E9, 0x000000};
 constexpr int kBackground = 0;  // cmap0 index 0 is PLplot's background
 constexpr int kInk = 1;         // axes, labels
 constexpr int kGrid = 2;
@@ -83,16 +82,11 @@ class Colours {
     }
   }
   int of(const Series& s) const { return index_.at(s.rgb != 0 ? s.rgb : label_rgb_.at(s.label)); }
-  void install(plstream& pls) const {
-    pls.scmap0n(kFirstSeriesColour + static_cast<int>(rgb_.size()));
-    pls.scol0(kBackground, 255, 255, 255);
-    pls.scol0(kInk, 0, 0, 0);
-    pls.scol0(kGrid, 0xd8, 0xd8, 0xd8);
-    for (std::size_t i = 0; i < rgb_.size(); ++i) {
-      const std::uint32_t c = rgb_[i];
-      pls.scol0(kFirstSeriesColour + static_cast<int>(i), static_cast<int>((c >> 16) & 0xff),
-                static_cast<int>((c >> 8) & 0xff), static_cast<int>(c & 0xff));
-    }
+  // cmap0 of the page: background, ink, grid, then the series' colours.
+  std::vector<std::uint32_t> cmap0() const {
+    std::vector<std::uint32_t> c = {0xFFFFFF, 0x000000, 0xD8D8D8};
+    c.insert(c.end(), rgb_.begin(), rgb_.end());
+    return c;
   }
 
  private:
@@ -136,10 +130,10 @@ Layout layout(const Figure& f) {
   return l;
 }
 
-void draw_lines(plstream& pls, const Series& s) {
-  std::vector<PLFLT> xs, ys;
+void draw_lines(Page& page, const Series& s) {
+  std::vector<double> xs, ys;
   auto flush = [&] {
-    if (xs.size() >= 2) pls.line(static_cast<PLINT>(xs.size()), xs.data(), ys.data());
+    if (xs.size() >= 2) page.line(xs, ys);
     xs.clear();
     ys.clear();
   };
@@ -154,47 +148,18 @@ void draw_lines(plstream& pls, const Series& s) {
   flush();
 }
 
-void draw_legend(plstream& pls, const Panel& p, const std::vector<Series>& shown, const Colours& colours) {
-  std::vector<const Series*> labelled;
+void draw_legend(Page& page, const std::vector<Series>& shown, const Colours& colours) {
+  std::vector<Page::LegendEntry> entries;
   for (const auto& s : shown)
-    if (!s.label.empty()) labelled.push_back(&s);
-  if (labelled.empty()) return;
-  const auto n = static_cast<PLINT>(labelled.size());
-  std::vector<PLINT> opt(labelled.size(), PL_LEGEND_LINE), text_col(labelled.size(), kInk), line_col,
-      line_sty;
-  std::vector<PLFLT> line_w(labelled.size(), 2.0);
-  std::vector<const char*> text;
-  for (const Series* s : labelled) {
-    line_col.push_back(colours.of(*s));
-    line_sty.push_back(s->dashed ? 2 : 1);
-    text.push_back(s->label.c_str());
-  }
-  PLFLT w = 0.0, h = 0.0;
-  (void)p;
-  pls.legend(&w, &h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
-             PL_POSITION_TOP | PL_POSITION_RIGHT | PL_POSITION_INSIDE, 0.01, 0.02, 0.05, kBackground, kGrid,
-             1, 0, n > 4 ? 2 : 1, n, opt.data(), 0.6, 0.75, 1.6, 0.0, text_col.data(), text.data(), nullptr,
-             nullptr, nullptr, nullptr, line_col.data(), line_sty.data(), line_w.data(), nullptr, nullptr,
-             nullptr, nullptr);
+    if (!s.label.empty()) entries.push_back({s.label, colours.of(s), s.dashed ? 2 : 1});
+  if (entries.empty()) return;
+  page.legend(entries, entries.size() > 4 ? 2 : 1);
 }
 
-// Draws the whole figure on one PLplot stream. PLplot keeps global state, so callers hold plot_mutex().
-void draw(const Figure& f, const char* device, const std::filesystem::path& path) {
-  const Colours colours(f);
-  const Layout l = layout(f);
+// Draws the whole figure on one page.
+void draw(Page& page, const Figure& f, const Layout& l, const Colours& colours) {
   const auto W = static_cast<double>(l.width);
   const auto H = static_cast<double>(l.height);
-
-  plstream pls;
-  pls.sdev(device);
-  pls.sfnam(path.c_str());
-  pls.spage(kDpi, kDpi, l.width, l.height, 0, 0);
-  colours.install(pls);
-  pls.init();
-  pls.adv(0);
-  pls.smaj(2.5, 1.0);  // tick lengths in mm (also page-size independent)
-  pls.smin(1.2, 1.0);
-  pls.schr(kCharMm, 1.0);
 
   Range xr;
   for (const auto& p : f.panels)
@@ -203,13 +168,13 @@ void draw(const Figure& f, const char* device, const std::filesystem::path& path
   xr = xr.empty() ? Range{0.0, 1.0} : (xr.hi - xr.lo < 1e-12 ? padded(xr) : xr);
 
   // Figure title and the shared x label, on the whole page.
-  pls.vpor(0.0, 1.0, 0.0, 1.0);
-  pls.wind(0.0, 1.0, 0.0, 1.0);
-  pls.col0(kInk);
-  pls.schr(kCharMm, 0.95);
-  pls.ptex(0.5, 1.0 - 0.55 * kFigureTitlePx / H, 1.0, 0.0, 0.5, f.title.c_str());
-  pls.schr(kCharMm, 0.75);
-  pls.ptex(0.5, 0.45 * kXLabelPx / H, 1.0, 0.0, 0.5, f.x_label.c_str());
+  page.viewport(0.0, 1.0, 0.0, 1.0);
+  page.window(0.0, 1.0, 0.0, 1.0);
+  page.colour(kInk);
+  page.text_scale(0.95);
+  page.text(0.5, 1.0 - 0.55 * kFigureTitlePx / H, 1.0, 0.0, 0.5, f.title);
+  page.text_scale(0.75);
+  page.text(0.5, 0.45 * kXLabelPx / H, 1.0, 0.0, 0.5, f.x_label);
 
   const double cols = f.columns;
   const double col_w = (W - kLeftPx - kRightPx - (cols - 1.0) * (kColumnGapPx + kLeftPx)) / cols;
@@ -220,7 +185,7 @@ void draw(const Figure& f, const char* device, const std::filesystem::path& path
     const double x0 = kLeftPx + static_cast<double>(col) * (col_w + kColumnGapPx + kLeftPx);
     const double top = l.row_top_px[row] + kPanelTitlePx;
     const double bottom = top + l.row_height_px[row];
-    pls.vpor(x0 / W, (x0 + col_w) / W, 1.0 - bottom / H, 1.0 - top / H);
+    page.viewport(x0 / W, (x0 + col_w) / W, 1.0 - bottom / H, 1.0 - top / H);
 
     std::vector<Series> shown;
     Range yr;
@@ -238,31 +203,42 @@ void draw(const Figure& f, const char* device, const std::filesystem::path& path
     if (p.x_min) pxr.lo = *p.x_min;
     if (p.x_max) pxr.hi = *p.x_max;
     if (!(pxr.lo < pxr.hi)) pxr = xr;
-    pls.wind(pxr.lo, pxr.hi, yr.lo, yr.hi);
+    page.window(pxr.lo, pxr.hi, yr.lo, yr.hi);
 
-    pls.col0(kGrid);
-    pls.width(0.5);
-    pls.box("g", 0.0, 0, "g", 0.0, 0);
-    pls.col0(kInk);
-    pls.width(1.0);
-    pls.schr(kCharMm, 0.65);
-    pls.box("bcnst", 0.0, 0, "bcnstv", 0.0, 0);
-    pls.schr(kCharMm, 0.7);
-    pls.mtex("l", 4.2, 0.5, 0.5, p.y_label.c_str());
-    pls.mtex("t", 0.8, 0.0, 0.0, p.title.c_str());
-    pls.width(1.5);
+    page.grid_and_axes();
+    page.text_scale(0.7);
+    page.side_text("l", 4.2, 0.5, 0.5, p.y_label);
+    page.side_text("t", 0.8, 0.0, 0.0, p.title);
+    page.pen_width(1.5);
     for (const auto& s : shown) {
-      pls.col0(colours.of(s));
-      pls.lsty(s.dashed ? 2 : 1);
-      draw_lines(pls, s);
+      page.colour(colours.of(s));
+      page.line_style(s.dashed ? 2 : 1);
+      draw_lines(page, s);
     }
-    pls.lsty(1);
-    pls.width(1.0);
-    pls.schr(kCharMm, 0.6);
-    draw_legend(pls, p, shown, colours);
+    page.line_style(1);
+    page.pen_width(1.0);
+    page.text_scale(0.6);
+    draw_legend(page, shown, colours);
   }
-  pls.eop();
-}  // ~plstream ends the stream and closes the file
+}
+
+void install_colours(plstream& pls, const PageSetup& setup) {
+  pls.scmap0n(static_cast<PLINT>(setup.colours.size()));
+  for (std::size_t i = 0; i < setup.colours.size(); ++i) {
+    const std::uint32_t c = setup.colours[i];
+    pls.scol0(static_cast<PLINT>(i), static_cast<PLINT>((c >> 16) & 0xff),
+              static_cast<PLINT>((c >> 8) & 0xff), static_cast<PLINT>(c & 0xff));
+  }
+  if (setup.blue_ramp) {
+    // Low values light, high dark.
+    PLFLT pos[] = {0.0, 0.5, 1.0};
+    PLFLT r[] = {0.97, 0.42, 0.03};
+    PLFLT g[] = {0.98, 0.68, 0.19};
+    PLFLT b[] = {0.90, 0.84, 0.42};
+    pls.scmap1n(256);
+    pls.scmap1l(true, 3, pos, r, g, b, nullptr);
+  }
+}
 
 std::mutex& plot_mutex() {
   static std::mutex m;
@@ -273,16 +249,6 @@ std::mutex& plot_mutex() {
 void check_writable(const std::filesystem::path& path) {
   std::ofstream probe(path, std::ios::binary | std::ios::trunc);
   if (!probe) throw std::runtime_error(path.string() + ": cannot open for writing");
-}
-
-void write_one(const Figure& f, const char* device, const std::filesystem::path& path) {
-  check_writable(path);
-  draw(f, device, path);
-  std::error_code ec;
-  if (std::filesystem::file_size(path, ec) == 0 || ec) {
-    std::filesystem::remove(path, ec);
-    throw std::runtime_error(path.string() + ": PLplot wrote nothing (" + device + " driver)");
-  }
 }
 
 }  // namespace
@@ -325,12 +291,118 @@ Series envelope(const Series& s, std::size_t max_points) {
 
 void write_figure(const Figure& figure, const std::filesystem::path& stem) {
   validate(figure);
-  std::filesystem::path png = stem, svg = stem;
-  png += ".png";
-  svg += ".svg";
+  const Colours colours(figure);
+  const Layout l = layout(figure);
+  write_pages(stem, PageSetup{l.width, l.height, colours.cmap0(), false},
+              [&](Page& page) { draw(page, figure, l, colours); });
+}
+
+static_assert(std::is_same_v<PLFLT, double>, "Page passes doubles to PLplot as they are");
+
+void Page::viewport(double x0, double x1, double y0, double y1) {
+  pls_.vpor(x0, x1, y0, y1);
+}
+void Page::window(double x0, double x1, double y0, double y1) {
+  pls_.wind(x0, x1, y0, y1);
+}
+void Page::colour(int index) {
+  pls_.col0(index);
+}
+void Page::ramp_colour(double u) {
+  pls_.col1(u);
+}
+void Page::text_scale(double scale) {
+  pls_.schr(kCharMm, scale);
+}
+void Page::pen_width(double w) {
+  pls_.width(w);
+}
+void Page::line_style(int style) {
+  pls_.lsty(style);
+}
+void Page::fill_pattern(int pattern) {
+  pls_.psty(pattern);
+}
+void Page::symbol_scale(double scale) {
+  pls_.ssym(0.0, scale);
+}
+void Page::box(const char* x_options, double x_tick, int x_sub, const char* y_options, double y_tick,
+               int y_sub) {
+  pls_.box(x_options, x_tick, x_sub, y_options, y_tick, y_sub);
+}
+void Page::text(double x, double y, double dx, double dy, double justify, const std::string& s) {
+  pls_.ptex(x, y, dx, dy, justify, s.c_str());
+}
+void Page::side_text(const char* side, double displacement, double position, double justify,
+                     const std::string& s) {
+  pls_.mtex(side, displacement, position, justify, s.c_str());
+}
+void Page::line(std::span<const double> x, std::span<const double> y) {
+  pls_.line(static_cast<PLINT>(std::min(x.size(), y.size())), x.data(), y.data());
+}
+void Page::points(std::span<const double> x, std::span<const double> y, int symbol) {
+  pls_.poin(static_cast<PLINT>(std::min(x.size(), y.size())), x.data(), y.data(), symbol);
+}
+void Page::fill(std::span<const double> x, std::span<const double> y) {
+  pls_.fill(static_cast<PLINT>(std::min(x.size(), y.size())), x.data(), y.data());
+}
+
+void Page::grid_and_axes(const char* x_options) {
+  colour(kGrid);
+  pen_width(0.5);
+  box("g", 0.0, 0, "g", 0.0, 0);
+  colour(kInk);
+  pen_width(1.0);
+  text_scale(0.65);
+  box(x_options, 0.0, 0, "bcnstv", 0.0, 0);
+}
+
+void Page::legend(const std::vector<LegendEntry>& entries, int columns) {
+  const auto n = static_cast<PLINT>(entries.size());
+  std::vector<PLINT> opt(entries.size(), PL_LEGEND_LINE), text_col(entries.size(), kInk), line_col, line_sty;
+  std::vector<PLFLT> line_w(entries.size(), 2.0);
+  std::vector<const char*> text;
+  for (const auto& e : entries) {
+    line_col.push_back(e.colour);
+    line_sty.push_back(e.style);
+    text.push_back(e.label.c_str());
+  }
+  PLFLT w = 0.0, h = 0.0;
+  pls_.legend(&w, &h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
+              PL_POSITION_TOP | PL_POSITION_RIGHT | PL_POSITION_INSIDE, 0.01, 0.02, 0.05, kBackground, kGrid,
+              1, 0, columns, n, opt.data(), 0.6, 0.75, 1.6, 0.0, text_col.data(), text.data(), nullptr,
+              nullptr, nullptr, nullptr, line_col.data(), line_sty.data(), line_w.data(), nullptr, nullptr,
+              nullptr, nullptr);
+}
+
+void write_pages(const std::filesystem::path& stem, const PageSetup& setup,
+                 const std::function<void(Page&)>& draw) {
   const std::lock_guard<std::mutex> lock(plot_mutex());
-  write_one(figure, "pngcairo", png);
-  write_one(figure, "svg", svg);
+  for (const auto& [device, ext] : {std::pair{"pngcairo", ".png"}, std::pair{"svg", ".svg"}}) {
+    std::filesystem::path path = stem;
+    path += ext;
+    check_writable(path);
+    {
+      plstream pls;
+      pls.sdev(device);
+      pls.sfnam(path.c_str());
+      pls.spage(kDpi, kDpi, setup.width, setup.height, 0, 0);
+      install_colours(pls, setup);
+      pls.init();
+      pls.adv(0);
+      pls.smaj(2.5, 1.0);  // tick lengths in mm (also page-size independent)
+      pls.smin(1.2, 1.0);
+      pls.schr(kCharMm, 1.0);
+      Page page(pls, setup.width, setup.height);
+      draw(page);
+      pls.eop();
+    }  // ~plstream ends the stream and closes the file
+    std::error_code ec;
+    if (std::filesystem::file_size(path, ec) == 0 || ec) {
+      std::filesystem::remove(path, ec);
+      throw std::runtime_error(path.string() + ": PLplot wrote nothing (" + device + " driver)");
+    }
+  }
 }
 
 }  // namespace aero2::eval

@@ -1,5 +1,5 @@
-// The figures of a merged sweep, drawn by PLplot like eval/src/plot.cpp (PNG for pages, SVG for papers,
-// byte-identical for the same rows):
+// The figures of a merged sweep, drawn through eval/src/plot.cpp's PLplot pages (PNG for pages, SVG for
+// papers, byte-identical for the same rows):
 //   a grid over two keys: heatmap_profile_error and heatmap_worst_steady_error, one panel per controller,
 //     all on one colour scale with its colour bar (HeatmapScale), the value written in each cell, a faulted
 //     cell hatched and marked FAULT, a missing one left blank;
