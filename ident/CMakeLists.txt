@@ -3,7 +3,7 @@
 find_package(nlohmann_json 3 REQUIRED)
 add_library(aero2_ident STATIC src/recording.cpp src/fit.cpp src/outputs.cpp src/simulated_bench.cpp)
 target_include_directories(aero2_ident PUBLIC include)
-target_link_libraries(aero2_ident PUBLIC aero2_sim aero2_controllers aero2_system Eigen3::Eigen PkgConfig::IPOPT
+target_link_libraries(aero2_ident PUBLIC aero2_sim aero2_controllers aero2_controllers_mpc aero2_system Eigen3::Eigen PkgConfig::IPOPT
                       PRIVATE aero2_daemon aero2_eval nlohmann_json::nlohmann_json aero2_warnings)
 
 add_executable(aero2-ident src/aero2_ident_main.cpp)

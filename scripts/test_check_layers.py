@@ -14,7 +14,7 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 import check_layers  # noqa: E402  (the layer list itself)
 
-FOLDERS = [f for _, folders in check_layers.LAYERS for f in folders]
+FOLDERS = [f[:-2] if f.endswith("/*") else f for _, folders in check_layers.LAYERS for f in folders]
 
 
 def run(root):
@@ -25,7 +25,7 @@ def run(root):
 
 def copy_tree(dst):
     for f in FOLDERS:
-        shutil.copytree(REPO / f, dst / f, ignore=shutil.ignore_patterns("build*", "*.png", "*.safetensors"))
+        shutil.copytree(REPO / f, dst / f, dirs_exist_ok=True, ignore=shutil.ignore_patterns("build*", "*.png", "*.safetensors"))
 
 
 def append_after_includes(path, line):
@@ -46,6 +46,14 @@ CASES = [
      '#include "aero2/controllers/controller.hpp"', 1, "hal/ includes controllers/, the same layer"),
     ("a controller header includes yaml-cpp", "controllers/include/aero2/controllers/lqi_controller.hpp",
      '#include <yaml-cpp/yaml.h>', 1, "lqi_controller.hpp:{line}: controllers/ includes yaml-cpp"),
+    ("a controller leaf includes another leaf (sideways)", "controllers/ppo/src/ppo_controller.cpp",
+     '#include "aero2/controllers/mpc_params.hpp"', 1,
+     "ppo_controller.cpp:{line}: controllers/ppo/ includes controllers/mpc/, the same layer"),
+    ("the controllers' core includes a leaf (upward)", "controllers/src/lqi_controller.cpp",
+     '#include "aero2/controllers/ppo_policy.hpp"', 1,
+     "lqi_controller.cpp:{line}: controllers/ includes controllers/ppo/, a higher layer"),
+    ("a public header of the MPC includes Ipopt", "controllers/mpc/include/aero2/controllers/mpc_solver.hpp",
+     '#include <IpTNLP.hpp>', 1, "mpc_solver.hpp:{line}: a public header of controllers/mpc/ includes Ipopt"),
     ("the loop core includes the logger (RT path)", "rt/src/control_loop.cpp",
      '#include <spdlog/spdlog.h>', 1, "rt/src/control_loop.cpp:{line}: rt/ includes the logger"),
 ]

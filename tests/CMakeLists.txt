@@ -5,6 +5,21 @@ include(Catch)
 file(GLOB AERO2_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(aero2_tests test_main.cpp ${AERO2_TEST_SOURCES})
 target_link_libraries(aero2_tests PRIVATE aero2_eval aero2_system aero2_cli Catch2::Catch2 aero2_warnings)
+# test_mpc.cpp checks the TNLPs themselves: the MPC leaf's private header (controllers/mpc/src) and Ipopt.
+target_include_directories(aero2_tests PRIVATE ${PROJECT_SOURCE_DIR}/controllers/mpc/src)
+target_link_libraries(aero2_tests PRIVATE PkgConfig::IPOPT)
+# A controller folder may carry its own tests (controllers/DIR/test_*.cpp, e.g. the worked example's): compiled
+# here when the folder is built, with its private headers (DIR/src) and the tests' harnesses on their include path.
+get_property(controller_folders GLOBAL PROPERTY AERO2_CONTROLLER_FOLDERS)
+foreach(folder IN LISTS controller_folders)
+  file(GLOB folder_tests CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/controllers/${folder}/test_*.cpp)
+  if(folder_tests)
+    target_sources(aero2_tests PRIVATE ${folder_tests})
+    set_source_files_properties(
+      ${folder_tests} PROPERTIES INCLUDE_DIRECTORIES
+                                 "${PROJECT_SOURCE_DIR}/controllers/${folder}/src;${CMAKE_CURRENT_SOURCE_DIR}")
+  endif()
+endforeach()
 add_dependencies(aero2_tests aero2-eval aero2-mpc-bench aero2-plant)  # tests/test_cli_help.cpp runs them
 # The PPO trainer's pieces (tests/test_ppo*.cpp).
 target_link_libraries(aero2_tests PRIVATE aero2_train)

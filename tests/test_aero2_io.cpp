@@ -380,7 +380,7 @@ ClockRun run_hardware_clock(const std::string& board_clock_scale, std::uint64_t 
   ScopedEnv env(
       {{"AERO2_HIL_EMU_CONFIG", cfg_path.string()}, {"AERO2_HIL_EMU_BOARD_CLOCK_SCALE", board_clock_scale}});
   hal::Aero2Backend backend(cfg.aero2);
-  ctl::LqiController lqi(cfg.lqi);
+  ctl::LqiController lqi(cfg.section<ctl::LqiParams>("lqi"));
   lqi.prepare(ctl::ExecutionMode::real_time);
   ctl::Controller* slots[] = {&lqi};
   rt::ControlLoop loop(cfg.loop, backend, slots, 0);

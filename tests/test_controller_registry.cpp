@@ -1,14 +1,17 @@
 // The controller registry and the one controller-set builder aero2-eval and aero2d share
-// (config/include/aero2/system/controller_registry.hpp, docs/controllers.md). The worked example of
-// "Adding a controller" (examples/pid_controller.hpp) is registered here with its one line and run on the
-// simulated plant through aero2-eval's path.
+// (system/include/aero2/system/controller_registry.hpp, docs/controllers.md). A plug-in registered at run
+// time (register_controller, as aero2-eval --policy and the RT-contract test do) owns its section like a
+// built-in one and runs on the simulated plant through aero2-eval's path. The worked example
+// (controllers/pid) carries its own test (controllers/pid/test_pid.cpp).
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <numbers>
 
-#include "../examples/pid_controller.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/controllers/mpc_params.hpp"
+#include "aero2/controllers/plugin.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
@@ -19,74 +22,98 @@ namespace {
 
 constexpr double kDeg = std::numbers::pi / 180.0;
 
-// Registered for one test case: the suite may run every case in one process.
-struct ExampleRegistration {
-  ExampleRegistration() {
-    // The registration line of docs/controllers.md, "Adding a controller".
-    config::register_controller(
-        {"pid",
-         "PID with gravity feed-forward, poles placed on the model (examples/pid_controller.hpp)",
-         [](const config::SystemConfig& c) -> std::unique_ptr<ctl::Controller> {
-           return std::make_unique<examples::PidController>(
-               examples::PidParams{c.model, c.loop.voltage_limit});
-         },
-         {},       // configured: always (it needs only model: and loop:)
-         {},       // solver_serialised: never (no process-wide solver)
-         false});  // costly: no optimisation per update
+// A second LQI with a section of its own (controllers.lqi_slow, its period 10 ms by default), registered for
+// one test case: the suite may run every case in one process.
+struct RuntimeRegistration {
+  RuntimeRegistration() {
+    ctl::ControllerPlugin p;
+    p.name = "lqi_slow";
+    p.description = "LQI at 10 ms (tests/test_controller_registry.cpp)";
+    p.schema = {{"period_ms", "number", "10", "update period"}};
+    p.parse = ctl::parser<ctl::LqiParams>(
+        [](const config::ConfigNode& section, const ctl::LoopFacts& facts, const ctl::ControllerSections&) {
+          auto lqi = ctl::parse_lqi(section, facts);
+          lqi.period_s = section.number_in("period_ms", 10.0, 0.1, 1000.0) * 1e-3;
+          return lqi;
+        });
+    p.make = ctl::factory<ctl::LqiParams>([](const ctl::LqiParams& s, const ctl::LoopFacts&) {
+      return std::unique_ptr<ctl::Controller>(std::make_unique<ctl::LqiController>(s));
+    });
+    p.period_s = ctl::query<ctl::LqiParams>([](const ctl::LqiParams& s) { return s.period_s; });
+    config::register_controller(std::move(p));
   }
-  ~ExampleRegistration() { config::unregister_controller("pid"); }
-  ExampleRegistration(const ExampleRegistration&) = delete;
-  ExampleRegistration& operator=(const ExampleRegistration&) = delete;
+  ~RuntimeRegistration() { config::unregister_controller("lqi_slow"); }
+  RuntimeRegistration(const RuntimeRegistration&) = delete;
+  RuntimeRegistration& operator=(const RuntimeRegistration&) = delete;
 };
+
+// The registered names that configs/sim.yaml leaves unconfigured, in registry order.
+std::vector<std::string> unconfigured_in(const config::SystemConfig& config) {
+  std::vector<std::string> names;
+  for (const auto& p : config::registered_controllers()) {
+    if (!p.experiment && !config::controller_configured(config, p.name)) names.push_back(p.name);
+  }
+  return names;
+}
 
 }  // namespace
 
-TEST_CASE("a controller added with one registration line is configured, selectable and runs in the loop",
+TEST_CASE("a controller registered at run time owns its section, is selectable and runs in the loop",
           "[controllers][registry]") {
-  const ExampleRegistration pid;
+  const RuntimeRegistration slow;
   const auto names = config::controller_names();
   REQUIRE(names.size() >= 5);
   CHECK(std::vector<std::string>(names.begin(), names.begin() + 4) ==
         std::vector<std::string>{"lqi", "mpc", "ppo", "fast"});
-  CHECK(names.back() == "pid");
+  CHECK(names.back() == "lqi_slow");
 
-  // The configuration accepts it by name (`controller:` is checked against the registry).
-  const auto chosen = config::load_system_config_string("controller: pid\n", "pid.yaml");
-  CHECK(chosen.controller == "pid");
+  // The configuration accepts it by name (`controller:` is checked against the registry) and its section's
+  // keys (strict: anything else is refused, with file, line and key).
+  const auto chosen = config::load_system_config_string(
+      "controller: lqi_slow\ncontrollers:\n  lqi_slow:\n    period_ms: 20\n", "slow.yaml");
+  CHECK(chosen.controller == "lqi_slow");
+  CHECK(chosen.section<ctl::LqiParams>("lqi_slow").period_s == Approx(0.02));
+  CHECK_THROWS_WITH(
+      config::load_system_config_string("controllers:\n  lqi_slow:\n    period_msec: 20\n", "slow.yaml"),
+      "slow.yaml:3:5: controllers.lqi_slow.period_msec: unknown key");
+  // Its period is checked against the base tick like every controller's.
+  CHECK_THROWS_WITH(
+      config::load_system_config_string("controllers:\n  lqi_slow:\n    period_ms: 3\n", "slow.yaml"),
+      Catch::Contains("controllers.lqi_slow.period_ms: period 3 ms is not a whole multiple"));
 
   const auto config = config::load_system_config(AERO2_SOURCE_DIR "/configs/sim.yaml");
-  CHECK(config::controller_configured(config, "pid"));
-  CHECK_FALSE(config::controller_solver_serialised(config, "pid"));
+  CHECK(config::controller_configured(config, "lqi_slow"));
+  CHECK_FALSE(config::controller_solver_serialised(config, "lqi_slow"));
   // MPC is serialised only when its Ipopt uses MUMPS (not thread-safe); the default dense solver is
   // reentrant.
   CHECK_FALSE(config::controller_solver_serialised(config, "mpc"));
   auto with_mumps = config;
-  with_mumps.mpc.kkt_solver = ctl::KktSolver::mumps;
+  with_mumps.edit_section<ctl::MpcParams>("mpc",
+                                          [](ctl::MpcParams& p) { p.kkt_solver = ctl::KktSolver::mumps; });
   CHECK(config::controller_solver_serialised(with_mumps, "mpc"));
 
-  // aero2d's set: every configured controller, the example among them.
+  // aero2d's set: every configured controller, the new one among them.
   const auto set = config::build_controller_set(config, {"all", config.controller, true},
                                                 ctl::ExecutionMode::virtual_clock);
-  REQUIRE(set.slot_of("pid"));
-  CHECK(set.slots[*set.slot_of("pid")]->name() == "pid");
-  // Only what sim.yaml does not configure is left out: the external controller (no controllers.external).
-  REQUIRE(set.left_out.size() == 1);
+  REQUIRE(set.slot_of("lqi_slow"));
+  CHECK(set.slots[*set.slot_of("lqi_slow")]->period_s() == Approx(0.01));
+  // Only what sim.yaml does not configure is left out: the external controller (no controllers.external),
+  // and an example controller that needs its own section (controllers/pid, when built).
+  const auto unconfigured = unconfigured_in(config);
+  REQUIRE(!unconfigured.empty());
+  CHECK(unconfigured[0] == "external");
+  REQUIRE(set.left_out.size() == unconfigured.size());
   CHECK(set.left_out[0].name == "external");
   CHECK_FALSE(set.left_out[0].failed);
 
-  // aero2-eval's path: the paper's step tests on a fresh simulated plant with a fresh controller. The
-  // triple pole at −1.5 rad/s settles in ~5 s; 60 s after the step the integrator has removed the error
-  // down to the encoder's resolution (0.18°).
-  for (const double target : {10.0, -20.0, 40.0}) {
+  // aero2-eval's path: the paper's step tests on a fresh simulated plant with a fresh controller.
+  for (const double target : {10.0, -20.0}) {
     INFO("step to " << target << " deg");
-    const auto run = eval::run_protocol_segment(config, "pid", rt::ReferenceProfile::step(target * kDeg));
+    const auto run =
+        eval::run_protocol_segment(config, "lqi_slow", rt::ReferenceProfile::step(target * kDeg));
     REQUIRE_FALSE(run.faulted);
     REQUIRE(run.samples.size() > 30000);
-    const auto& last = run.samples.back();
-    CHECK(std::abs(last.pitch_rad / kDeg - target) <= 0.2);
-    double peak = 0.0;
-    for (const auto& s : run.samples) peak = std::max(peak, std::abs(s.pitch_rad / kDeg));
-    CHECK(peak <= std::abs(target) * 1.3);  // bounded overshoot: the anti-windup holds with 40° (saturated)
+    CHECK(std::abs(run.samples.back().pitch_rad / kDeg - target) <= 0.2);
   }
 }
 
@@ -97,8 +124,9 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
   const auto all = config::build_controller_set(config, config::ControllerChoice::named("all"),
                                                 ctl::ExecutionMode::virtual_clock);
   CHECK(all.names == std::vector<std::string>{"lqi", "mpc", "fast"});
-  // ppo (no policy) and external (no socket) are registered but not configured.
-  REQUIRE(all.left_out.size() == 2);
+  // ppo (no policy) and external (no socket) are registered but not configured (and the example controller
+  // without its section, when built).
+  REQUIRE(all.left_out.size() >= 2);
   CHECK(all.left_out[0].name == "ppo");
   CHECK(all.left_out[0].reason == "not configured");
   CHECK_FALSE(all.left_out[0].failed);
@@ -118,16 +146,15 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
       Catch::Contains("not configured"));
   CHECK_THROWS_WITH(config::build_controller_set(config, config::ControllerChoice::named("pd"),
                                                  ctl::ExecutionMode::virtual_clock),
-                    Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast, external)"));
+                    Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast, external"));
 
-  CHECK_THROWS_AS(config::register_controller(
-                      {"lqi",
-                       "again",
-                       [](const config::SystemConfig&) { return std::unique_ptr<ctl::Controller>(); },
-                       {},
-                       {},
-                       false}),
-                  std::invalid_argument);
+  const auto before = config::controller_names();
+  ctl::ControllerPlugin again;
+  again.name = "lqi";
+  again.make = [](const ctl::ControllerSettings*, const ctl::LoopFacts&) {
+    return std::unique_ptr<ctl::Controller>();
+  };
+  CHECK_THROWS_AS(config::register_controller(again), std::invalid_argument);
   CHECK_FALSE(config::unregister_controller("lqi"));  // built-in controllers stay
-  CHECK(config::controller_names().size() == 5);
+  CHECK(config::controller_names() == before);
 }

@@ -131,13 +131,13 @@ double reference_at(std::uint64_t tick) {
 TEST_CASE("external controller in lockstep: a Python PD reproduces the same PD in C++", "[external]") {
   const auto dir = temp_folder();
   const auto config = external_config(dir, "", 10.0);
-  REQUIRE(config.external.has_value());
+  REQUIRE(config.optional_section<ctl::ExternalParams>("external") != nullptr);
   auto ext = config::make_controller(config, "external");
   ext->prepare(ctl::ExecutionMode::virtual_clock);
   auto* ext_raw = dynamic_cast<ctl::ExternalController*>(ext.get());
   REQUIRE(ext_raw != nullptr);
   LoopBench python(config, std::move(ext));
-  LoopBench cpp(config, std::make_unique<CppPd>(*config.external));
+  LoopBench cpp(config, std::make_unique<CppPd>(config.section<ctl::ExternalParams>("external")));
   python.loop->request_arm(true);
   cpp.loop->request_arm(true);
   double worst = 0.0;

@@ -253,9 +253,9 @@ TEST_CASE("LQI, MPC and fast are designed on the identified model: the gains the
   CHECK(m.gravity == Approx(t.params.model.gravity).epsilon(0.03));
   CHECK(m.input_gain == Approx(t.params.model.input_gain).epsilon(0.03));
   // Every controller's design model is the file's model:.
-  CHECK(cfg.lqi.model.gravity == m.gravity);
-  CHECK(cfg.mpc.model.input_gain == m.input_gain);
-  CHECK(cfg.fast.model.damping == m.damping);
+  CHECK(cfg.section<ctl::LqiParams>("lqi").model.gravity == m.gravity);
+  CHECK(cfg.section<ctl::MpcParams>("mpc").model.input_gain == m.input_gain);
+  CHECK(cfg.section<ctl::FastTrackingParams>("fast").model.damping == m.damping);
 
   // LQI: K is the LQ gain of the augmented identified model (computed here independently).
   const auto lqi = config::make_controller(cfg, "lqi");
@@ -266,9 +266,12 @@ TEST_CASE("LQI, MPC and fast are designed on the identified model: the gains the
   a.topLeftCorner(2, 2) = ss.a;
   a(2, 0) = -1.0;
   b.topRows(2) = ss.b;
-  Eigen::MatrixXd q = Eigen::Vector3d(cfg.lqi.q[0], cfg.lqi.q[1], cfg.lqi.q[2]).asDiagonal();
+  Eigen::MatrixXd q =
+      Eigen::Vector3d(cfg.section<ctl::LqiParams>("lqi").q[0], cfg.section<ctl::LqiParams>("lqi").q[1],
+                      cfg.section<ctl::LqiParams>("lqi").q[2])
+          .asDiagonal();
   Eigen::MatrixXd r(1, 1);
-  r(0, 0) = cfg.lqi.r;
+  r(0, 0) = cfg.section<ctl::LqiParams>("lqi").r;
   const Eigen::RowVector3d expected = ctl::lqr_gain(a, b, q, r).row(0);
   CHECK((l->gain() - expected).norm() < 1e-6 * expected.norm());
   const auto lqi_paper = config::make_controller(paper, "lqi");
@@ -282,7 +285,7 @@ TEST_CASE("LQI, MPC and fast are designed on the identified model: the gains the
   const auto mpc = config::make_controller(cfg, "mpc");
   const auto* mc = dynamic_cast<const ctl::MpcController*>(mpc.get());
   REQUIRE(mc != nullptr);
-  const auto d = ctl::discretise_zoh(ss, cfg.mpc.period_s);
+  const auto d = ctl::discretise_zoh(ss, cfg.section<ctl::MpcParams>("mpc").period_s);
   CHECK((mc->design().a - d.a).norm() < 1e-12);
   CHECK((mc->design().b - d.b).norm() < 1e-12);
   const auto mpc_paper = config::make_controller(paper, "mpc");

@@ -81,9 +81,9 @@ nlohmann::json read_json(const std::filesystem::path& path) {
 TEST_CASE("identification: without the section there is the paper's plan, 104 s of 0..±7.5 V",
           "[identification][config]") {
   const auto c = config::load_system_config_string("controller: lqi\n", "/tmp/ident.yaml");
-  REQUIRE(c.identification.plans.size() == 1);
-  CHECK(c.identification.default_plan == "paper");
-  const auto& paper = c.identification.plans[0];
+  REQUIRE(c.section<ctl::IdentifySettings>("identify").plans.plans.size() == 1);
+  CHECK(c.section<ctl::IdentifySettings>("identify").plans.default_plan == "paper");
+  const auto& paper = c.section<ctl::IdentifySettings>("identify").plans.plans[0];
   CHECK(paper.kind == ctl::ExcitationKind::steps);
   CHECK_FALSE(paper.closed_loop);
   CHECK(paper.levels_v == std::vector<double>{0, 1.5, 3, 4.5, 6, 7.5, 0, -1.5, -3, -4.5, -6, -7.5, 0});
@@ -162,7 +162,7 @@ TEST_CASE("identification: every bad plan stops the start with file, line and ke
       "loop:\n  voltage_limit: 7\nsafety:\n  inertia_error: 0\n  voltage_shortfall: 0\n  "
       "absolute_model_error: 0\n",
       "/tmp/ident.yaml");
-  CHECK(low.identification.plans.empty());
+  CHECK(low.section<ctl::IdentifySettings>("identify").plans.plans.empty());
   // A good file: steps with durations, a closed-loop PRBS, a chirp, and the default named.
   const auto good = config::load_system_config_string(
       "identification:\n  plan: prbs\n  plans:\n    short:\n      levels_v: [0, 3, 0]\n      durations_s: "
@@ -172,10 +172,12 @@ TEST_CASE("identification: every bad plan stops the start with file, line and ke
       "    sweep:\n      kind: chirp\n      amplitude_v: 2\n      f0_hz: 0.05\n      f1_hz: 2\n      "
       "duration_s: 40\n",
       "/tmp/ident.yaml");
-  REQUIRE(good.identification.plans.size() == 4);  // paper first, then the file's in file order
-  CHECK(good.identification.plans[0].name == "paper");
-  CHECK(good.identification.default_plan == "prbs");
-  const auto& prbs = good.identification.plans[*good.identification.find("prbs")];
+  REQUIRE(good.section<ctl::IdentifySettings>("identify").plans.plans.size() ==
+          4);  // paper first, then the file's in file order
+  CHECK(good.section<ctl::IdentifySettings>("identify").plans.plans[0].name == "paper");
+  CHECK(good.section<ctl::IdentifySettings>("identify").plans.default_plan == "prbs");
+  const auto& prbs = good.section<ctl::IdentifySettings>("identify")
+                         .plans.plans[*good.section<ctl::IdentifySettings>("identify").plans.find("prbs")];
   CHECK(prbs.closed_loop);
   CHECK(prbs.set_point_rad == Approx(20 * kDeg));
   CHECK(prbs.bit_s == Approx(0.1));

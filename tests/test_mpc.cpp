@@ -15,9 +15,9 @@
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/controllers/mpc_design.hpp"
-#include "aero2/controllers/mpc_problem.hpp"
 #include "aero2/controllers/mpc_solver.hpp"
 #include "aero2/system/system_config.hpp"
+#include "mpc_problem.hpp"  // the MPC leaf's private header (controllers/mpc/src)
 
 using namespace aero2;
 
@@ -426,17 +426,17 @@ TEST_CASE("MPC configuration: the paper's values load, bad values are start-up e
   if (ppo != names.end()) CHECK(mpc < ppo);
 
   const auto c = config::load_system_config(AERO2_SOURCE_DIR "/configs/sim.yaml");
-  CHECK(c.mpc.horizon == 60);
-  CHECK(c.mpc.period_s == Approx(0.02));
-  CHECK(c.mpc.q(0, 0) == 10.0);
-  CHECK(c.mpc.q(1, 1) == 1.0);
-  CHECK(c.mpc.r == 0.01);
-  CHECK(c.mpc.input_limit == 24.0);
-  CHECK(c.mpc.prediction == ctl::MpcModel::linear);
-  CHECK_FALSE(c.mpc.pitch_constrained);
+  CHECK(c.section<ctl::MpcParams>("mpc").horizon == 60);
+  CHECK(c.section<ctl::MpcParams>("mpc").period_s == Approx(0.02));
+  CHECK(c.section<ctl::MpcParams>("mpc").q(0, 0) == 10.0);
+  CHECK(c.section<ctl::MpcParams>("mpc").q(1, 1) == 1.0);
+  CHECK(c.section<ctl::MpcParams>("mpc").r == 0.01);
+  CHECK(c.section<ctl::MpcParams>("mpc").input_limit == 24.0);
+  CHECK(c.section<ctl::MpcParams>("mpc").prediction == ctl::MpcModel::linear);
+  CHECK_FALSE(c.section<ctl::MpcParams>("mpc").pitch_constrained);
   const auto n = config::load_system_config(AERO2_SOURCE_DIR "/configs/sim-nmpc.yaml");
-  CHECK(n.mpc.prediction == ctl::MpcModel::nonlinear);
-  CHECK(n.mpc.formulation == ctl::MpcFormulation::sparse);
+  CHECK(n.section<ctl::MpcParams>("mpc").prediction == ctl::MpcModel::nonlinear);
+  CHECK(n.section<ctl::MpcParams>("mpc").formulation == ctl::MpcFormulation::sparse);
   CHECK(config::make_controller(n, "mpc")->name() == "nmpc");
 
   struct Bad {

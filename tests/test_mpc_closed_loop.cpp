@@ -24,8 +24,10 @@ constexpr double kDeg = std::numbers::pi / 180.0;
 
 config::SystemConfig load(const char* file) {
   auto c = config::load_system_config(file);
-  c.mpc.deadline_fraction = 1e3;
-  c.mpc.max_iter = 500;
+  c.edit_section<ctl::MpcParams>("mpc", [](ctl::MpcParams& p) {
+    p.deadline_fraction = 1e3;
+    p.max_iter = 500;
+  });
   return c;
 }
 
@@ -93,10 +95,12 @@ TEST_CASE("MPC on the default simulated plant meets the acceptance bands", "[mpc
 TEST_CASE("MPC tracks a target beyond the soft pitch range up to the limit and not past it, LQI overshoots",
           "[mpc][closed_loop]") {
   auto c = load(AERO2_SOURCE_DIR "/configs/sim.yaml");
-  c.mpc.pitch_constrained = true;
-  c.mpc.pitch_min_rad = -30.0 * kDeg;
-  c.mpc.pitch_max_rad = 30.0 * kDeg;
-  c.mpc.formulation = ctl::MpcFormulation::sparse;
+  c.edit_section<ctl::MpcParams>("mpc", [](ctl::MpcParams& p) {
+    p.pitch_constrained = true;
+    p.pitch_min_rad = -30.0 * kDeg;
+    p.pitch_max_rad = 30.0 * kDeg;
+    p.formulation = ctl::MpcFormulation::sparse;
+  });
   // Tolerance: the constraint acts on the observer's prediction of the output; the 0.18° encoder and the
   // linear model's error on the sin θ plant (absorbed by d̂ only with the observer's lag) let the true pitch
   // exceed the limit by a fraction of a degree in the transient (measured ≈ 0.6°).
@@ -117,9 +121,11 @@ TEST_CASE("MPC tracks a target beyond the soft pitch range up to the limit and n
 TEST_CASE("MPC soft pitch-rate limit slows the step down", "[mpc][closed_loop]") {
   auto c = load(AERO2_SOURCE_DIR "/configs/sim.yaml");
   const auto free = run_step(c, "mpc", 40.0);
-  c.mpc.rate_constrained = true;
-  c.mpc.rate_limit_rad_s = 15.0 * kDeg;
-  c.mpc.formulation = ctl::MpcFormulation::sparse;
+  c.edit_section<ctl::MpcParams>("mpc", [](ctl::MpcParams& p) {
+    p.rate_constrained = true;
+    p.rate_limit_rad_s = 15.0 * kDeg;
+    p.formulation = ctl::MpcFormulation::sparse;
+  });
   const auto limited = run_step(c, "mpc", 40.0);
   std::printf("rate limit 15°/s: peak rate %.1f°/s (free %.1f°/s), final %.2f°\n", limited.peak_rate_deg_s,
               free.peak_rate_deg_s, limited.metrics.y_final);
@@ -132,7 +138,7 @@ TEST_CASE("MPC soft pitch-rate limit slows the step down", "[mpc][closed_loop]")
 
 TEST_CASE("MPC has zero steady-state error under a constant output disturbance", "[mpc][closed_loop]") {
   auto c = load(AERO2_SOURCE_DIR "/configs/sim.yaml");
-  ctl::MpcController mpc(c.mpc);
+  ctl::MpcController mpc(c.section<ctl::MpcParams>("mpc"));
   mpc.prepare(ctl::ExecutionMode::virtual_clock);
   const auto& d = mpc.design();
   // The prediction model itself as the plant, its output shifted by a constant (a miscalibrated encoder).

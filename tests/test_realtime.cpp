@@ -80,7 +80,7 @@ rt::RealtimeParams test_params() {
 struct Bench {
   config::SystemConfig config = config::load_system_config(AERO2_SOURCE_DIR "/configs/sim.yaml");
   hal::SimBackend sim{config.sim};
-  ctl::LqiController lqi{config.lqi};
+  ctl::LqiController lqi{config.section<ctl::LqiParams>("lqi")};
   std::vector<ctl::Controller*> controllers{&lqi};
   rt::ReferencePlayer reference{{rt::ReferenceProfile::paper_80s()}, 0.002};
   Bench() {
@@ -329,7 +329,7 @@ TEST_CASE("Switching controllers under the real clock is bumpless", "[realtime]"
   // must keep the 0.5-s means within kLostState: a switch that loses the controller's state (integrator at
   // 0) moved them by 5–7 V, stalls by up to 1.64 V (measured under stress-ng --cpu 4 beside two builds).
   Bench b;
-  auto stiff_params = b.config.lqi;
+  auto stiff_params = b.config.section<ctl::LqiParams>("lqi");
   stiff_params.q = {40.0, 1.0, 400.0};  // a different design: a raw switch would jump
   ctl::LqiController stiff(stiff_params);
   std::vector<ctl::Controller*> both{&b.lqi, &stiff};

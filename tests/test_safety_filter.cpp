@@ -495,7 +495,7 @@ TEST_CASE("safety filter: the rate estimate stays inside its error bound", "[saf
 
 TEST_CASE("safety filter: the LQI's integrator holds while the filter holds its output back", "[safety]") {
   const auto c = sim_config();
-  ctl::LqiController lqi(c.lqi);
+  ctl::LqiController lqi(c.section<ctl::LqiParams>("lqi"));
   ctl::ControlInput in;
   in.reference_rad = 40.0 * kDeg;
   in.pitch_rad = 0.0;

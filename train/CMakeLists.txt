@@ -1,7 +1,7 @@
 # The PPO trainer (docs/ppo.md): batched MLPs, SB3's PPO, the vectorised environment on sim_backend.
 add_library(aero2_train STATIC src/train_config.cpp src/pitch_env.cpp src/ppo_trainer.cpp src/ppo_checkpoint.cpp)
 target_include_directories(aero2_train PUBLIC include)
-target_link_libraries(aero2_train PUBLIC aero2_system aero2_controllers aero2_rt aero2_sim aero2_config Eigen3::Eigen
+target_link_libraries(aero2_train PUBLIC aero2_system aero2_controllers aero2_controllers_ppo aero2_rt aero2_sim aero2_config Eigen3::Eigen
                       Threads::Threads PRIVATE aero2_warnings)
 # Nothing here reads errno; without it GCC can vectorise sqrt in Adam's element loop.
 target_compile_options(aero2_train PRIVATE -fno-math-errno)

@@ -18,11 +18,10 @@ constexpr double kMinPlanRad = 0.5 * kDeg;
 
 }  // namespace
 
-FastTrackingParams parse_fast_tracking(const config::ConfigNode& node, const sim::PitchModel& model,
-                                       double voltage_limit) {
+FastTrackingParams parse_fast_tracking(const config::ConfigNode& node, const LoopFacts& facts) {
   FastTrackingParams p;
-  p.model = model;
-  p.voltage_limit = voltage_limit;
+  p.model = facts.model;
+  p.voltage_limit = facts.voltage_limit;
   p.period_s = node.number_in("period_ms", p.period_s * 1e3, 0.1, 100.0) * 1e-3;
   p.plan_voltage_fraction = node.number_in("plan_voltage_fraction", p.plan_voltage_fraction, 0.1, 1.0);
   p.brake_voltage_fraction = node.number_in("brake_voltage_fraction", p.brake_voltage_fraction, 0.1, 1.0);

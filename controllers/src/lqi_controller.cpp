@@ -8,10 +8,10 @@
 
 namespace aero2::ctl {
 
-LqiParams parse_lqi(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit) {
+LqiParams parse_lqi(const config::ConfigNode& node, const LoopFacts& facts) {
   LqiParams p;
-  p.model = model;
-  p.voltage_limit = voltage_limit;
+  p.model = facts.model;
+  p.voltage_limit = facts.voltage_limit;
   p.period_s = node.number_in("period_ms", p.period_s * 1e3, 0.1, 1000.0) * 1e-3;
   const auto q = node.numbers("Q", {p.q[0], p.q[1], p.q[2]}, 3);
   for (std::size_t i = 0; i < 3; ++i) {

@@ -58,7 +58,7 @@ nlohmann::json PlantService::identify(const std::string& requested) {
     }
     return error_reply("identify: not available in this daemon");
   }
-  const auto& plans = config_.identification;
+  const auto& plans = config_.section<ctl::IdentifySettings>("identify").plans;
   const std::string name = requested.empty() ? plans.default_plan : requested;
   const auto index = plans.find(name);
   if (!index) {

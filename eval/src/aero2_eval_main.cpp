@@ -44,11 +44,14 @@ int main(int argc, char** argv) {
       "against\n"
       "--baseline beyond its tolerances.");
   app.add_option("--config", config_path, "System configuration (YAML)")->type_name("FILE")->required();
-  std::string registered;
-  for (const auto& n : aero2::config::controller_names()) registered += n + ", ";
-  app.add_option("--controller", controller, registered + "or all (every configured one)")
+  // The names are the registry's (--list): this text does not change when a controller is added.
+  app.add_option("--controller", controller,
+                 "A registered controller (--list), or all (every configured one)")
       ->type_name("NAME")
       ->capture_default_str();
+  bool list = false;
+  app.add_flag("--list", list,
+               "Print the registered controllers, whether --config configures each, and their descriptions");
   app.add_option("--out", out_dir, "Output folder (created if needed)")
       ->type_name("DIR")
       ->capture_default_str();
@@ -82,6 +85,15 @@ int main(int argc, char** argv) {
   try {
     const auto config = aero2::config::load_system_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
+    if (list) {
+      for (const auto& p : aero2::config::registered_controllers()) {
+        const char* state = p.experiment                                           ? "experiment"
+                            : aero2::config::controller_configured(config, p.name) ? "configured"
+                                                                                   : "not configured";
+        std::printf("%-10s %-15s %s\n", p.name.c_str(), state, p.description.c_str());
+      }
+      return 0;
+    }
     std::vector<std::string> names;
     {
       // Built once here to fail fast on a bad name or design (and destroyed at once); every run then builds

@@ -102,14 +102,14 @@ void register_policies(const ModeOptions& modes) {
       throw config::ConfigError("--policy " + spec + ": " + e.what());
     }
     params.period_s = params.policy->metadata().period_s;  // the rate it was trained at
-    config::register_controller({name,
-                                 "PPO policy " + file + " (--policy)",
-                                 [params](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
-                                   return std::make_unique<ctl::PpoController>(params);
-                                 },
-                                 {},
-                                 {},
-                                 false});
+    ctl::ControllerPlugin plugin;  // no section of its own: the file named on the command line
+    plugin.name = name;
+    plugin.description = "PPO policy " + file + " (--policy)";
+    plugin.make = [params](const ctl::ControllerSettings*,
+                           const ctl::LoopFacts&) -> std::unique_ptr<ctl::Controller> {
+      return std::make_unique<ctl::PpoController>(params);
+    };
+    config::register_controller(std::move(plugin));
   }
 }
 

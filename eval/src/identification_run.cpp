@@ -9,8 +9,9 @@ namespace aero2::eval {
 
 IdentificationRun run_identification_virtual(const config::SystemConfig& config, std::string_view plan,
                                              double tail_s) {
-  const std::string name = plan.empty() ? config.identification.default_plan : std::string(plan);
-  const auto index = config.identification.find(name);
+  const auto& plans = config.section<ctl::IdentifySettings>("identify").plans;
+  const std::string name = plan.empty() ? plans.default_plan : std::string(plan);
+  const auto index = plans.find(name);
   if (!index) {
     throw config::ConfigError(config.file.string() + ": identification.plans: no plan '" + name + "'");
   }

@@ -296,7 +296,7 @@ int main(int argc, char** argv) {
   try {
     const auto config = aero2::config::load_system_config(config_path);
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
-    MpcParams params = config.mpc;
+    MpcParams params = config.section<MpcParams>("mpc");
     if (model == "linear") params.prediction = MpcModel::linear;
     if (model == "nonlinear") params.prediction = MpcModel::nonlinear;
     if (solver_priority >= 0) params.solver_thread_priority = solver_priority;

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/eval/evaluation.hpp"
@@ -164,16 +165,12 @@ py::tuple evaluate_python(const std::filesystem::path& config_path, const std::s
          return std::make_unique<aero2::python::PythonController>(borrowed, period_s, name, errors);
        },
        true}};
-  // The loop refuses a period that is not a whole multiple of its base period: checked before the runs.
-  {
-    aero2::python::PythonController probe(borrowed, period_s, name, errors);
-    aero2::ctl::Controller* slots[] = {&probe};
-    auto backend = aero2::config::make_sim_backend(config);
-    try {
-      aero2::rt::ControlLoop check(config.loop, *backend, slots, 0);
-    } catch (const std::invalid_argument& e) {
-      throw py::value_error(e.what());
-    }
+  // The loop refuses a period that is not a whole multiple of its base period (ctl::whole_ticks, the one
+  // rule): checked before the runs, in the loop's words.
+  if (aero2::ctl::whole_ticks(period_s, config.loop.base_period_s) == 0) {
+    throw py::value_error("controller '" + name + "': period " + std::to_string(period_s) +
+                          " s is not a whole multiple of the base period " +
+                          std::to_string(config.loop.base_period_s) + " s");
   }
   std::vector<aero2::eval::ControllerEvaluation> results;
   {

@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "aero2/controllers/loop_facts.hpp"
+
 namespace aero2::rt {
 
 namespace {
@@ -53,9 +55,8 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
   rate_window_ = std::clamp<std::size_t>(static_cast<std::size_t>(std::lround(0.02 / config_.base_period_s)),
                                          1, kPitchHistory - 1);
   for (const auto* c : controllers_) {
-    const double ratio = c->period_s() / config_.base_period_s;
-    const auto n = static_cast<std::uint64_t>(std::llround(ratio));
-    if (n < 1 || std::abs(ratio - static_cast<double>(n)) > 1e-6 * ratio) {
+    const std::uint64_t n = ctl::whole_ticks(c->period_s(), config_.base_period_s);
+    if (n == 0) {
       throw std::invalid_argument(
           "controller '" + std::string(c->name()) + "': period " + std::to_string(c->period_s()) +
           " s is not a whole multiple of the base period " + std::to_string(config_.base_period_s) + " s");

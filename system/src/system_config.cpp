@@ -8,11 +8,11 @@
 
 #include "aero2/base/log.hpp"
 #include "aero2/config/config_node.hpp"
-#include "aero2/controllers/external_controller.hpp"
 #include "aero2/hal/aero2_backend.hpp"
 #include "aero2/hal/can_backend.hpp"
 #include "aero2/hal/can_config.hpp"
 #include "aero2/sim/plant_config.hpp"
+#include "aero2/system/controller_registry.hpp"
 
 namespace aero2::config {
 
@@ -120,6 +120,21 @@ rt::SafetyConfig parse_safety(const ConfigNode& node, const SystemConfig& c) {
   return s;
 }
 
+// A plug-in's section (ControllerPlugin::section_path(): "controllers.lqi", "identification"); an absent
+// optional section is nullopt, an absent other one an empty mapping at its path (all defaults).
+std::optional<ConfigNode> section_node(const ConfigNode& root, const ctl::ControllerPlugin& plugin) {
+  const std::string path = plugin.section_path();
+  ConfigNode node = root;
+  std::size_t from = 0;
+  for (std::size_t dot = path.find('.'); dot != std::string::npos; dot = path.find('.', from)) {
+    node = node.child_or_empty(std::string_view(path).substr(from, dot - from));
+    from = dot + 1;
+  }
+  const std::string_view last = std::string_view(path).substr(from);
+  if (plugin.optional_section) return node.optional_child(last);
+  return node.child_or_empty(last);
+}
+
 SystemConfig parse(const ConfigDocument& doc) {
   const ConfigNode root = doc.root();
   SystemConfig c;
@@ -137,36 +152,35 @@ SystemConfig parse(const ConfigDocument& doc) {
   c.loop.safety = parse_safety(root.child_or_empty("safety"), c);
   const auto names = controller_names();
   c.controller = root.choice("controller", "lqi", names);
-  const ConfigNode controllers = root.child_or_empty("controllers");
-  c.lqi = ctl::parse_lqi(controllers.child_or_empty("lqi"), c.model, c.loop.voltage_limit);
-  c.mpc = ctl::parse_mpc(controllers.child_or_empty("mpc"), c.model, c.loop.voltage_limit,
-                         c.loop.pitch_limit_rad);
-  c.fast = ctl::parse_fast_tracking(controllers.child_or_empty("fast"), c.model, c.loop.voltage_limit);
-  if (const auto ppo = controllers.optional_child("ppo")) c.ppo = ctl::parse_ppo(*ppo, c.loop.voltage_limit);
-  if (const auto ext = controllers.optional_child("external"))
-    c.external = ctl::parse_external(*ext, c.lqi, c.loop.base_period_s, c.loop.voltage_limit);
-  if (c.controller == "external" && !c.external)
-    root.fail("controller", "external needs a controllers.external section (socket: PATH)");
-  if (c.controller == "ppo" && !c.ppo.load_error.empty()) throw ConfigError(c.ppo.load_error);
-  if (c.controller == "ppo" && !c.ppo.policy)
-    root.fail("controller", "ppo needs controllers.ppo.policy (a policy file)");
-  c.identification = ctl::parse_identification(root.child_or_empty("identification"), c.loop.base_period_s,
-                                               c.loop.voltage_limit, c.loop.pitch_limit_rad);
   c.daemon = daemon::parse_daemon_params(root, c.loop.pitch_limit_rad / kDeg, c.backend != "sim");
   c.log_level = parse_log_level(root);
-  // A SCHED_FIFO solver thread at or above the loop's priority could preempt the base tick with a solve.
-  if (c.mpc.solver_thread_priority > 0 && c.mpc.solver_thread_priority >= c.daemon.rt.priority) {
-    controllers.child_or_empty("mpc").child_or_empty("solver").fail(
-        "thread_priority", "must be below rt.priority (" + std::to_string(c.daemon.rt.priority) +
-                               ") so that a solve never preempts the 2-ms loop");
+  // Every registered controller's section, in registry order (a later one may use an earlier one's: external
+  // and identify take controllers.lqi's design), each given the loop's facts.
+  const ctl::LoopFacts facts = c.facts();
+  const auto plugins = registered_controllers();
+  for (const auto& plugin : plugins) {
+    if (!plugin.parse) continue;
+    const auto section = section_node(root, plugin);
+    if (section) c.controllers.put(plugin.name, plugin.parse(*section, facts, c.controllers));
   }
-  // Each controller runs every N-th base tick: a period that is no whole multiple cannot be run (the loop
-  // would refuse it later without the file and line).
-  const auto check_period = [&](const char* name, double period_s) {
-    const double ratio = period_s / c.loop.base_period_s;
-    const double n = std::round(ratio);
-    if (n >= 1.0 && std::abs(ratio - n) <= 1e-6 * ratio) return;
-    const ConfigNode section = controllers.child_or_empty(name);
+  // The selected controller must be configured and buildable before anything runs.
+  for (const auto& plugin : plugins) {
+    if (plugin.name != c.controller) continue;
+    const ctl::ControllerSettings* settings = c.controllers.find(plugin.name);
+    if (!plugin_configured(plugin, settings)) {
+      root.fail("controller", plugin.name + " needs a " + plugin.section_path() + " section" +
+                                  (plugin.needs.empty() ? std::string() : " (" + plugin.needs + ")"));
+    }
+    if (settings != nullptr && plugin.check_selected) plugin.check_selected(*settings);
+  }
+  // Each controller runs every N-th base tick (ctl::whole_ticks): a period that is no whole multiple cannot
+  // be run (the loop would refuse it later without the file and line).
+  for (const auto& plugin : plugins) {
+    const ctl::ControllerSettings* settings = c.controllers.find(plugin.name);
+    if (settings == nullptr || !plugin.period_s) continue;
+    const double period_s = plugin.period_s(*settings);
+    if (!(period_s > 0.0) || ctl::whole_ticks(period_s, c.loop.base_period_s) != 0) continue;
+    const ConfigNode section = *section_node(root, plugin);
     if (section.has("period_ms")) {
       section.fail("period_ms", "period " + format_ms(period_s) +
                                     " ms is not a whole multiple of loop.base_period_ms (" +
@@ -174,16 +188,12 @@ SystemConfig parse(const ConfigDocument& doc) {
     }
     // The controller's period is its default (or the policy's): the base tick is the key that was set.
     const ConfigNode loop = root.child_or_empty("loop");
-    const std::string what = std::string("controllers.") + name + " runs every " + format_ms(period_s) +
+    const std::string what = plugin.section_path() + " runs every " + format_ms(period_s) +
                              " ms (its default), not a whole multiple of " + format_ms(c.loop.base_period_s) +
                              " ms";
     if (loop.has("base_period_ms")) loop.fail("base_period_ms", what);
     section.fail("period_ms", what);
-  };
-  check_period("lqi", c.lqi.period_s);
-  check_period("mpc", c.mpc.period_s);
-  if (c.ppo.policy) check_period("ppo", c.ppo.period_s);
-  if (c.external) check_period("external", c.external->period_s);
+  }
   doc.reject_unknown_keys();
   return c;
 }

@@ -22,6 +22,15 @@ def without_timing(d):
 
 
 class Evaluate(unittest.TestCase):
+    def test_controller_names_are_the_registry_s(self):
+        # Every registered tracking controller, in registry order, as aero2-eval --list prints the registry: a
+        # controller added to the tree (controllers/pid, when built) appears here without an edit.
+        listed = subprocess.run([os.path.join(BIN, "aero2-eval"), "--config", SIM, "--list"], check=True,
+                                capture_output=True, text=True).stdout.splitlines()
+        registry = [line.split()[0] for line in listed if line.split()[1] != "experiment"]
+        self.assertEqual(aero2.controller_names(), registry)
+        self.assertEqual(registry[:4], ["lqi", "mpc", "ppo", "fast"])
+
     def test_same_numbers_as_aero2_eval_summary_json(self):
         with tempfile.TemporaryDirectory() as out:
             subprocess.run([os.path.join(BIN, "aero2-eval"), "--config", SIM, "--controller", "lqi", "--out", out,

@@ -84,10 +84,21 @@ config::SystemConfig contract_config(const std::filesystem::path& socket) {
   const std::string key = "\ncontrollers:\n";
   const auto at = text.find(key);
   REQUIRE(at != std::string::npos);
-  text.insert(at + key.size(), "  external:\n    socket: " + socket.string() +
-                                   "\n    period_ms: 10\n    deadline_fraction: 0.5\n    on_miss: lqi\n"
-                                   "    command: [python3, " AERO2_SOURCE_DIR
-                                   "/examples/external/pd.py, --kp, \"200\", --kd, \"60\"]\n");
+  std::string sections = "  external:\n    socket: " + socket.string() +
+                         "\n    period_ms: 10\n    deadline_fraction: 0.5\n    on_miss: lqi\n"
+                         "    command: [python3, " AERO2_SOURCE_DIR
+                         "/examples/external/pd.py, --kp, \"200\", --kd, \"60\"]\n";
+  // A registered controller that sim.yaml does not configure and whose every key has a default (an example
+  // controller, configured by its section alone) gets an empty section: every registered controller runs.
+  const auto plain = config::load_system_config(file);
+  for (const auto& p : config::registered_controllers()) {
+    const bool required_key = std::any_of(p.schema.begin(), p.schema.end(),
+                                          [](const ctl::SchemaKey& k) { return k.default_value.rfind("—", 0) == 0; });
+    if (p.name != "external" && !required_key && p.section_path() == "controllers." + p.name &&
+        !config::controller_configured(plain, p.name))
+      sections += "  " + p.name + ": {}\n";
+  }
+  text.insert(at + key.size(), sections);
   return config::load_system_config_string(text, file);
 }
 
@@ -395,13 +406,13 @@ ctl::ControlOutput LockingController::update(const ctl::ControlInput& input) noe
   return {0.0, ctl::UpdateStatus::ok};
 }
 
-// A registry entry that makes a T (which needs nothing from the configuration), configured always.
+// A plug-in that makes a T (which needs nothing from the configuration): no section, configured always.
 template <class T>
-config::ControllerEntry test_entry(const std::string& name, const std::string& description) {
-  config::ControllerEntry e;
+ctl::ControllerPlugin test_entry(const std::string& name, const std::string& description) {
+  ctl::ControllerPlugin e;
   e.name = name;
   e.description = description;
-  e.make = [](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
+  e.make = [](const ctl::ControllerSettings*, const ctl::LoopFacts&) -> std::unique_ptr<ctl::Controller> {
     return std::make_unique<T>();
   };
   return e;

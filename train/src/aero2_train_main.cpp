@@ -18,6 +18,7 @@
 #include "aero2/base/log.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plot.hpp"
 #include "aero2/system/system_config.hpp"
@@ -255,9 +256,11 @@ int main(int argc, char** argv) {
       sys.loop = config.loop;
       sys.sim.plant = config.env.plant;
       sys.controller = "ppo";
-      sys.ppo.policy_file = out_path;
-      sys.ppo.policy = std::make_shared<const aero2::ctl::PpoPolicy>(aero2::ctl::PpoPolicy::load(out_path));
-      sys.ppo.period_s = sys.ppo.policy->metadata().period_s;
+      aero2::ctl::PpoParams ppo;
+      ppo.policy_file = out_path;
+      ppo.policy = std::make_shared<const aero2::ctl::PpoPolicy>(aero2::ctl::PpoPolicy::load(out_path));
+      ppo.period_s = ppo.policy->metadata().period_s;
+      sys.controllers.put("ppo", std::move(ppo));
       aero2::eval::EvaluationOptions eo;
       eo.threads = threads;
       const auto ev = aero2::eval::evaluate(sys, {"ppo"}, eo).at(0);

@@ -5,6 +5,7 @@
 #include <numbers>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/sim/plant_config.hpp"
 #include "aero2/system/system_config.hpp"
 
@@ -56,8 +57,7 @@ void parse_environment(const ConfigNode& n, TrainConfig& c) {
     n.fail("observation", ex.what());
   }
   e.period_s = n.number_in("period_ms", e.period_s * 1e3, 1.0, 10000.0) * 1e-3;
-  const double ratio = e.period_s / c.loop.base_period_s;
-  if (std::abs(ratio - std::round(ratio)) > 1e-6 * ratio) {
+  if (ctl::whole_ticks(e.period_s, c.loop.base_period_s) == 0) {
     n.fail("period_ms", "must be a whole multiple of the system's loop.base_period_ms (the loop runs it so)");
   }
   const double episode_s = n.number_in("episode_s", 80.0, e.period_s, 3600.0);

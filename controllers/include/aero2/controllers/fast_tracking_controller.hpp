@@ -29,6 +29,7 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/sim/plant_model.hpp"
 
 namespace aero2::ctl {
@@ -36,7 +37,7 @@ namespace aero2::ctl {
 struct FastTrackingParams {
   sim::PitchModel model;  // design and planning model
   double period_s = 0.002;
-  double voltage_limit = 24.0;
+  double voltage_limit = LoopFacts{}.voltage_limit;
   // Planned |u| of the push towards the target and of the braking, as fractions of voltage_limit. The rest is
   // the feedback's margin; braking keeps more of it, because a beam that lags its plan (heavier than the
   // model) is still short of the target when the plan stops and must not be braked past it.
@@ -49,8 +50,8 @@ struct FastTrackingParams {
   int max_plan_iterations = 40;                          // shooting iterations per plan
 };
 
-FastTrackingParams parse_fast_tracking(const config::ConfigNode& node, const sim::PitchModel& model,
-                                       double voltage_limit);
+// Reads controllers.fast; the design model and the voltage limit are the loop's (facts).
+FastTrackingParams parse_fast_tracking(const config::ConfigNode& node, const LoopFacts& facts);
 
 class FastTrackingController final : public Controller {
  public:

@@ -21,6 +21,7 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/sim/plant_model.hpp"
 
 namespace aero2::ctl {
@@ -32,13 +33,14 @@ struct LqiParams {
   double period_s = 0.002;
   std::array<double, 3> q{10.0, 1.0, 100.0};  // diag(Q) for [θ, ω, x_i]
   double r = 0.001;
-  double voltage_limit = 24.0;  // the saturation the anti-windup knows about
+  double voltage_limit = LoopFacts{}.voltage_limit;  // the saturation the anti-windup knows about
   RateEstimator estimator = RateEstimator::observer;
   std::vector<double> observer_poles{-4.0, -5.0, -6.0};  // continuous-time, rad/s
   double derivative_cutoff_hz = 3.0;
 };
 
-LqiParams parse_lqi(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit);
+// Reads controllers.lqi; the design model and the voltage limit are the loop's (facts).
+LqiParams parse_lqi(const config::ConfigNode& node, const LoopFacts& facts);
 
 class LqiController final : public Controller {
  public:

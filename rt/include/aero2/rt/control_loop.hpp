@@ -15,15 +15,17 @@
 #include <vector>
 
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/hal/backend.hpp"
 #include "aero2/rt/safety_filter.hpp"
 
 namespace aero2::rt {
 
 struct LoopConfig {
-  double base_period_s = 0.002;
-  double voltage_limit = 24.0;      // safety clamp on |u| (≤ the amplifier's limit)
-  double pitch_limit_rad = 1.0472;  // |θ| beyond this → 0 V and fault (soft limit, default 60°)
+  // The defaults are the loop facts' (controllers/include/aero2/controllers/loop_facts.hpp), written once.
+  double base_period_s = ctl::LoopFacts{}.base_period_s;
+  double voltage_limit = ctl::LoopFacts{}.voltage_limit;      // safety clamp on |u| (≤ the amplifier's limit)
+  double pitch_limit_rad = ctl::LoopFacts{}.pitch_limit_rad;  // |θ| beyond this → 0 V and fault (soft limit)
   // After a switch into a controller that is not bumpless (Controller::bumpless()) the commanded voltage
   // moves towards its output by at most this rate until it has caught up (then the limit is released).
   // 0: no limit.

@@ -1,16 +1,17 @@
 // The controllers a process can run, by name, and the one builder of a controller set that aero2-eval and
 // aero2d share (docs/controllers.md, "The registry" and "Adding a controller").
 //
-// An entry maps a name — the `controller:` key, aero2-eval --controller, the control socket's `select` — to
-// a factory over the process's SystemConfig and a one-line description. The built-in controllers are
-// registered in controller_registry.cpp, one line each; register_controller() adds one at run time (a test's
-// example controller, a research build) before the configuration is read.
+// An entry is a controller's plug-in (ctl::ControllerPlugin,
+// controllers/include/aero2/controllers/plugin.hpp): its name — the `controller:` key, aero2-eval
+// --controller, the control socket's `select` — its section's parser and schema, and its factory. The
+// built-in plug-ins come from the aero2_controller() lines of controllers/CMakeLists.txt
+// (system/CMakeLists.txt generates the list); register_controller() adds one at run time (a test's
+// controller, aero2-eval --policy) before the configuration is read.
 //
 // Not real-time safe (allocates, locks): used while a process is configured, before anything is activated.
 #pragma once
 
 #include <cstddef>
-#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -19,43 +20,22 @@
 #include <vector>
 
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/plugin.hpp"
 
 namespace aero2::config {
 
 struct SystemConfig;
 
-struct ControllerEntry {
-  std::string name;         // lower case, as the configuration and the protocol spell it
-  std::string description;  // one line: what the controller is and where it is documented
-  // Builds the controller from the configuration. May throw ConfigError (or ctl::DesignError, which
-  // make_controller reports as a ConfigError naming controllers.NAME).
-  std::function<std::unique_ptr<ctl::Controller>(const SystemConfig&)> make;
-  // Whether the file configures it; empty: always (every parameter has a default). "all" in aero2-eval and
-  // the daemon's selectable set hold only configured controllers.
-  std::function<bool(const SystemConfig&)> configured;
-  // Whether, under this configuration, it solves through a process-wide serialised solver (MPC when its
-  // Ipopt uses MUMPS, which is not thread-safe): callers that run many instances in parallel keep those on
-  // one thread, or put each in its own process. Empty: never.
-  std::function<bool(const SystemConfig&)> solver_serialised;
-  // Solves an optimisation problem every update (MPC): schedulers start its runs first.
-  bool costly = false;
-  // One instance at a time on the whole machine, whatever the process (the external controller: one socket
-  // path per configuration, which a second instance would replace): its runs go one after the other, never
-  // side by side, neither in threads nor in separate processes.
-  bool one_instance = false;
-  // An experiment, not a tracking controller (identify: docs/identification.md): left out of
-  // controller_names() (so `controller:` cannot name it), of aero2-eval's "all" and of every set that does
-  // not ask for experiments (ControllerChoice::experiments); aero2d's own command starts it.
-  bool experiment = false;
-};
-
 // Every registered controller, built-in ones first in the order of the paper's table. Thread-safe.
-std::vector<ControllerEntry> registered_controllers();
-std::optional<ControllerEntry> find_controller(std::string_view name);
-// Adds a controller. Throws std::invalid_argument for an empty or already registered name.
-void register_controller(ControllerEntry entry);
+std::vector<ctl::ControllerPlugin> registered_controllers();
+std::optional<ctl::ControllerPlugin> find_controller(std::string_view name);
+// Adds a controller. Throws std::invalid_argument for an empty or already registered name, or without make.
+void register_controller(ctl::ControllerPlugin plugin);
 // Removes a controller registered at run time (a test that registered one); false when there was none.
 bool unregister_controller(std::string_view name);
+
+// Whether `settings` (null: its section is absent) configure `plugin`.
+bool plugin_configured(const ctl::ControllerPlugin& plugin, const ctl::ControllerSettings* settings);
 
 // controller_names(), controller_configured(), controller_solver_serialised() and make_controller(), declared
 // in system_config.hpp, are defined over this registry (controller_registry.cpp).

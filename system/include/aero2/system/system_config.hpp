@@ -14,12 +14,8 @@
 #include "aero2/can/can_params.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
-#include "aero2/controllers/excitation_plan.hpp"
-#include "aero2/controllers/external_controller.hpp"
-#include "aero2/controllers/fast_tracking_controller.hpp"
-#include "aero2/controllers/lqi_controller.hpp"
-#include "aero2/controllers/mpc_params.hpp"
-#include "aero2/controllers/ppo_controller.hpp"
+#include "aero2/controllers/loop_facts.hpp"
+#include "aero2/controllers/plugin.hpp"
 #include "aero2/hal/aero2_params.hpp"
 #include "aero2/hal/backend.hpp"
 #include "aero2/hal/sim_backend.hpp"
@@ -38,17 +34,36 @@ struct SystemConfig {
   hal::CanParams can;  // `can:` (a plant or I/O node on a CAN bus, docs/can.md); parsed whatever the backend
   hal::Aero2Params aero2;  // `aero2:` (the physical bench); parsed also when another backend is selected
   std::string controller = "lqi";  // selected at start
-  ctl::LqiParams lqi;
-  ctl::MpcParams mpc;  // controllers.mpc (docs/mpc.md); `model: nonlinear` makes it the NMPC
-  ctl::FastTrackingParams
-      fast;            // controllers.fast: near-time-optimal tracking (docs/fast.md), beyond the paper
-  ctl::PpoParams ppo;  // controllers.ppo (docs/ppo.md); without that section there is no policy to run
-  // controllers.external: a controller in another process (docs/external.md); absent without that section.
-  std::optional<ctl::ExternalParams> external;
-  // identification: the experiment's plans (docs/identification.md); "paper" is there without the section.
-  ctl::IdentificationParams identification;
+  // Every registered controller's parsed section, by controller name (controllers.NAME, and `identification:`
+  // for identify): what each plug-in's parser made of it (plugin.hpp). A controller whose optional section is
+  // absent (ppo, external) has none.
+  ctl::ControllerSections controllers;
   daemon::DaemonParams daemon;     // rt:, telemetry:, control_socket:, record:, daemon: (docs/daemon.md)
   std::string log_level = "info";  // log.level (docs/configuration.md); a program's --log-level overrides it
+
+  // The loop's facts every controller is designed against (model:, loop:, rt.priority), from the fields
+  // above.
+  ctl::LoopFacts facts() const {
+    return {model, loop.base_period_s, loop.voltage_limit, loop.pitch_limit_rad, daemon.rt.priority};
+  }
+  // One controller's section as its plug-in's type, e.g. section<ctl::MpcParams>("mpc"). Throws
+  // std::logic_error when it is absent or of another type; optional_section() returns null when absent.
+  template <class P>
+  const P& section(std::string_view name) const {
+    return controllers.get<P>(name);
+  }
+  template <class P>
+  const P* optional_section(std::string_view name) const {
+    return controllers.find<P>(name);
+  }
+  // Changes one setting of a parsed section (a test, a program that varies one setting): edit(P&) on a copy,
+  // which then replaces the section. No check runs again: the caller keeps the values valid.
+  template <class P, class Edit>
+  void edit_section(std::string_view name, Edit&& edit) {
+    P copy = section<P>(name);
+    edit(copy);
+    controllers.put(std::string(name), std::move(copy));
+  }
 };
 
 // `log:` of a configuration file: log.level, one of aero2::log::level_names() (default info). Also used by

@@ -15,7 +15,7 @@
 
 #include "aero2/controllers/dense_kkt_solver.hpp"
 #include "aero2/controllers/linear_design.hpp"
-#include "aero2/controllers/mpc_problem.hpp"
+#include "mpc_problem.hpp"
 
 // ---------------------------------------------------------------------------------------------------------------
 // Ipopt 3.11 times every internal task with getrusage(RUSAGE_SELF) — CpuTime() and SysTime() at the start and

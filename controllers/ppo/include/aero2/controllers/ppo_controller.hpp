@@ -23,6 +23,7 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/controller.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/controllers/ppo_observation.hpp"
 #include "aero2/controllers/ppo_policy.hpp"
 
@@ -41,7 +42,7 @@ struct PpoParams {
 // Loads the policy named by `policy:`; a missing or bad file is kept as load_error (the section's other
 // keys are still checked). A missing `controllers.ppo` section leaves the controller unconfigured
 // (make_controller then says so).
-PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit);
+PpoParams parse_ppo(const config::ConfigNode& node, const LoopFacts& facts);
 
 class PpoController final : public Controller {
  public:

@@ -15,13 +15,6 @@ namespace {
 constexpr double kDeg = std::numbers::pi / 180.0;
 
 // Whole base ticks in `seconds`, or 0 when it is not a whole (positive) number of them.
-std::uint64_t whole_ticks(double seconds, double period_s) {
-  const double ratio = seconds / period_s;
-  const double n = std::round(ratio);
-  if (!(n >= 1.0) || std::abs(ratio - n) > 1e-6 * ratio) return 0;
-  return static_cast<std::uint64_t>(n);
-}
-
 std::string format_number(double v) {
   char text[32];
   std::snprintf(text, sizeof text, "%g", v);
@@ -193,8 +186,10 @@ std::optional<std::size_t> IdentificationParams::find(std::string_view name) con
   return std::nullopt;
 }
 
-IdentificationParams parse_identification(const config::ConfigNode& node, double base_period_s,
-                                          double voltage_limit, double pitch_limit_rad) {
+IdentificationParams parse_identification(const config::ConfigNode& node, const LoopFacts& facts) {
+  const double base_period_s = facts.base_period_s;
+  const double voltage_limit = facts.voltage_limit;
+  const double pitch_limit_rad = facts.pitch_limit_rad;
   IdentificationParams p;
   const config::ConfigNode plans = node.child_or_empty("plans");
   for (const auto& name : plans.keys()) {

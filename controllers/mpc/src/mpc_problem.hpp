@@ -27,7 +27,7 @@
 
 #include "aero2/controllers/mpc_design.hpp"
 #include "aero2/controllers/mpc_params.hpp"
-#include "aero2/controllers/mpc_solver.hpp"
+#include "aero2/controllers/mpc_solve.hpp"
 
 namespace aero2::ctl {
 

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 
 namespace aero2::ctl {
 
@@ -70,8 +71,7 @@ struct IdentificationParams {
 // Parses `identification:`. Every plan is checked here (levels within ±voltage_limit, durations whole
 // numbers of base periods, set points inside the soft limit, at most kMaxPlanSeconds) so that a bad plan
 // stops the process with file:line:column: key: message before anything is powered.
-IdentificationParams parse_identification(const config::ConfigNode& node, double base_period_s,
-                                          double voltage_limit, double pitch_limit_rad);
+IdentificationParams parse_identification(const config::ConfigNode& node, const LoopFacts& facts);
 
 class ExcitationPlan {
  public:

@@ -31,6 +31,14 @@
 
 namespace aero2::ctl {
 
+// The `identify` plug-in's settings (identify_plugin.cpp): the plans of `identification:` and the LQI that
+// holds a closed-loop plan's set point (controllers.lqi's design). SystemConfig::section<IdentifySettings>(
+// "identify").plans is what aero2d's `identify` and aero2-eval's identification run play.
+struct IdentifySettings {
+  IdentificationParams plans;
+  LqiParams lqi;
+};
+
 class IdentificationController final : public Controller {
  public:
   // base_period_s: the loop's, in which the plans count their ticks. The controller runs every base tick.

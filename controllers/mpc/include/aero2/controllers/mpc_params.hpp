@@ -13,6 +13,7 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/loop_facts.hpp"
 #include "aero2/sim/plant_model.hpp"
 
 namespace aero2::ctl {
@@ -37,7 +38,7 @@ struct MpcParams {
   int horizon = 60;
   Eigen::Matrix2d q = Eigen::Vector2d(10.0, 1.0).asDiagonal();  // stage weight on x − x_ss
   double r = 0.01;                                              // weight on (u − u_ss)²
-  double input_limit = 24.0;                                    // −input_limit ≤ u ≤ input_limit [V]
+  double input_limit = LoopFacts{}.voltage_limit;               // −input_limit ≤ u ≤ input_limit [V]
 
   // Observer on [θ, ω, d] (d: output disturbance, b_D = 0, c_D = 1).
   ObserverMethod observer = ObserverMethod::poles;
@@ -95,9 +96,9 @@ inline KktSolver kkt_solver_for(const MpcParams& p) {
   return p.formulation == MpcFormulation::condensed ? KktSolver::dense : KktSolver::mumps;
 }
 
-// Reads controllers.mpc. voltage_limit is the loop's safety clamp (the input bound may not exceed it); the
-// pitch range may not reach the loop's soft pitch limit (beyond which the loop faults).
-MpcParams parse_mpc(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit,
-                    double loop_pitch_limit_rad);
+// Reads controllers.mpc against the loop's facts: the input bound may not exceed the loop's safety clamp, the
+// pitch range may not reach the loop's soft pitch limit (beyond which the loop faults), and a SCHED_FIFO solver
+// thread must stay below the loop thread's priority.
+MpcParams parse_mpc(const config::ConfigNode& node, const LoopFacts& facts);
 
 }  // namespace aero2::ctl

@@ -1,4 +1,4 @@
-#include "aero2/controllers/mpc_problem.hpp"
+#include "mpc_problem.hpp"
 
 #include <time.h>
 

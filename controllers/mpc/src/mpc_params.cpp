@@ -115,10 +115,10 @@ void parse_solver(const config::ConfigNode& node, MpcParams& p) {
 
 }  // namespace
 
-MpcParams parse_mpc(const config::ConfigNode& node, const sim::PitchModel& model, double voltage_limit,
-                    double loop_pitch_limit_rad) {
+MpcParams parse_mpc(const config::ConfigNode& node, const LoopFacts& facts) {
+  const double voltage_limit = facts.voltage_limit;
   MpcParams p;
-  p.model = model;
+  p.model = facts.model;
   p.period_s = node.number_in("period_ms", p.period_s * 1e3, 0.1, 1000.0) * 1e-3;
   const std::string m = node.choice("model", "linear", {"linear", "nonlinear"});
   p.prediction = m == "linear" ? MpcModel::linear : MpcModel::nonlinear;
@@ -147,8 +147,14 @@ MpcParams parse_mpc(const config::ConfigNode& node, const sim::PitchModel& model
   }
 
   parse_observer(node.child_or_empty("observer"), p);
-  parse_constraints(node.child_or_empty("constraints"), p, loop_pitch_limit_rad);
-  parse_solver(node.child_or_empty("solver"), p);
+  parse_constraints(node.child_or_empty("constraints"), p, facts.pitch_limit_rad);
+  const config::ConfigNode solver = node.child_or_empty("solver");
+  parse_solver(solver, p);
+  // A SCHED_FIFO solver thread at or above the loop's priority could preempt the base tick with a solve.
+  if (p.solver_thread_priority > 0 && p.solver_thread_priority >= facts.rt_priority) {
+    solver.fail("thread_priority", "must be below rt.priority (" + std::to_string(facts.rt_priority) +
+                                       ") so that a solve never preempts the 2-ms loop");
+  }
   return p;
 }
 

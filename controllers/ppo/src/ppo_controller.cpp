@@ -6,7 +6,8 @@
 
 namespace aero2::ctl {
 
-PpoParams parse_ppo(const config::ConfigNode& node, double voltage_limit) {
+PpoParams parse_ppo(const config::ConfigNode& node, const LoopFacts& facts) {
+  const double voltage_limit = facts.voltage_limit;
   PpoParams p;
   try {
     p.policy_file = node.file("policy", true);
