@@ -9,6 +9,8 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
 
@@ -36,13 +38,13 @@ TEST_CASE("the shipped default configuration loads", "[config]") {
   CHECK(c.controller == "lqi");
   CHECK(c.loop.base_period_s == Approx(0.002));
   CHECK(c.sim.plant.encoder_counts_per_rev == 2048);
-  CHECK(c.section<ctl::LqiParams>("lqi").r == Approx(0.001));
+  CHECK(c.section<aero2::ctl::LqiParams>("lqi").r == Approx(0.001));
 }
 
 TEST_CASE("an empty file means all defaults", "[config]") {
   const auto c = load_system_config_string("", "empty.yaml");
   CHECK(c.model.gravity == Approx(0.8185));
-  CHECK(c.section<ctl::LqiParams>("lqi").q[2] == Approx(100.0));
+  CHECK(c.section<aero2::ctl::LqiParams>("lqi").q[2] == Approx(100.0));
 }
 
 TEST_CASE("unknown keys are errors with file, line and key", "[config]") {
@@ -152,11 +154,12 @@ TEST_CASE("a copied configuration runs the controllers whose files it does not n
   std::filesystem::copy_file(AERO2_SOURCE_DIR "/configs/sim.yaml", copy,
                              std::filesystem::copy_options::overwrite_existing);
   const auto config = load_system_config(copy);
-  CHECK(config.section<ctl::PpoParams>("ppo").policy == nullptr);
-  CHECK(config.section<ctl::PpoParams>("ppo").load_error.find(copy.string() + ":") == 0);
-  CHECK(config.section<ctl::PpoParams>("ppo").load_error.find("controllers.ppo.policy: file not found") !=
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").policy == nullptr);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find(copy.string() + ":") == 0);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find(
+            "controllers.ppo.policy: file not found") != std::string::npos);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find("give an absolute path") !=
         std::string::npos);
-  CHECK(config.section<ctl::PpoParams>("ppo").load_error.find("give an absolute path") != std::string::npos);
   CHECK(aero2::config::make_controller(config, "lqi") != nullptr);
   using aero2::config::ControllerChoice;
   CHECK_THROWS_WITH(aero2::config::make_controller(config, "ppo"), Catch::Contains("file not found"));

@@ -277,8 +277,8 @@ TEST_CASE("controllers.ppo is parsed strictly: missing file, period mismatch, vo
                                                     dir / "test.yaml");
   };
   const auto ok = load("    policy: p.safetensors\n    period_ms: 100\n");
-  REQUIRE(ok.section<ctl::PpoParams>("ppo").policy);
-  CHECK(ok.section<ctl::PpoParams>("ppo").period_s == Approx(0.1));
+  REQUIRE(ok.section<aero2::ctl::PpoParams>("ppo").policy);
+  CHECK(ok.section<aero2::ctl::PpoParams>("ppo").period_s == Approx(0.1));
   CHECK(aero2::config::make_controller(ok, "ppo")->name() == "ppo");
   // A missing or bad file is reported, at its key, by whoever builds the PPO (a program that runs another
   // controller does not need the file: test_config.cpp, "a copied configuration ...").
