@@ -1,4 +1,4 @@
-add_library(aero2_rt STATIC src/control_loop.cpp src/reference_profile.cpp src/paper_profiles.cpp src/virtual_run.cpp
+add_library(aero2_rt STATIC src/control_loop.cpp src/reference_profile.cpp src/paper_profiles.cpp src/virtual_run.cpp src/loop_lifecycle.cpp
                             src/realtime_stats.cpp src/realtime_reference.cpp src/realtime_runner.cpp
                             src/safety_filter.cpp)
 target_include_directories(aero2_rt PUBLIC include)

@@ -51,7 +51,7 @@ nlohmann::json PlantService::handle(const nlohmann::json& request, AppliedCheck&
 // server asks `applied` again each round (≤ 1 ms apart, ≤ 100 ms) and then sends the reply with "applied",
 // so that a reply, and any status after it, shows the change.
 void PlantService::reply_when_applied(AppliedCheck applied) {
-  // The check runs later on the server thread, outside handle(): it reads runner_, which a `reset` or the
+  // The check runs later on the server thread, outside handle(): it reads the run, which a `reset` or the
   // first `arm` on a physical backend replaces under lifecycle_mutex_. Take the lock without waiting; when
   // the main thread holds it (a loop restart), the request is simply not applied yet and asked again.
   pending_check_ = [this, check = std::move(applied)](std::string& refusal) {
@@ -110,7 +110,7 @@ nlohmann::json PlantService::set_reference(double deg) {
   }
   if (!reference_->request_constant(deg * kDeg)) return error_reply("busy: too many pending requests");
   reply_when_applied(
-      [this, deg](std::string&) { return runner_->latest().sample.reference_rad == deg * kDeg; });
+      [this, deg](std::string&) { return runner().latest().sample.reference_rad == deg * kDeg; });
   return {{"ok", true}, {"reference_deg", deg}, {"applied", false}};
 }
 
@@ -154,21 +154,21 @@ nlohmann::json PlantService::select(const std::string& name, bool forced) {
   const ctl::Controller& c = *controllers_.slots[*slot];
   // A switch that is not bumpless moves the voltage at once (a mechanical shock on a real motor): on a
   // physical backend it happens only when the request says so. The slew limit applies either way.
-  if (backend_->physical() && !c.bumpless() && !forced && runner_->latest().sample.controller_slot != *slot) {
+  if (backend_->physical() && !c.bumpless() && !forced && runner().latest().sample.controller_slot != *slot) {
     return error_reply("select " + name +
                        ": the switch is not bumpless (the voltage would jump); refused on a physical "
                        "backend unless the request has \"force\": true");
   }
-  const std::uint32_t refusals_before = runner_->latest().sample.select_refusals;
-  loop_->request_select(*slot);
+  const std::uint32_t refusals_before = runner().latest().sample.select_refusals;
+  loop().request_select(*slot);
   // The switch happens at the next tick; the reply says whether it took effect, or why the loop refused it
   // (the beam turning faster than loop.switch_max_rate_deg_s: ControlLoop's select guard).
   reply_when_applied([this, s = *slot, name, refusals_before](std::string& refusal) {
-    const rt::Sample& latest = runner_->latest().sample;
+    const rt::Sample& latest = runner().latest().sample;
     if (latest.controller_slot == s) return true;
     if (latest.select_refusals == refusals_before) return false;
     const bool braking = latest.refused_select_braking;
-    const rt::LoopConfig& config = loop_->config();
+    const rt::LoopConfig& config = loop().config();
     char text[320];
     (void)std::snprintf(
         text, sizeof text,
@@ -191,7 +191,7 @@ nlohmann::json PlantService::arm(bool arm, bool forced) {
         latched_fault_.value("message", std::string()) +
         "): the fault is latched; check the bench, then `aero2ctl reset`, then `aero2ctl arm`");
   }
-  if (runner_->latest().sample.state == rt::LoopState::faulted)
+  if (runner().latest().sample.state == rt::LoopState::faulted)
     return error_reply("faulted: the loop cannot be armed");
   // Nothing moves on a bench that has not been commissioned with this very configuration (docs/bench.md
   // §11): the report is keyed by the file's hash, so an edited file needs a new one.
@@ -220,20 +220,24 @@ nlohmann::json PlantService::arm(bool arm, bool forced) {
   // An experiment that ended with the loop gone (a fault) may have left `identify` selected: `arm` runs the
   // controller of before, never the plan again.
   if (arm && !experiment_ && identify_ != nullptr &&
-      runner_->latest().sample.controller_slot == identify_slot_)
-    loop_->request_select(selected_);
+      runner().latest().sample.controller_slot == identify_slot_)
+    loop().request_select(selected_);
   // A physical backend starts with the amplifiers off: the first `arm` enables them (activate()).
   if (arm && physical_ && !backend_->amplifiers_enabled()) return arm_physical();
-  loop_->request_arm(arm);
+  try {
+    lifecycle_->request_arm(arm);  // refused (LifecycleError) while the amplifiers are off
+  } catch (const rt::LifecycleError& e) {
+    return error_reply(std::string("arm refused: ") + e.what());
+  }
   return {{"ok", true}, {"state_requested", arm ? "armed" : "disarmed"}};
 }
 
 nlohmann::json PlantService::stop() {
   stop_requested_.store(true);
   // The loop's stop tick (0 V) is the next one: asked here directly, not via the main thread's wake-up.
-  const std::uint64_t seen = runner_->latest().sample.tick;
+  const std::uint64_t seen = runner().latest().sample.tick;
   if (!stop_received_tick_) stop_received_tick_ = seen;
-  runner_->request_stop();
+  lifecycle_->request_stop();
   const std::uint64_t one = 1;
   (void)!::write(stop_fd_, &one, sizeof one);
   // The last tick the loop had published when the stop was taken: its stop tick follows it.

@@ -72,8 +72,8 @@ nlohmann::json PlantService::identify(const std::string& requested) {
                        latched_fault_.value("code", std::string("?")) +
                        "): check the bench, then `aero2ctl reset` and `aero2ctl arm`");
   }
-  const rt::Sample latest = runner_->latest().sample;
-  if (latest.state == rt::LoopState::faulted || runner_->finished())
+  const rt::Sample latest = runner().latest().sample;
+  if (latest.state == rt::LoopState::faulted || runner().finished())
     return error_reply("identify refused: the loop is faulted");
   // Nothing moves on a physical bench unless a person armed it: the experiment runs on an armed loop only.
   if (physical_ && latest.state != rt::LoopState::armed) {
@@ -132,13 +132,13 @@ void PlantService::advance_experiment() {
   if (!experiment_ || stop_requested_.load()) return;
   using Phase = Experiment::Phase;
   Experiment& e = *experiment_;
-  const rt::Sample latest = runner_->latest().sample;
-  const bool loop_alive = !latched_ && !runner_->finished() && latest.state != rt::LoopState::faulted;
+  const rt::Sample latest = runner().latest().sample;
+  const bool loop_alive = !latched_ && !runner().finished() && latest.state != rt::LoopState::faulted;
   const auto loop_fault = [&] {
     if (latched_)
       return latched_fault_.value("code", std::string("?")) + ": " +
              latched_fault_.value("message", std::string());
-    return std::string(hal::to_string(loop_->fault().code)) + ": " + loop_->fault().message();
+    return std::string(hal::to_string(loop().fault().code)) + ": " + loop().fault().message();
   };
   // Before the plan plays: a refusal closes the recording (no sidecar: there is no experiment in it).
   const auto refuse = [&](const std::string& why) {
@@ -154,10 +154,10 @@ void PlantService::advance_experiment() {
     if (!loop_alive) return refuse("the loop faulted (" + loop_fault() + ")");
     if (physical_ && latest.state != rt::LoopState::armed) return refuse("the bench was disarmed");
     e.select_refusals = latest.select_refusals;
-    e.safety_before = loop_->safety_interventions(identify_slot_);
+    e.safety_before = loop().safety_interventions(identify_slot_);
     e.first_tick = latest.tick;  // the runner's own tick: the plan starts after it
-    loop_->request_select(identify_slot_);
-    if (latest.state == rt::LoopState::disarmed) loop_->request_arm(true);  // the simulated plant only
+    loop().request_select(identify_slot_);
+    if (latest.state == rt::LoopState::disarmed) lifecycle_->request_arm(true);  // the simulated plant only
     e.phase = Phase::starting;
     return;
   }
@@ -193,7 +193,7 @@ void PlantService::advance_experiment() {
   if (e.phase == Phase::tail) {
     // Disarmed now: select the controller of before (unguarded while disarmed), so `arm` runs it again.
     if (loop_alive && latest.state != rt::LoopState::armed && latest.controller_slot == identify_slot_)
-      loop_->request_select(e.previous_slot);
+      loop().request_select(e.previous_slot);
     if (std::chrono::steady_clock::now() < e.tail_until) return;
     e.ticket = recorder_->request_end();
     if (e.ticket == 0) return;  // the recorder is busy: again at the next poll
@@ -231,9 +231,9 @@ void PlantService::conclude_experiment_at_exit() {
   if (!experiment_) return;
   using Phase = Experiment::Phase;
   Experiment& e = *experiment_;
-  const bool faulted = loop_->state() == rt::LoopState::faulted;
+  const bool faulted = loop().state() == rt::LoopState::faulted;
   const std::string fault =
-      faulted ? std::string(hal::to_string(loop_->fault().code)) + ": " + loop_->fault().message() : "";
+      faulted ? std::string(hal::to_string(loop().fault().code)) + ": " + loop().fault().message() : "";
   const auto p = identify_->progress();
   if (e.phase == Phase::starting && p.plan == static_cast<int>(e.plan_index) && p.start_tick > e.first_tick &&
       p.played > 0) {
@@ -260,9 +260,9 @@ void PlantService::end_experiment(const std::string& ended, const std::string& f
   e.ended = ended;
   e.fault = fault;
   e.last_tick = e.first_tick + (e.played > 0 ? e.played - 1 : 0);
-  const std::uint64_t safety = loop_->safety_interventions(identify_slot_);
+  const std::uint64_t safety = loop().safety_interventions(identify_slot_);
   e.safety_before = safety >= e.safety_before ? safety - e.safety_before : 0;  // from here on: the count
-  if (loop_alive) loop_->request_arm(false);                                   // 0 V from the next tick
+  if (loop_alive) lifecycle_->request_arm(false);                              // 0 V from the next tick
   e.phase = Experiment::Phase::tail;
   e.tail_until = std::chrono::steady_clock::now() + (loop_alive ? kTail : std::chrono::milliseconds(0));
   if (ended == "fault") spdlog::error("identify: plan {} ended by a fault: {}", e.plan, fault);

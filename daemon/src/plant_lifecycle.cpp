@@ -1,6 +1,8 @@
 // PlantService's lifecycle transitions after start-up, all on a stopped or ended loop thread and under
 // lifecycle_mutex_: a fault latched on a physical backend, `reset`, the first `arm` (amplifiers on), and
-// commissioning, each ending in a loop thread started again (restart_runner) or in the safe state.
+// commissioning, each ending in a loop thread started again (restart_runner) or in the safe state. Each is a
+// sequence of rt::LoopLifecycle's transitions (stop_realtime, deactivate, configure, activate,
+// start_realtime); none is real-time safe.
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -26,8 +28,7 @@ void PlantService::log_configured() const {
 void PlantService::latch_fault(const std::string& code, const std::string& message) {
   // The loop's fault tick already wrote 0 V and deactivated the backend (amplifiers off, LED fault colour);
   // repeat it from here, now that the loop thread has ended, in case a write in that tick failed.
-  (void)backend_->write(hal::Command{0.0});
-  backend_->deactivate();
+  lifecycle_->deactivate();
   latched_ = true;
   ++faults_by_cause_[code];
   latched_fault_ = {{"code", code}, {"message", message}, {"at", utc_now_iso8601()}};
@@ -42,34 +43,26 @@ void PlantService::latch_fault(const std::string& code, const std::string& messa
 void PlantService::stop_runner_for_restart() {
   // Its stop tick commands 0 V; that tick's record is not the run's final one (on_tick).
   runner_restarting_.store(true, std::memory_order_release);
-  if (!runner_->finished()) runner_->request_stop();
-  (void)runner_->join();
+  (void)lifecycle_->stop_realtime();
   runner_restarting_.store(false, std::memory_order_release);
 }
 
-std::string PlantService::restart_runner(bool new_loop, bool arm) {
+std::string PlantService::restart_runner(bool arm) {
   stop_runner_for_restart();
-  const rt::TickRecord last = runner_->latest();
+  const rt::TickRecord last = runner().latest();
   // No loop thread runs now: the next one's records continue these (on_tick).
-  seq_offset_ += runner_->stats().ticks.load();
+  seq_offset_ += runner().stats().ticks.load();
   tick_offset_ += last.sample.tick + 1;
-  runner_.reset();
-  if (new_loop)
-    loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controllers_.slots, selected_);
   // The new runner counts ticks from 0: restart any profile from a constant reference at the last value.
   (void)reference_->request_constant(last.sample.reference_rad);
   rt::TickSink* sinks[] = {this};
-  runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks);
-  if (auto* clock = dynamic_cast<hal::SampleClock*>(&backend_->inner())) runner_->use_sample_clock(*clock);
-  if (arm) loop_->request_arm(true);
   try {
-    (void)runner_->start();
+    (void)lifecycle_->start_realtime(*reference_, params_.rt, sinks, rt::RealtimeRunner::kNoStopTick,
+                                     sample_clock(), arm);
   } catch (const std::exception& e) {
     return std::string("the loop could not start again: ") + e.what();
   }
-  for (int i = 0; i < 1000 && runner_->heartbeat() == 0 && !runner_->finished(); ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
+  wait_for_first_tick();
   return "";
 }
 
@@ -78,13 +71,13 @@ nlohmann::json PlantService::arm_physical() {
   // at its first tick. On the Aero 2 the hardware watchdog keeps running: the gap is a few ms.
   stop_runner_for_restart();
   try {
-    backend_->activate();
+    lifecycle_->activate();
   } catch (const std::exception& e) {
     latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
     return error_reply(std::string("arm: the amplifiers could not be enabled: ") + e.what() +
                        " (fault latched)");
   }
-  const std::string problem = restart_runner(false, true);
+  const std::string problem = restart_runner(true);
   if (!problem.empty()) {
     latch_fault(hal::to_string(hal::FaultCode::device_error), problem);
     return error_reply("arm: " + problem + " (fault latched)");
@@ -95,18 +88,18 @@ nlohmann::json PlantService::arm_physical() {
 nlohmann::json PlantService::reset_fault() {
   if (!latched_)
     return error_reply("reset: no latched fault (state " +
-                       std::string(rt::to_string(runner_->latest().sample.state)) + ")");
+                       std::string(rt::to_string(runner().latest().sample.state)) + ")");
   // configure() again: the board is reopened, 0 V, amplifiers off, the encoder zeroed (the beam must rest),
-  // LED "armed", watchdog started. The loop restarts disarmed; `arm` then enables the amplifiers.
+  // LED "armed", watchdog started, and a new loop. It restarts disarmed; `arm` then enables the amplifiers.
   try {
-    backend_->configure();
+    lifecycle_->configure();
   } catch (const std::exception& e) {
     latched_fault_["reset_error"] = e.what();
     return error_reply(std::string("reset: the backend could not be configured: ") + e.what() +
                        " (still faulted)");
   }
   log_configured();
-  const std::string problem = restart_runner(true, false);
+  const std::string problem = restart_runner(false);
   if (!problem.empty()) {
     latched_fault_["reset_error"] = problem;
     return error_reply("reset: " + problem + " (still faulted)");
@@ -132,9 +125,9 @@ nlohmann::json PlantService::commission(const std::string& step) {
     // The loop thread stops (0 V); the backend is configured afresh: amplifiers off, encoder zeroed where
     // the beam rests, watchdog started. Commissioning's thread then drives it with its own limits.
     stop_runner_for_restart();
-    backend_->deactivate();
+    lifecycle_->deactivate();
     try {
-      backend_->configure();
+      lifecycle_->configure();
     } catch (const std::exception& e) {
       latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
       return error_reply(std::string("commission: the backend could not be configured: ") + e.what() +
@@ -210,14 +203,15 @@ nlohmann::json PlantService::commission(const std::string& step) {
 std::string PlantService::end_commissioning() {
   commissioning_.reset();  // its thread ends at 0 V
   commissioning_active_.store(false);
-  backend_->deactivate();  // amplifiers off
+  lifecycle_->deactivate();  // amplifiers off
   try {
-    backend_->configure();  // a fresh start: the watchdog test may have left the watchdog expired
+    // A fresh start and a new loop: the watchdog test may have left the watchdog expired.
+    lifecycle_->configure();
   } catch (const std::exception& e) {
     latch_fault(hal::to_string(hal::FaultCode::device_error), e.what());
     return e.what();
   }
-  const std::string problem = restart_runner(true, false);
+  const std::string problem = restart_runner(false);
   if (!problem.empty()) latch_fault(hal::to_string(hal::FaultCode::device_error), problem);
   spdlog::info("commissioning ended: loop restarted disarmed");
   return problem;

@@ -104,7 +104,7 @@ void PlantService::on_tick(const rt::TickRecord& in) noexcept {
 
 StatusSnapshot PlantService::snapshot() const {
   StatusSnapshot s;
-  s.latest = runner_->latest();
+  s.latest = runner().latest();
   s.controllers = controllers_.names;
   if (identify_ != nullptr) s.experiments = {controllers_.names[identify_slot_]};
   // The controllers count their fallbacks in atomics of their own: readable from this thread.
@@ -113,7 +113,7 @@ StatusSnapshot PlantService::snapshot() const {
     s.conditions.emplace_back(c->condition());
   }
   for (std::size_t i = 0; i < controllers_.slots.size(); ++i)
-    s.safety_interventions.push_back(loop_ ? loop_->safety_interventions(i) : 0);
+    s.safety_interventions.push_back(lifecycle_->has_loop() ? loop().safety_interventions(i) : 0);
   for (const auto& left : controllers_.left_out)
     s.unavailable_controllers.push_back(left.name + ": " + left.reason);
   s.backend = std::string(backend_->name());
@@ -123,10 +123,10 @@ StatusSnapshot PlantService::snapshot() const {
   s.stopping = stop_requested_.load();
   s.latched = latched_;
   s.latched_fault = latched_fault_;
-  s.loop_finished = runner_->finished();
+  s.loop_finished = runner().finished();
   if (s.loop_finished) {
-    s.loop_fault_code = hal::to_string(loop_->fault().code);
-    s.loop_fault_message = loop_->fault().message();
+    s.loop_fault_code = hal::to_string(loop().fault().code);
+    s.loop_fault_message = loop().fault().message();
   }
   s.previous_run = previous_run_;
   s.disarmed_cause = disarmed_cause_;
@@ -144,7 +144,7 @@ StatusSnapshot PlantService::snapshot() const {
         StatusSnapshot::Profile{p.name(), ref.profile_elapsed_s, p.duration_s(), ref.profile_finished};
   }
   for (const auto& p : reference_->profiles()) s.profiles.push_back(p.name());
-  const auto& stats = runner_->stats();
+  const auto& stats = runner().stats();
   s.period_s = config_.loop.base_period_s;
   s.ticks = stats.ticks.load();
   s.overruns = stats.overruns.load();
@@ -154,7 +154,7 @@ StatusSnapshot PlantService::snapshot() const {
   s.control = stats.control.summary();
   s.write = stats.write.summary();
   s.tick = stats.tick.summary();
-  s.setup = runner_->setup();
+  s.setup = runner().setup();
   s.rt_required = params_.rt.require;
   if (telemetry_) {
     s.telemetry = StatusSnapshot::Telemetry{telemetry_->destination(), telemetry_->source_address(),
@@ -167,48 +167,74 @@ StatusSnapshot PlantService::snapshot() const {
 }
 
 MetricsSample PlantService::metrics_sample() const {
-  // The same snapshot as `status`, under the same lock (runner_ may be replaced by a reset or the first arm).
+  // The same snapshot as `status`, under the same lock (the run may be replaced by a reset or the first arm).
   // Reads the loop's atomics and histograms only: the RT thread does no extra work for a scrape.
   const std::lock_guard lock(lifecycle_mutex_);
   MetricsSample m;
   m.status = snapshot();
-  m.wakeup = latency_buckets(runner_->stats().wakeup,
+  m.wakeup = latency_buckets(runner().stats().wakeup,
                              std::vector<double>(kWakeupBucketsUs.begin(), kWakeupBucketsUs.end()));
   m.faults_by_cause = faults_by_cause_;
   return m;
 }
 
+// The lifecycle, step by step (each step's comment names its transition; rt::LoopLifecycle runs the backend's
+// and the loop's, docs/architecture.md "Lifecycle"). None of them is real-time safe: the RT work is inside
+// the real-clock run that start_run() begins.
 int PlantService::run(int signal_fd) {
   started_ = std::chrono::steady_clock::now();
   stop_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
   if (stop_fd_ < 0) throw std::runtime_error(std::string("eventfd: ") + std::strerror(errno));
-
   // With the loop pinned (rt.cpu), every other thread of the process (this one and all it creates: the
   // workers, the controllers' solver threads) stays off that CPU. The kernel may run without preemption
   // (PREEMPT_NONE): another thread's system call on the loop's CPU would delay its wake-up.
   keep_off_cpu(params_.rt.cpu);
 
-  // configure: everything that can fail does so here, before anything is powered.
+  StartPlan plan = prepare_controllers();
+  bind_endpoints();
+  open_backend(plan);
+  if (!configure_backend()) return kExitUnavailable;
+  check_commissioning(plan);
+  if (!start_run(plan)) return shutdown("real-time set-up refused", kExitFault);
+  announce_running();
+  const std::string cause = supervise(signal_fd);
+  return finish(cause);
+}
+
+PlantService::StartPlan PlantService::prepare_controllers() {
+  // configure, the controllers: every one built and prepared for the real clock (the set's builder prepares
+  // them: one whose prepare fails is left out, unless it is the selected one). Everything that can fail
+  // does so here, before anything is powered.
   build_controllers();
   build_profiles();
-  std::optional<std::size_t> start_profile;
-  if (!params_.start.profile.empty()) start_profile = reference_->find(params_.start.profile);
+  StartPlan plan;
+  plan.arm = params_.start.arm;
+  if (!params_.start.profile.empty()) plan.profile = reference_->find(params_.start.profile);
+  return plan;
+}
 
-  // The single-instance check (binding the control socket) comes before anything touches an output: a
-  // second daemon with the same configuration must leave the first one's recording, telemetry and device
-  // alone. The server answers nobody until server_->start() below.
+void PlantService::bind_endpoints() {
+  // configure, the endpoints. The single-instance check (binding the control socket) comes before anything
+  // touches an output: a second daemon with the same configuration must leave the first one's recording,
+  // telemetry and device alone. The server answers nobody until announce_running().
   server_ = std::make_unique<ControlSocketServer>(params_.control_socket, *this);
   // The metrics endpoint binds here too, before anything is powered (a port in use ends the start), and on
   // this thread after keep_off_cpu(): its HTTP thread inherits the affinity that keeps it off the loop's CPU.
-  // It answers with an empty body until serve() below.
+  // It answers with an empty body until announce_running().
   if (params_.metrics.enabled)
     metrics_ = std::make_unique<MetricsEndpoint>(params_.metrics.host, params_.metrics.port);
+}
 
+void PlantService::open_backend(StartPlan& plan) {
+  // configure, the backend object (nothing touched yet) and the lifecycle that owns its transitions and the
+  // loop over it and the controller set; the run-state store says how the previous run ended.
   backend_ = std::make_unique<ObservedBackend>(config::make_backend(config_));
   physical_ = backend_->physical();
+  lifecycle_ =
+      std::make_unique<rt::LoopLifecycle>(config_.loop, *backend_, controllers_.slots, selected_,
+                                          ctl::ExecutionMode::real_time, rt::Preparation::already_prepared);
   run_state_ = std::make_unique<RunStateStore>(params_.state_directory, params_.control_socket.path.string());
   previous_run_ = run_state_->begin_run(std::string(backend_->name()), config_.file.string());
-  bool arm_at_start = params_.start.arm;
   if (RunStateStore::ended_uncleanly(previous_run_)) {
     // The previous aero2d died without its stop path (crash, SIGKILL, systemd's watchdog): on a physical
     // bench, whatever it was doing, this start does not drive the plant until a person arms it. A simulated
@@ -220,11 +246,11 @@ int PlantService::run(int signal_fd) {
                  had_fault ? previous_run_["fault"].value("message", std::string()) : std::string(),
                  physical_ ? "; starting disarmed" : "");
     if (physical_) {
-      arm_at_start = false;
+      plan.arm = false;
       disarmed_cause_ = "the previous run ended without a clean stop: check the bench, then `aero2ctl arm`";
     }
   }
-  if (physical_ && arm_at_start) {
+  if (physical_ && plan.arm) {
     spdlog::warn(
         "daemon.arm_at_start is true on the physical backend {}: the controller drives the motors from the "
         "first tick",
@@ -236,69 +262,90 @@ int PlantService::run(int signal_fd) {
         "between a controller and the mechanical stops (docs/safety.md)",
         backend_->name());
   }
-  guard_ = std::make_unique<BackendGuard>(*backend_);
+}
+
+bool PlantService::configure_backend() {
+  // configure, the device and the loop (LoopLifecycle::configure: backend.configure() — 0 V, amplifiers
+  // off — then a new ControlLoop). A failure has left the backend in the safe state.
   try {
-    backend_->configure();
+    lifecycle_->configure();
   } catch (const hal::Error& e) {
     // No SDK, no device, no interface: nothing was powered. One line, and a code systemd does not retry.
     spdlog::error("backend unavailable: {}", e.what());
     run_state_->end_run(std::string("backend unavailable: ") + e.what(), kExitUnavailable);
-    return kExitUnavailable;
+    return false;
   }
   log_configured();
-  if (physical_) {
-    // The bench is there: has this configuration been commissioned? Reports are keyed by the file's hash, so
-    // an edited file needs a new one.
-    try {
-      const std::string hash = config::config_file_hash(config_.file);
-      const bool matches = commissioning_report_matches(params_.state_directory, hash);
-      commissioning_report_ = {{"path", commissioning_report_path(params_.state_directory, hash).string()},
-                               {"matches", matches}};
-      if (!matches) {
-        spdlog::warn(
-            "no passed commissioning report matches this configuration (hash {}, looked for {}): `arm` is "
-            "refused until `aero2ctl commission` passes (or `aero2ctl arm --force`; docs/bench.md)",
-            hash, commissioning_report_["path"].get<std::string>());
-      }
-    } catch (const std::exception& e) {
-      spdlog::warn("cannot check the commissioning report: {}", e.what());
+  return true;
+}
+
+void PlantService::check_commissioning(StartPlan& plan) {
+  // configure, physical backends: has this configuration been commissioned? Reports are keyed by the file's
+  // hash, so an edited file needs a new one. arm_at_start is an arm like any other: not on an uncommissioned
+  // bench.
+  if (!physical_) return;
+  try {
+    const std::string hash = config::config_file_hash(config_.file);
+    const bool matches = commissioning_report_matches(params_.state_directory, hash);
+    commissioning_report_ = {{"path", commissioning_report_path(params_.state_directory, hash).string()},
+                             {"matches", matches}};
+    if (!matches) {
+      spdlog::warn(
+          "no passed commissioning report matches this configuration (hash {}, looked for {}): `arm` is "
+          "refused until `aero2ctl commission` passes (or `aero2ctl arm --force`; docs/bench.md)",
+          hash, commissioning_report_["path"].get<std::string>());
     }
-    // arm_at_start is an arm like any other: not on an uncommissioned bench.
-    const bool commissionable = dynamic_cast<hal::CommissioningAccess*>(&backend_->inner()) != nullptr;
-    if (arm_at_start && commissionable &&
-        !(commissioning_report_.is_object() && commissioning_report_.value("matches", false))) {
-      spdlog::error(
-          "daemon.arm_at_start refused: no passed commissioning report for this configuration; "
-          "starting disarmed");
-      arm_at_start = false;
-    }
+  } catch (const std::exception& e) {
+    spdlog::warn("cannot check the commissioning report: {}", e.what());
   }
-  loop_ = std::make_unique<rt::ControlLoop>(config_.loop, *backend_, controllers_.slots, selected_);
+  const bool commissionable = dynamic_cast<hal::CommissioningAccess*>(&backend_->inner()) != nullptr;
+  if (plan.arm && commissionable &&
+      !(commissioning_report_.is_object() && commissioning_report_.value("matches", false))) {
+    spdlog::error(
+        "daemon.arm_at_start refused: no passed commissioning report for this configuration; starting "
+        "disarmed");
+    plan.arm = false;
+  }
+}
+
+bool PlantService::start_run(const StartPlan& plan) {
+  // activate and run: the consumers, the amplifiers (on a physical backend only when armed at the start:
+  // they stay off until a person arms the loop), then the real-clock run. False: the real-time set-up was
+  // refused (rt.require); the lifecycle has put the backend in its safe state.
   if (params_.telemetry.enabled)
     telemetry_ = std::make_unique<TelemetrySender>(params_.telemetry, controllers_.names);
   recorder_ =
       std::make_unique<SampleRecorder>(params_.record, controllers_.names, config_.loop.base_period_s);
-  rt::TickSink* sinks[] = {this};
-  runner_ = std::make_unique<rt::RealtimeRunner>(*loop_, *reference_, params_.rt, sinks, stop_tick_);
-  if (auto* clock = dynamic_cast<hal::SampleClock*>(&backend_->inner())) runner_->use_sample_clock(*clock);
-
-  // activate: on a physical backend only when armed (amplifiers stay off until a person arms the loop).
-  if (!physical_ || arm_at_start) backend_->activate();
+  if (!physical_ || plan.arm) lifecycle_->activate();
   if (telemetry_) telemetry_->start();
   recorder_->start();
-  if (arm_at_start) loop_->request_arm(true);
-  if (start_profile) reference_->request_profile(*start_profile);
+  if (plan.profile) (void)reference_->request_profile(*plan.profile);
+  rt::TickSink* sinks[] = {this};
   try {
-    const auto& setup = runner_->start();
+    const auto& setup =
+        lifecycle_->start_realtime(*reference_, params_.rt, sinks, stop_tick_, sample_clock(), plan.arm);
     for (const auto& p : setup.problems) spdlog::warn("real-time degraded: {}", p);
   } catch (const rt::RealtimeSetupError& e) {
     spdlog::critical("fault: {}", e.what());
-    return shutdown("real-time set-up refused", kExitFault);
+    return false;
   }
+  wait_for_first_tick();
+  return true;
+}
+
+void PlantService::wait_for_first_tick() const {
   // READY means the loop runs: wait for its first tick (a few ms; 1 s at most).
-  for (int i = 0; i < 1000 && runner_->heartbeat() == 0 && !runner_->finished(); ++i) {
+  for (int i = 0; i < 1000 && runner().heartbeat() == 0 && !runner().finished(); ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
+}
+
+hal::SampleClock* PlantService::sample_clock() {
+  return dynamic_cast<hal::SampleClock*>(&backend_->inner());
+}
+
+void PlantService::announce_running() {
+  // run: the control socket and the metrics endpoint answer, systemd hears READY.
   server_->start();
   if (metrics_) metrics_->serve([this] { return metrics_sample(); });
   spdlog::info(
@@ -306,10 +353,13 @@ int PlantService::run(int signal_fd) {
       backend_->name(), controllers_.names[selected_], config_.loop.base_period_s * 1e3,
       params_.control_socket.path.string(), telemetry_ ? telemetry_->destination() : "off",
       metrics_ ? "http://" + metrics_->address() + "/metrics" : "off",
-      runner_->setup().degraded() ? " (real-time DEGRADED)" : "");
+      runner().setup().degraded() ? " (real-time DEGRADED)" : "");
   notifier_.ready(status_line(snapshot()));
+}
 
-  // run: the main thread waits for a stop cause and feeds the systemd watchdog while the loop lives.
+std::string PlantService::supervise(int signal_fd) {
+  // run: the main thread waits for a stop cause and feeds the systemd watchdog while the loop lives. Returns
+  // the cause ("" when the loop ended by itself).
   LoopSupervisor supervisor(notifier_.watchdog_interval(), std::chrono::steady_clock::now());
   const auto poll_ms = supervisor.poll_interval();
   std::string cause;
@@ -317,22 +367,13 @@ int PlantService::run(int signal_fd) {
     int finished_fd = -1;  // poll() ignores -1: a latched fault has no loop thread to wait for
     {
       const std::lock_guard lock(lifecycle_mutex_);
-      if (!latched_) finished_fd = runner_->finished_fd();
+      if (!latched_) finished_fd = runner().finished_fd();
     }
     pollfd fds[3] = {{signal_fd, POLLIN, 0}, {finished_fd, POLLIN, 0}, {stop_fd_, POLLIN, 0}};
     ::poll(fds, 3, static_cast<int>(poll_ms.count()));
-    bool signalled = false;
-    if ((fds[0].revents & POLLIN) != 0) {
-      signalfd_siginfo info{};
-      if (::read(signal_fd, &info, sizeof info) == static_cast<ssize_t>(sizeof info) && cause.empty()) {
-        cause = signal_name(info.ssi_signo);
-        WorkerThread::boost_thread(pthread_self());
-        stop_requested_.store(true);  // also ends a waiting commissioning step within a period
-        signalled = true;
-      }
-    }
-    // The control thread may replace runner_ (reset, first arm on a physical backend) or run a long
-    // commissioning step: hold the lock while this iteration looks at runner_. Without a stop to deliver,
+    const bool signalled = (fds[0].revents & POLLIN) != 0 && take_signal(signal_fd, cause);
+    // The control thread may replace the run (reset, first arm on a physical backend) or run a long
+    // commissioning step: hold the lock while this iteration looks at the run. Without a stop to deliver,
     // do not wait for a busy control thread: keep systemd's watchdog fed while it commissions.
     std::unique_lock lock(lifecycle_mutex_, std::defer_lock);
     if (signalled || !lock.try_lock()) {
@@ -345,25 +386,25 @@ int PlantService::run(int signal_fd) {
     }
     const auto now = std::chrono::steady_clock::now();
     if (signalled) {
-      if (!stop_received_tick_) stop_received_tick_ = runner_->latest().sample.tick;
-      runner_->request_stop();
+      if (!stop_received_tick_) stop_received_tick_ = runner().latest().sample.tick;
+      lifecycle_->request_stop();
       supervisor.stop_sent(now);
     }
     if ((fds[2].revents & POLLIN) != 0 && cause.empty()) {
       std::uint64_t v = 0;
       (void)!::read(stop_fd_, &v, sizeof v);
       cause = "stop command";
-      runner_->request_stop();
+      lifecycle_->request_stop();
       supervisor.stop_sent(now);
     }
-    if (runner_->finished()) {
+    if (runner().finished()) {
       // A physical backend latches its fault and keeps serving; a stop request ends a latched daemon too.
       // While commissioning, the loop thread was stopped on purpose.
       if (!cause.empty()) break;
-      if (!commissioning_ && (!physical_ || runner_->exit_reason() != rt::RunnerExit::faulted)) break;
+      if (!commissioning_ && (!physical_ || runner().exit_reason() != rt::RunnerExit::faulted)) break;
       if (!commissioning_ && !latched_) {
-        (void)runner_->join();
-        latch_fault(hal::to_string(loop_->fault().code), loop_->fault().message());
+        (void)lifecycle_->join_realtime();
+        latch_fault(hal::to_string(loop().fault().code), loop().fault().message());
       }
     }
     // The identification experiment's next step (its end: disarm, close the recording, the sidecar).
@@ -372,23 +413,37 @@ int PlantService::run(int signal_fd) {
       // The loop thread did not take its stop tick: it is stuck. Force the safe state from here and leave
       // without waiting for it (joining would hang); the race with a stuck thread is the lesser risk.
       spdlog::critical("fault: the loop thread did not stop within 1 s; forcing 0 V and amplifiers off");
-      (void)backend_->write(hal::Command{0.0});
-      backend_->deactivate();
+      lifecycle_->force_safe_state();
       spdlog::default_logger()->flush();  // _Exit runs no destructors
       std::_Exit(kExitFault);
     }
     // Latched on purpose, or commissioning (its own thread drives the backend): the daemon is healthy and
     // must not be restarted by the systemd watchdog, though the heartbeat stands still.
-    const auto actions = supervisor.observe(now, runner_->heartbeat(), latched_ || commissioning_ != nullptr);
+    const auto actions = supervisor.observe(now, runner().heartbeat(), latched_ || commissioning_ != nullptr);
     if (actions.feed_watchdog) notifier_.watchdog();  // only while the heartbeat advances (or held)
     if (actions.report_stall)
       spdlog::error("the loop heartbeat stopped advancing; the systemd watchdog is not fed");
     if (actions.publish_status) notifier_.status(status_line(snapshot()));
   }
+  return cause;
+}
+
+bool PlantService::take_signal(int signal_fd, std::string& cause) {
+  signalfd_siginfo info{};
+  if (::read(signal_fd, &info, sizeof info) != static_cast<ssize_t>(sizeof info) || !cause.empty())
+    return false;
+  cause = signal_name(info.ssi_signo);
+  WorkerThread::boost_thread(pthread_self());
+  stop_requested_.store(true);  // also ends a waiting commissioning step within a period
+  return true;
+}
+
+int PlantService::finish(std::string cause) {
+  // deactivate: the run has ended or been told to; how it ended decides the exit code.
   rt::RunnerExit exit = rt::RunnerExit::running;
   bool latched = false;
   {
-    // From here on the control thread refuses everything but status and record_stop, so runner_ stays
+    // From here on the control thread refuses everything but status and record_stop, so the run stays
     // this one; shutdown() runs without the lock (it joins the control thread).
     const std::lock_guard lock(lifecycle_mutex_);
     stop_requested_.store(true);
@@ -396,7 +451,7 @@ int PlantService::run(int signal_fd) {
       commissioning_.reset();  // its thread ends at 0 V; shutdown() then deactivates the backend
       commissioning_active_.store(false);
     }
-    exit = runner_->join();
+    exit = lifecycle_->join_realtime();
     latched = latched_;
   }
   if (cause.empty()) cause = exit == rt::RunnerExit::duration ? "duration reached" : rt::to_string(exit);
@@ -405,13 +460,14 @@ int PlantService::run(int signal_fd) {
                     kExitOk);
   }
   if (exit == rt::RunnerExit::faulted) {
-    run_state_->record_fault(hal::to_string(loop_->fault().code), loop_->fault().message());
+    const hal::Fault& fault = loop().fault();
+    run_state_->record_fault(hal::to_string(fault.code), fault.message());
     {
       const std::lock_guard lock(lifecycle_mutex_);
-      ++faults_by_cause_[hal::to_string(loop_->fault().code)];
+      ++faults_by_cause_[hal::to_string(fault.code)];
     }
-    spdlog::critical("fault: {}: {}", hal::to_string(loop_->fault().code), loop_->fault().message());
-    return shutdown("fault: " + std::string(loop_->fault().message()), kExitFault);
+    spdlog::critical("fault: {}: {}", hal::to_string(fault.code), fault.message());
+    return shutdown("fault: " + std::string(fault.message()), kExitFault);
   }
   return shutdown(cause, kExitOk);
 }
@@ -421,12 +477,12 @@ int PlantService::shutdown(const std::string& cause, int code) {
   WorkerThread::boost_thread(pthread_self());
   stop_requested_.store(true);
   notifier_.stopping(cause);
-  runner_->request_stop();
-  runner_
-      ->join();  // the loop thread is gone: this thread may now use the backend and the queues' producer end
+  // deactivate and cleanup: the loop thread is gone after its stop tick (0 V): this thread may now use the
+  // backend and the queues' producer end.
+  (void)lifecycle_->stop_realtime();
   loop_last_command_ = backend_->last_command();
-  const rt::TickRecord last = runner_->latest();
-  guard_->release();  // 0 V, amplifiers off, device released
+  const rt::TickRecord last = runner().latest();
+  lifecycle_->cleanup();  // 0 V, amplifiers off, device released
   if (telemetry_) {
     // The closing datagram: the loop's last record, with the amplifiers now off.
     rt::TickRecord closing = last;
@@ -457,13 +513,13 @@ int PlantService::shutdown(const std::string& cause, int code) {
   }
   std::printf("%s\n", final_status.dump().c_str());
   std::fflush(stdout);
-  const auto wake = runner_->stats().wakeup.summary();
+  const auto wake = runner().stats().wakeup.summary();
   spdlog::info(
       "stopped ({}): last loop command {:.3f} V, amplifiers {}; {} ticks, wake-up latency p50 {:.0f} p99 "
       "{:.0f} "
       "max {:.0f} us, {} overruns",
-      cause, loop_last_command_, backend_->amplifiers_enabled() ? "ON" : "off", runner_->stats().ticks.load(),
-      wake.p50_us, wake.p99_us, wake.max_us, runner_->stats().overruns.load());
+      cause, loop_last_command_, backend_->amplifiers_enabled() ? "ON" : "off", runner().stats().ticks.load(),
+      wake.p50_us, wake.p99_us, wake.max_us, runner().stats().overruns.load());
   run_state_->end_run(cause, result);
   return result;
 }

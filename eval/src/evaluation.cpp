@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "aero2/rt/loop_lifecycle.hpp"
 #include "aero2/system/controller_registry.hpp"
 
 namespace aero2::eval {
@@ -51,14 +52,12 @@ rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, co
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,
                                           const rt::ReferenceProfile& profile) {
   auto backend = config::make_sim_backend(config);
-  controller.prepare(ctl::ExecutionMode::virtual_clock);
   ctl::Controller* slots[] = {&controller};
-  rt::ControlLoop loop(config.loop, *backend, slots, 0);
-  backend->configure();
-  backend->activate();
-  rt::VirtualRunResult result = rt::run_virtual(loop, profile);
-  backend->deactivate();
-  backend->cleanup();
+  rt::LoopLifecycle lifecycle(config.loop, *backend, slots, 0, ctl::ExecutionMode::virtual_clock);
+  lifecycle.configure();
+  lifecycle.activate();
+  rt::VirtualRunResult result = lifecycle.run_virtual(profile);
+  lifecycle.cleanup();
   return result;
 }
 

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "aero2/controllers/identification_controller.hpp"
+#include "aero2/rt/loop_lifecycle.hpp"
 
 namespace aero2::eval {
 
@@ -17,12 +18,11 @@ IdentificationRun run_identification_virtual(const config::SystemConfig& config,
   auto controller = config::make_controller(config, "identify");
   auto& identify = dynamic_cast<ctl::IdentificationController&>(*controller);
   identify.choose_plan(*index);
-  controller->prepare(ctl::ExecutionMode::virtual_clock);
   auto backend = config::make_sim_backend(config);
   ctl::Controller* slots[] = {controller.get()};
-  rt::ControlLoop loop(config.loop, *backend, slots, 0);
-  backend->configure();
-  backend->activate();
+  rt::LoopLifecycle lifecycle(config.loop, *backend, slots, 0, ctl::ExecutionMode::virtual_clock);
+  lifecycle.configure();
+  lifecycle.activate();
 
   IdentificationRun out;
   out.plan = identify.plan(*index).spec();
@@ -30,22 +30,14 @@ IdentificationRun run_identification_virtual(const config::SystemConfig& config,
   const auto tail = static_cast<std::uint64_t>(std::llround(tail_s / config.loop.base_period_s));
   out.first_tick = 0;
   out.last_tick = plan_ticks - 1;
-  out.run.samples.reserve(plan_ticks + tail);
-  loop.request_arm(true);
-  for (std::uint64_t k = 0; k < plan_ticks + tail; ++k) {
-    if (k == plan_ticks) loop.request_arm(false);  // aero2d's end of the experiment: 0 V from this tick
-    const rt::LoopState state = loop.tick(k, 0.0);
-    out.run.samples.push_back(loop.last());
-    if (state == rt::LoopState::faulted) {
-      out.run.faulted = true;
-      out.run.fault = loop.fault();
-      if (k < out.last_tick) out.last_tick = k;
-      break;
-    }
-  }
-  out.run.fallbacks = loop.fallback_count();
-  backend->deactivate();
-  backend->cleanup();
+  // Reference 0 throughout; aero2d's end of the experiment: 0 V from the plan's last tick + 1.
+  rt::VirtualRunOptions options;
+  options.ticks = plan_ticks + tail;
+  options.disarm_tick = plan_ticks;
+  out.run = lifecycle.run_virtual(rt::ReferenceProfile::constant(0.0, 1.0), options);
+  if (out.run.faulted && !out.run.samples.empty() && out.run.samples.back().tick < out.last_tick)
+    out.last_tick = out.run.samples.back().tick;
+  lifecycle.cleanup();
   return out;
 }
 

@@ -6,13 +6,11 @@
 // aero2-eval. Every solve's wall and CPU time is recorded by the controller (MpcController::solve_wall_us /
 // solve_cpu_us); the table gives p50 / p99 / max over all solves, the Ipopt statuses and the fallbacks.
 //
-// Real-time part (--realtime S): the first S seconds of the 80-s profile with the real clock — the loop on
-// this thread (SCHED_FIFO when permitted) woken every 2 ms by clock_nanosleep, MPC in
-// ExecutionMode::real_time with its solver thread — measuring the tick's own compute time (read + controller
-// + write) and the solves.
-#include <pthread.h>
-#include <time.h>
-
+// Real-time part (--realtime S): the first S seconds of the 80-s profile with the real clock — aero2d's
+// runner (rt::RealtimeRunner: its own thread, SCHED_FIFO when permitted, woken every 2 ms by
+// clock_nanosleep), MPC in ExecutionMode::real_time with its solver thread — measuring the tick's own
+// compute time (wake-up to the end of read + controller + write) and the solves. Both parts set the loop up
+// and tear it down through rt::LoopLifecycle, as every program does.
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -28,14 +26,11 @@
 #include <vector>
 
 #include "aero2/base/log.hpp"
-#include "aero2/base/rt_thread.hpp"
 #include "aero2/cli/cli.hpp"
 #include "aero2/config/config_node.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/eval/metrics.hpp"
-#include "aero2/rt/control_loop.hpp"
-#include "aero2/rt/reference_profile.hpp"
-#include "aero2/rt/virtual_run.hpp"
+#include "aero2/rt/loop_lifecycle.hpp"
 #include "aero2/system/system_config.hpp"
 
 namespace {
@@ -150,13 +145,13 @@ VirtualResult run_virtual_protocol(const aero2::config::SystemConfig& base, cons
     auto ctrl = std::make_unique<MpcController>(params);
     out.variables = ctrl->solver().variables();
     out.constraints = ctrl->solver().constraints();
-    ctrl->prepare(aero2::ctl::ExecutionMode::virtual_clock);
     aero2::ctl::Controller* slots[] = {ctrl.get()};
-    aero2::rt::ControlLoop loop(base.loop, *backend, slots, 0);
-    backend->configure();
-    backend->activate();
-    const auto result = aero2::rt::run_virtual(loop, runs[i]);
-    backend->deactivate();
+    aero2::rt::LoopLifecycle lifecycle(base.loop, *backend, slots, 0,
+                                       aero2::ctl::ExecutionMode::virtual_clock);
+    lifecycle.configure();
+    lifecycle.activate();
+    const auto result = lifecycle.run_virtual(runs[i]);
+    lifecycle.cleanup();
     if (i == 0) {
       std::vector<double> y, r;
       for (const auto& s : result.samples) {
@@ -173,57 +168,59 @@ VirtualResult run_virtual_protocol(const aero2::config::SystemConfig& base, cons
   return out;
 }
 
+// Collects every tick's record on the loop thread into storage reserved before the run (no allocation
+// there: a push_back within the capacity).
+class TickCollector final : public aero2::rt::TickSink {
+ public:
+  explicit TickCollector(std::size_t ticks) { records_.reserve(ticks); }
+  void on_tick(const aero2::rt::TickRecord& record) noexcept override {
+    if (records_.size() < records_.capacity()) records_.push_back(record);
+  }
+  const std::vector<aero2::rt::TickRecord>& records() const { return records_; }
+
+ private:
+  std::vector<aero2::rt::TickRecord> records_;
+};
+
 nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcParams& params,
                             double seconds) {
   auto backend = aero2::config::make_sim_backend(base);
   auto ctrl = std::make_unique<MpcController>(params);
-  // The solver thread is created before this thread raises its own priority (it sets SCHED_OTHER anyway).
-  ctrl->prepare(aero2::ctl::ExecutionMode::real_time);
-  aero2::ctl::Controller* slots[] = {ctrl.get()};
-  aero2::rt::ControlLoop loop(base.loop, *backend, slots, 0);
-  backend->configure();
-  backend->activate();
-  const bool fifo = aero2::base::try_set_fifo_priority(pthread_self(), 80);
   const auto profile = aero2::rt::ReferenceProfile::paper_80s();
   const double period = base.loop.base_period_s;
   const auto ticks =
       static_cast<std::uint64_t>(std::llround(std::min(seconds, profile.duration_s()) / period));
+  // The daemon's real-clock runner (SCHED_FIFO 80 where permitted), playing the 80-s profile; ticks 0 .. N
+  // run, the last of them is the stop tick (0 V). No memory locking or /dev/cpu_dma_latency: a benchmark,
+  // not the plant's process.
+  aero2::rt::ReferencePlayer reference({profile}, period);
+  (void)reference.request_profile(0);
+  aero2::rt::RealtimeParams rt;
+  rt.lock_memory = false;
+  rt.hold_dma_latency = false;
+  TickCollector collector(ticks + 1);
+  aero2::rt::TickSink* sinks[] = {&collector};
+  aero2::ctl::Controller* slots[] = {ctrl.get()};
+  // The solver thread is created in configure() (prepare), before the loop thread raises its priority.
+  aero2::rt::LoopLifecycle lifecycle(base.loop, *backend, slots, 0, aero2::ctl::ExecutionMode::real_time);
+  lifecycle.configure();
+  lifecycle.activate();
+  const auto& setup = lifecycle.start_realtime(reference, rt, sinks, ticks, nullptr, true);
+  const bool fifo = setup.sched_fifo;
+  (void)lifecycle.join_realtime();
+  const auto overruns = lifecycle.runner().stats().overruns.load();
+  const bool faulted = lifecycle.state() == aero2::rt::LifecycleState::faulted;
+  const auto fallbacks = lifecycle.loop().fallback_count();
+  lifecycle.cleanup();
   std::vector<double> tick_all, tick_ctrl, control_us, lateness;
-  tick_all.reserve(ticks + 1);
-  timespec next{};
-  clock_gettime(CLOCK_MONOTONIC, &next);
-  const auto period_ns = static_cast<long>(std::llround(period * 1e9));
-  std::uint64_t overruns = 0;
-  loop.request_arm(true);
-  for (std::uint64_t k = 0; k <= ticks; ++k) {
-    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
-    const auto t0 = std::chrono::steady_clock::now();
-    timespec now{};
-    clock_gettime(CLOCK_MONOTONIC, &now);
-    lateness.push_back(static_cast<double>(now.tv_sec - next.tv_sec) * 1e6 +
-                       static_cast<double>(now.tv_nsec - next.tv_nsec) * 1e-3);
-    const auto state = loop.tick(k, profile.value_at(static_cast<double>(k) * period));
-    const auto t1 = std::chrono::steady_clock::now();
-    const double us = std::chrono::duration<double, std::micro>(t1 - t0).count();
-    const auto& s = loop.last();
-    tick_all.push_back(us);
-    if (s.controller_ran) {
-      tick_ctrl.push_back(us);
-      control_us.push_back(s.control_us);
+  for (const auto& r : collector.records()) {
+    tick_all.push_back(r.tick_us);
+    lateness.push_back(r.wakeup_latency_us);
+    if (r.sample.controller_ran) {
+      tick_ctrl.push_back(r.tick_us);
+      control_us.push_back(r.sample.control_us);
     }
-    if (state == aero2::rt::LoopState::faulted) break;
-    next.tv_nsec += period_ns;
-    while (next.tv_nsec >= 1'000'000'000L) {
-      next.tv_nsec -= 1'000'000'000L;
-      ++next.tv_sec;
-    }
-    timespec after{};
-    clock_gettime(CLOCK_MONOTONIC, &after);
-    if (after.tv_sec > next.tv_sec || (after.tv_sec == next.tv_sec && after.tv_nsec > next.tv_nsec))
-      ++overruns;
   }
-  aero2::base::set_time_shared(pthread_self());
-  backend->deactivate();
   MergedTimes wall, cpu;
   wall.add(ctrl->solve_wall_us());
   cpu.add(ctrl->solve_cpu_us());
@@ -236,13 +233,13 @@ nlohmann::json run_realtime(const aero2::config::SystemConfig& base, const MpcPa
   return {{"seconds", static_cast<double>(ticks) * period},
           {"solver_thread_priority", params.solver_thread_priority},
           {"sched_fifo", fifo},
-          {"faulted", loop.state() == aero2::rt::LoopState::faulted},
+          {"faulted", faulted},
           {"tick_us_all", trio(tick_all)},
           {"tick_us_controller_ticks", trio(tick_ctrl)},
           {"controller_update_us", trio(control_us)},
           {"wakeup_lateness_us", trio(lateness)},
           {"overruns", overruns},
-          {"loop_fallbacks", loop.fallback_count()},
+          {"loop_fallbacks", fallbacks},
           {"solve_wall", wall.json()},
           {"solve_cpu", cpu.json()},
           {"solver", totals.json()}};

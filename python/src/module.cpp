@@ -164,13 +164,12 @@ py::tuple evaluate_python(const std::filesystem::path& config_path, const std::s
          return std::make_unique<aero2::python::PythonController>(borrowed, period_s, name, errors);
        },
        true}};
-  // The loop refuses a period that is not a whole multiple of its base period: checked before the runs.
+  // The loop refuses a period that is not a whole multiple of its base period: checked before the runs
+  // (which eval::run_protocol_segment sets up and tears down through rt::LoopLifecycle).
   {
-    aero2::python::PythonController probe(borrowed, period_s, name, errors);
-    aero2::ctl::Controller* slots[] = {&probe};
-    auto backend = aero2::config::make_sim_backend(config);
+    const aero2::python::PythonController probe(borrowed, period_s, name, errors);
     try {
-      aero2::rt::ControlLoop check(config.loop, *backend, slots, 0);
+      (void)aero2::rt::controller_period_ticks(config.loop, probe);
     } catch (const std::invalid_argument& e) {
       throw py::value_error(e.what());
     }

@@ -31,6 +31,18 @@ const char* to_string(LoopState s) noexcept {
   return "unknown";
 }
 
+std::uint64_t controller_period_ticks(const LoopConfig& config, const ctl::Controller& controller) {
+  const double ratio = controller.period_s() / config.base_period_s;
+  const auto n = static_cast<std::uint64_t>(std::llround(ratio));
+  if (n < 1 || std::abs(ratio - static_cast<double>(n)) > 1e-6 * ratio) {
+    throw std::invalid_argument("controller '" + std::string(controller.name()) + "': period " +
+                                std::to_string(controller.period_s()) +
+                                " s is not a whole multiple of the base period " +
+                                std::to_string(config.base_period_s) + " s");
+  }
+  return n;
+}
+
 ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
                          std::span<ctl::Controller* const> controllers, std::size_t active)
     : config_(config),
@@ -52,16 +64,7 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
   // enough to follow the beam's fastest swings.
   rate_window_ = std::clamp<std::size_t>(static_cast<std::size_t>(std::lround(0.02 / config_.base_period_s)),
                                          1, kPitchHistory - 1);
-  for (const auto* c : controllers_) {
-    const double ratio = c->period_s() / config_.base_period_s;
-    const auto n = static_cast<std::uint64_t>(std::llround(ratio));
-    if (n < 1 || std::abs(ratio - static_cast<double>(n)) > 1e-6 * ratio) {
-      throw std::invalid_argument(
-          "controller '" + std::string(c->name()) + "': period " + std::to_string(c->period_s()) +
-          " s is not a whole multiple of the base period " + std::to_string(config_.base_period_s) + " s");
-    }
-    decimation_.push_back(n);
-  }
+  for (const auto* c : controllers_) decimation_.push_back(rt::controller_period_ticks(config_, *c));
 }
 
 void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {

@@ -58,27 +58,4 @@ class ObservedBackend final : public hal::Backend {
   std::atomic<bool> amplifiers_{false};
 };
 
-// Puts the backend in its safe state on every exit path (return, exception, signal-initiated stop):
-// deactivate() (0 V, amplifiers off) and cleanup(). Declare it before anything that runs the loop, so that
-// the loop thread has been joined when it fires. Not real-time safe.
-class BackendGuard {
- public:
-  explicit BackendGuard(hal::Backend& backend) : backend_(backend) {}
-  BackendGuard(const BackendGuard&) = delete;
-  BackendGuard& operator=(const BackendGuard&) = delete;
-  ~BackendGuard() { release(); }
-
-  void release() noexcept {
-    if (done_) return;
-    (void)backend_.write(hal::Command{0.0});
-    backend_.deactivate();
-    backend_.cleanup();
-    done_ = true;
-  }
-
- private:
-  hal::Backend& backend_;
-  bool done_ = false;
-};
-
 }  // namespace aero2::daemon

@@ -43,6 +43,7 @@
 #include "aero2/daemon/service_notifier.hpp"
 #include "aero2/daemon/status_report.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
+#include "aero2/rt/loop_lifecycle.hpp"
 #include "aero2/rt/realtime_runner.hpp"
 #include "aero2/system/controller_registry.hpp"
 #include "aero2/system/daemon_config.hpp"
@@ -79,6 +80,30 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   void on_tick(const rt::TickRecord& record) noexcept override;
 
  private:
+  // PlantService::run's steps, in order; each comment in plant_service.cpp names its lifecycle transition.
+  struct StartPlan {
+    bool arm = false;                    // daemon.arm_at_start, unless the start must be disarmed
+    std::optional<std::size_t> profile;  // daemon.start_profile
+  };
+  StartPlan prepare_controllers();
+  void bind_endpoints();
+  void open_backend(StartPlan& plan);
+  bool configure_backend();  // false: the backend is unavailable (kExitUnavailable)
+  void check_commissioning(StartPlan& plan);
+  bool start_run(const StartPlan& plan);  // false: the real-time set-up was refused
+  void announce_running();
+  std::string supervise(int signal_fd);
+  // A stop signal read from the signalfd: the stop's cause (the first one only). True when it is new.
+  bool take_signal(int signal_fd, std::string& cause);
+  int finish(std::string cause);
+  void wait_for_first_tick() const;
+  hal::SampleClock* sample_clock();
+  // The loop and the real-clock run, owned by lifecycle_ (the caller holds lifecycle_mutex_ where another
+  // thread may replace them).
+  rt::ControlLoop& loop() { return lifecycle_->loop(); }
+  const rt::ControlLoop& loop() const { return lifecycle_->loop(); }
+  const rt::RealtimeRunner& runner() const { return lifecycle_->runner(); }
+
   void build_controllers();
   void build_profiles();
   // Everything the status shows, copied; the caller holds lifecycle_mutex_ (or no other thread runs).
@@ -106,10 +131,10 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   // Physical backends (all three: the caller holds lifecycle_mutex_; the loop thread has ended or is
   // stopped here). latch_fault(): the loop ended faulted: remember and report the cause, keep serving.
   void latch_fault(const std::string& code, const std::string& message);
-  // Stops the loop thread (its stop tick commands 0 V) and starts a new one on the same backend, with a new
-  // ControlLoop when new_loop (a faulted loop stays faulted); arms it at its first tick when arm. Returns ""
-  // or the reason it could not start.
-  std::string restart_runner(bool new_loop, bool arm);
+  // Stops the loop thread (its stop tick commands 0 V) and starts a new real-clock run on the same loop (a
+  // reset configures the lifecycle first: a new loop; a faulted loop stays faulted); arms it at its first
+  // tick when arm. Returns "" or the reason it could not start.
+  std::string restart_runner(bool arm);
   // Stops the loop thread for a restart (its stop tick commands 0 V) and waits for it.
   void stop_runner_for_restart();
   nlohmann::json arm_physical();
@@ -154,15 +179,16 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
       controllers_;  // every configured controller that built; the selected one first to fail
   std::size_t selected_ = 0;
 
-  // Declaration order is destruction order in reverse: the server stops first, then the loop thread is
-  // joined, then the consumers stop, and the guard puts the backend in its safe state last.
+  // Declaration order is destruction order in reverse: the server stops first, then the lifecycle joins
+  // the loop thread and puts the backend in its safe state (0 V, amplifiers off, released), then the
+  // consumers stop.
   std::unique_ptr<ObservedBackend> backend_;
-  std::unique_ptr<BackendGuard> guard_;
-  std::unique_ptr<rt::ControlLoop> loop_;
   std::unique_ptr<rt::ReferencePlayer> reference_;
   std::unique_ptr<TelemetrySender> telemetry_;
   std::unique_ptr<SampleRecorder> recorder_;
-  std::unique_ptr<rt::RealtimeRunner> runner_;
+  // configure → activate → run → deactivate → cleanup of backend_ and the loop over controllers_
+  // (rt::LoopLifecycle): the loop, the real-clock runner, the safe state on every fault path.
+  std::unique_ptr<rt::LoopLifecycle> lifecycle_;
   std::unique_ptr<ControlSocketServer> server_;
   std::unique_ptr<MetricsEndpoint> metrics_;  // metrics.listen; destroyed first (its scrapes read the rest)
 
@@ -170,7 +196,7 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   AppliedCheck pending_check_;  // set by handle_checked() for a reply that waits for the loop (server thread)
 
   // Serialises the control thread's requests with the main thread: a `reset` or the first `arm` on a
-  // physical backend replaces runner_ (and loop_); everything that reads them holds this.
+  // physical backend replaces the run (and the loop); everything that reads them holds this.
   mutable std::mutex lifecycle_mutex_;
   bool physical_ = false;
   bool latched_ = false;  // physical backend: a fault is latched until `reset`

@@ -80,6 +80,12 @@ struct Sample {
   hal::FaultCode fault = hal::FaultCode::none;
 };
 
+// A controller's period in base ticks: round(period / base period). Throws std::invalid_argument naming the
+// controller when its period is not a whole multiple of the base period (the loop's constructor checks every
+// controller with it; a caller may ask before it builds anything, as the Python module does). Not real-time
+// safe.
+std::uint64_t controller_period_ticks(const LoopConfig& config, const ctl::Controller& controller);
+
 class ControlLoop {
  public:
   // controllers: every controller the operator may select, constructed and prepared by the caller; slot
