@@ -397,26 +397,10 @@ std::string PlantService::supervise(int signal_fd) {
       lifecycle_->request_stop();
       supervisor.stop_sent(now);
     }
-    if (runner().finished()) {
-      // A physical backend latches its fault and keeps serving; a stop request ends a latched daemon too.
-      // While commissioning, the loop thread was stopped on purpose.
-      if (!cause.empty()) break;
-      if (!commissioning_ && (!physical_ || runner().exit_reason() != rt::RunnerExit::faulted)) break;
-      if (!commissioning_ && !latched_) {
-        (void)lifecycle_->join_realtime();
-        latch_fault(hal::to_string(loop().fault().code), loop().fault().message());
-      }
-    }
+    if (runner().finished() && run_ended(cause)) break;
     // The identification experiment's next step (its end: disarm, close the recording, the sidecar).
     if (cause.empty()) advance_experiment();
-    if (!cause.empty() && supervisor.stop_overdue(now)) {
-      // The loop thread did not take its stop tick: it is stuck. Force the safe state from here and leave
-      // without waiting for it (joining would hang); the race with a stuck thread is the lesser risk.
-      spdlog::critical("fault: the loop thread did not stop within 1 s; forcing 0 V and amplifiers off");
-      lifecycle_->force_safe_state();
-      spdlog::default_logger()->flush();  // _Exit runs no destructors
-      std::_Exit(kExitFault);
-    }
+    if (!cause.empty() && supervisor.stop_overdue(now)) force_safe_state_and_exit();
     // Latched on purpose, or commissioning (its own thread drives the backend): the daemon is healthy and
     // must not be restarted by the systemd watchdog, though the heartbeat stands still.
     const auto actions = supervisor.observe(now, runner().heartbeat(), latched_ || commissioning_ != nullptr);
@@ -426,6 +410,27 @@ std::string PlantService::supervise(int signal_fd) {
     if (actions.publish_status) notifier_.status(status_line(snapshot()));
   }
   return cause;
+}
+
+bool PlantService::run_ended(const std::string& cause) {
+  // The loop thread has finished. A physical backend latches its fault and keeps serving; a stop request
+  // ends a latched daemon too. While commissioning, the loop thread was stopped on purpose.
+  if (!cause.empty()) return true;
+  if (!commissioning_ && (!physical_ || runner().exit_reason() != rt::RunnerExit::faulted)) return true;
+  if (!commissioning_ && !latched_) {
+    (void)lifecycle_->join_realtime();
+    latch_fault(hal::to_string(loop().fault().code), loop().fault().message());
+  }
+  return false;
+}
+
+void PlantService::force_safe_state_and_exit() {
+  // The loop thread did not take its stop tick: it is stuck. Force the safe state from here and leave
+  // without waiting for it (joining would hang); the race with a stuck thread is the lesser risk.
+  spdlog::critical("fault: the loop thread did not stop within 1 s; forcing 0 V and amplifiers off");
+  lifecycle_->force_safe_state();
+  spdlog::default_logger()->flush();  // _Exit runs no destructors
+  std::_Exit(kExitFault);
 }
 
 bool PlantService::take_signal(int signal_fd, std::string& cause) {

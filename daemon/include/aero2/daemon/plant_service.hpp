@@ -95,6 +95,10 @@ class PlantService final : public ControlRequestHandler, public rt::TickSink {
   std::string supervise(int signal_fd);
   // A stop signal read from the signalfd: the stop's cause (the first one only). True when it is new.
   bool take_signal(int signal_fd, std::string& cause);
+  // The loop thread has finished: true when the daemon ends; false when a fault was latched (physical) or
+  // commissioning stopped it on purpose.
+  bool run_ended(const std::string& cause);
+  [[noreturn]] void force_safe_state_and_exit();
   int finish(std::string cause);
   void wait_for_first_tick() const;
   hal::SampleClock* sample_clock();
