@@ -30,7 +30,8 @@ IdentificationRun run_identification_virtual(const config::SystemConfig& config,
   const auto tail = static_cast<std::uint64_t>(std::llround(tail_s / config.loop.base_period_s));
   out.first_tick = 0;
   out.last_tick = plan_ticks - 1;
-  // Reference 0 throughout; aero2d's end of the experiment: 0 V from the plan's last tick + 1.
+  // Reference 0 throughout; disarmed (0 V) from the tick after the plan's last, as aero2d ends the
+  // experiment.
   rt::VirtualRunOptions options;
   options.ticks = plan_ticks + tail;
   options.disarm_tick = plan_ticks;

@@ -87,7 +87,8 @@ std::vector<ControllerEvaluation> evaluate_controllers(const config::SystemConfi
                                                        const std::vector<ControllerSource>& controllers,
                                                        const EvaluationOptions& options = {});
 
-// One run of one controller on a fresh simulated plant (used by evaluate and by tests).
+// One run of one controller on a fresh simulated plant (used by evaluate and by tests), set up and torn down
+// by rt::LoopLifecycle: configure, activate, run_virtual, cleanup.
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, const std::string& controller,
                                           const rt::ReferenceProfile& profile);
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,

@@ -8,21 +8,21 @@
 //        └────────cleanup()─────────┘  └──── start_realtime() / run_virtual() (from active; start_realtime()
 //                                           also from inactive: a physical bench's loop runs disarmed at 0 V
 //                                           with the amplifiers off until a person arms it)
-//   a fault (in a transition or in a tick) ──► faulted: 0 V, amplifiers off, the cause kept; configure()
-//   (a reset) or cleanup() leave it.
+//   a fault in a tick (the loop's safe state) ──► faulted: 0 V, amplifiers off, the cause in loop().fault();
+//   configure() (a reset) or cleanup() leave it.
 //
-// | transition        | does                                                           | real-time safe |
-// |-------------------|----------------------------------------------------------------|----------------|
-// | configure()       | backend.configure(); each controller's prepare(mode), once;    | no (may throw) |
-// |                   | a new ControlLoop (its checks: periods on the base grid, ...)  |                |
-// | activate()        | backend.activate(): amplifiers on                              | no (may throw) |
-// | request_arm/_stop | the loop's and the runner's lock-free requests                 | yes, any thread|
-// | run_virtual()     | rt::run_virtual: the ticks under the virtual clock             | the ticks: yes |
-// | start_realtime()  | rt::RealtimeRunner: the ticks on the SCHED_FIFO thread         | no (the ticks: yes)
-// | | stop_realtime()   | the stop tick (0 V) and the join                               | no             |
-// | deactivate()      | 0 V written, backend.deactivate(): amplifiers off              | no (main thread) |
-// | cleanup()         | the safe state, then backend.cleanup(): the device released    | no             |
-// | force_safe_state()| 0 V and amplifiers off from outside a stuck loop thread        | yes, any thread|
+// | transition         | does                                                          | RT-safe       |
+// |--------------------|---------------------------------------------------------------|---------------|
+// | configure()        | backend.configure(); each controller's prepare(mode), once;   | no, may throw |
+// |                    | a new ControlLoop (its checks: periods on the base grid, ...) |               |
+// | activate()         | backend.activate(): amplifiers on                             | no, may throw |
+// | request_arm/_stop  | the loop's and the runner's lock-free requests                | yes, any thread |
+// | run_virtual()      | rt::run_virtual: the ticks under the virtual clock            | its ticks     |
+// | start_realtime()   | rt::RealtimeRunner: the ticks on the SCHED_FIFO thread        | its ticks     |
+// | stop/join_realtime | the stop tick (0 V) and the join                              | no            |
+// | deactivate()       | 0 V written, backend.deactivate(): amplifiers off             | no            |
+// | cleanup()          | the safe state, then backend.cleanup(): the device released   | no            |
+// | force_safe_state() | 0 V and amplifiers off from outside a stuck loop thread       | yes, any thread |
 //
 // A transition asked for in a state that does not allow it (a run before activate(), activate() while a
 // real-clock run owns the backend, ...) throws LifecycleError and changes nothing. A transition that fails
