@@ -165,12 +165,15 @@ py::tuple evaluate_python(const std::filesystem::path& config_path, const std::s
          return std::make_unique<aero2::python::PythonController>(borrowed, period_s, name, errors);
        },
        true}};
-  // The loop refuses a period that is not a whole multiple of its base period (ctl::whole_ticks, the one
-  // rule): checked before the runs, in the loop's words.
-  if (aero2::ctl::whole_ticks(period_s, config.loop.base_period_s) == 0) {
-    throw py::value_error("controller '" + name + "': period " + std::to_string(period_s) +
-                          " s is not a whole multiple of the base period " +
-                          std::to_string(config.loop.base_period_s) + " s");
+  // The loop refuses a period that is not a whole multiple of its base period: checked before the runs
+  // (which eval::run_protocol_segment sets up and tears down through rt::LoopLifecycle).
+  {
+    const aero2::python::PythonController probe(borrowed, period_s, name, errors);
+    try {
+      (void)aero2::rt::controller_period_ticks(config.loop, probe);
+    } catch (const std::invalid_argument& e) {
+      throw py::value_error(e.what());
+    }
   }
   std::vector<aero2::eval::ControllerEvaluation> results;
   {

@@ -33,6 +33,17 @@ const char* to_string(LoopState s) noexcept {
   return "unknown";
 }
 
+std::uint64_t controller_period_ticks(const LoopConfig& config, const ctl::Controller& controller) {
+  const std::uint64_t n = ctl::whole_ticks(controller.period_s(), config.base_period_s);  // the one rule
+  if (n == 0) {
+    throw std::invalid_argument("controller '" + std::string(controller.name()) + "': period " +
+                                std::to_string(controller.period_s()) +
+                                " s is not a whole multiple of the base period " +
+                                std::to_string(config.base_period_s) + " s");
+  }
+  return n;
+}
+
 ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
                          std::span<ctl::Controller* const> controllers, std::size_t active)
     : config_(config),
@@ -54,15 +65,7 @@ ControlLoop::ControlLoop(const LoopConfig& config, hal::Backend& backend,
   // enough to follow the beam's fastest swings.
   rate_window_ = std::clamp<std::size_t>(static_cast<std::size_t>(std::lround(0.02 / config_.base_period_s)),
                                          1, kPitchHistory - 1);
-  for (const auto* c : controllers_) {
-    const std::uint64_t n = ctl::whole_ticks(c->period_s(), config_.base_period_s);
-    if (n == 0) {
-      throw std::invalid_argument(
-          "controller '" + std::string(c->name()) + "': period " + std::to_string(c->period_s()) +
-          " s is not a whole multiple of the base period " + std::to_string(config_.base_period_s) + " s");
-    }
-    decimation_.push_back(n);
-  }
+  for (const auto* c : controllers_) decimation_.push_back(rt::controller_period_ticks(config_, *c));
 }
 
 void ControlLoop::enter_fault(hal::FaultCode code, const char* text) noexcept {
