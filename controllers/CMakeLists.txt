@@ -1,6 +1,8 @@
 find_package(nlohmann_json 3 REQUIRED)
 add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp
                                      src/external_controller.cpp)
+# The 2-DOF configuration's MIMO LQI (docs/two-dof.md).
+target_sources(aero2_controllers PRIVATE src/two_dof_lqi.cpp)
 # The identification experiment (docs/identification.md): its plans and the `identify` controller.
 target_sources(aero2_controllers PRIVATE src/excitation_plan.cpp src/identification_controller.cpp)
 # PPO runtime: safetensors reader/writer, the frozen policy, its observation and the controller.

@@ -4,6 +4,8 @@ add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp 
                               src/tracking_limit.cpp src/result_bounds.cpp
                               src/parallel_runs.cpp src/plant_variants.cpp src/robustness.cpp
                               src/baseline.cpp src/identification_run.cpp)
+# The 2-DOF step protocol with the MIMO LQI (docs/two-dof.md).
+target_sources(aero2_eval PRIVATE src/two_dof_protocol.cpp)
 target_include_directories(aero2_eval PUBLIC include)
 target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PkgConfig::PLPLOT_CXX)
 
