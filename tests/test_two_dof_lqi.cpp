@@ -112,6 +112,7 @@ TEST_CASE("2-DOF LQI meets the issue 27 goal on the 2-DOF protocol", "[two_dof][
     CHECK(s.finite);
     CHECK(std::abs(s.stepped.steady_state_error) <= 0.1);
     CHECK(s.held_excursion_deg <= 2.0);
+    CHECK(s.held_excursion_true_deg <= 2.0);
     CHECK(std::abs(s.held_final_deg) <= 0.1);
     CHECK(std::isfinite(s.stepped.rise_time_s));
   }
@@ -122,36 +123,48 @@ TEST_CASE("2-DOF LQI meets the issue 27 goal on the 2-DOF protocol", "[two_dof][
   CHECK(r.yaw.max_abs_steady_state_error_deg <= 0.1);
   CHECK(r.pitch.max_held_excursion_deg <= 2.0);
   CHECK(r.yaw.max_held_excursion_deg <= 2.0);
+  CHECK(r.pitch.max_held_excursion_true_deg <= 2.0);
+  CHECK(r.yaw.max_held_excursion_true_deg <= 2.0);
 }
 
 TEST_CASE("2-DOF LQI keeps the goal on plants whose assumed numbers are off", "[two_dof][lqi][protocol]") {
   // The yaw damping and the coupling gains are assumed (docs/two-dof.md): the LQI designed on the nominal
   // model, run on plants with the other public yaw dampings (the EPFL lab's Aero 2 fit 0.0084/0.0238; the
-  // first-generation Aero's D_y/J_y with the Aero 2's J_y) and with both couplings 30 % off.
+  // first-generation Aero's D_y/J_y with the Aero 2's J_y) and with both couplings 30 % off; and with the
+  // 1-DOF robustness study's encoder noise (σ = 0.1°, docs/evaluation.md) on both axes. Under noise Mp is
+  // not judged: on the measured angle its peak is the largest of ~30,000 noisy samples (≈ 4σ = 0.4° beyond a
+  // 5° step, 8 %), as the 1-DOF LQI's 5.36 % on its noise0.1 plant (docs/results.md).
   struct Variant {
     const char* name;
     double yaw_damping;  // 0: nominal
     double coupling_scale;
+    double noise_deg;
   };
-  const Variant variants[] = {{"yaw damping 0.353/s", 0.0084 / 0.0238, 1.0},
-                              {"yaw damping 0.924/s", 0.0220 / 0.0238, 1.0},
-                              {"couplings x0.7", 0.0, 0.7},
-                              {"couplings x1.3", 0.0, 1.3}};
+  const Variant variants[] = {{"yaw damping 0.353/s", 0.0084 / 0.0238, 1.0, 0.0},
+                              {"yaw damping 0.924/s", 0.0220 / 0.0238, 1.0, 0.0},
+                              {"couplings x0.7", 0.0, 0.7, 0.0},
+                              {"couplings x1.3", 0.0, 1.3, 0.0},
+                              {"noise 0.1 deg", 0.0, 1.0, 0.1}};
   for (const Variant& v : variants) {
     sim::TwoDofPlantParams plant;
     if (v.yaw_damping > 0.0) plant.model.yaw_damping = v.yaw_damping;
     plant.model.b_py *= v.coupling_scale;
     plant.model.b_yp *= v.coupling_scale;
+    plant.noise_std_rad = v.noise_deg * kDeg;
     const eval::TwoDofProtocolResult r = eval::run_two_dof_lqi_protocol(plant, ctl::TwoDofLqiParams{});
     std::cout << "2-DOF LQI, plant with " << v.name << ":\n"
               << eval::two_dof_table_markdown(r).substr(
                      eval::two_dof_table_markdown(r).find("\n| stepped axis") + 1);
     INFO(v.name);
-    CHECK(r.pitch.mean_overshoot_pct <= 5.0);
-    CHECK(r.yaw.mean_overshoot_pct <= 5.0);
+    if (v.noise_deg == 0.0) {
+      CHECK(r.pitch.mean_overshoot_pct <= 5.0);
+      CHECK(r.yaw.mean_overshoot_pct <= 5.0);
+    }
     CHECK(r.pitch.max_abs_steady_state_error_deg <= 0.1);
     CHECK(r.yaw.max_abs_steady_state_error_deg <= 0.1);
     CHECK(r.pitch.max_held_excursion_deg <= 2.0);
     CHECK(r.yaw.max_held_excursion_deg <= 2.0);
+    CHECK(r.pitch.max_held_excursion_true_deg <= 2.0);
+    CHECK(r.yaw.max_held_excursion_true_deg <= 2.0);
   }
 }

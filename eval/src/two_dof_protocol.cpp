@@ -58,6 +58,10 @@ TwoDofStepResult run_two_dof_lqi_step(const sim::TwoDofPlantParams& plant_params
     const ctl::TwoDofVoltages u = lqi.update(m, r);
     if (!std::isfinite(u.pitch_rotor) || !std::isfinite(u.yaw_rotor)) res.finite = false;
     const bool pitch_stepped = step.axis == TwoDofAxis::pitch;
+    if (now >= timing.hold_s) {
+      const double held_true = pitch_stepped ? plant.state().yaw_rad : plant.state().pitch_rad;
+      res.held_excursion_true_deg = std::max(res.held_excursion_true_deg, std::abs(held_true) / kDeg);
+    }
     t[k] = now;
     stepped[k] = (pitch_stepped ? m.pitch_rad : m.yaw_rad) / kDeg;
     held[k] = (pitch_stepped ? m.yaw_rad : m.pitch_rad) / kDeg;
@@ -100,6 +104,7 @@ TwoDofProtocolResult run_two_dof_lqi_protocol(const sim::TwoDofPlantParams& plan
       a.max_abs_steady_state_error_deg =
           std::max(a.max_abs_steady_state_error_deg, std::abs(r.stepped.steady_state_error));
       a.max_held_excursion_deg = std::max(a.max_held_excursion_deg, r.held_excursion_deg);
+      a.max_held_excursion_true_deg = std::max(a.max_held_excursion_true_deg, r.held_excursion_true_deg);
     }
     if (n > 0) {
       a.mean_overshoot_pct /= static_cast<double>(n);
@@ -112,22 +117,26 @@ TwoDofProtocolResult run_two_dof_lqi_protocol(const sim::TwoDofPlantParams& plan
 
 std::string two_dof_table_markdown(const TwoDofProtocolResult& result) {
   std::string s =
-      "| run | e∞ | Mp | t_r | mean \\|error\\| | held axis: excursion | held axis: final | max \\|u\\| |\n"
+      "| run | e∞ | Mp | t_r | mean \\|error\\| | held axis: excursion (true) | held axis: final | max "
+      "\\|u\\| |\n"
       "|---|---|---|---|---|---|---|---|\n";
   for (const TwoDofStepResult& r : result.steps) {
     s += "| " + r.step.name() + " | " + fixed(r.stepped.steady_state_error, 3, "°") + " | " +
          fixed(r.stepped.overshoot_pct, 2, " %") + " | " + fixed(r.stepped.rise_time_s, 2, " s") + " | " +
-         fixed(r.mean_abs_error_deg, 2, "°") + " | " + fixed(r.held_excursion_deg, 2, "°") + " | " +
-         fixed(r.held_final_deg, 3, "°") + " | " + fixed(r.max_abs_voltage, 1, " V") + " |\n";
+         fixed(r.mean_abs_error_deg, 2, "°") + " | " + fixed(r.held_excursion_deg, 2, "°") + " (" +
+         fixed(r.held_excursion_true_deg, 2, "°") + ") | " + fixed(r.held_final_deg, 3, "°") + " | " +
+         fixed(r.max_abs_voltage, 1, " V") + " |\n";
   }
-  s += "\n| stepped axis | mean Mp | max \\|e∞\\| | mean t_r | mean \\|error\\| | max held excursion |\n"
+  s += "\n| stepped axis | mean Mp | max \\|e∞\\| | mean t_r | mean \\|error\\| | max held excursion (true) "
+       "|\n"
        "|---|---|---|---|---|---|\n";
   for (TwoDofAxis axis : {TwoDofAxis::pitch, TwoDofAxis::yaw}) {
     const TwoDofProtocolResult::Axis& a = axis == TwoDofAxis::pitch ? result.pitch : result.yaw;
     s += std::string("| ") + (axis == TwoDofAxis::pitch ? "pitch (yaw held)" : "yaw (pitch held)") + " | " +
          fixed(a.mean_overshoot_pct, 2, " %") + " | " + fixed(a.max_abs_steady_state_error_deg, 3, "°") +
          " | " + fixed(a.mean_rise_time_s, 2, " s") + " | " + fixed(a.mean_abs_error_deg, 2, "°") + " | " +
-         fixed(a.max_held_excursion_deg, 2, "°") + " |\n";
+         fixed(a.max_held_excursion_deg, 2, "°") + " (" + fixed(a.max_held_excursion_true_deg, 2, "°") +
+         ") |\n";
   }
   return s;
 }

@@ -38,23 +38,26 @@ struct TwoDofTiming {
 
 struct TwoDofStepResult {
   TwoDofStep step;
-  StepMetrics stepped;              // the stepped axis, in degrees, on the measured (quantised) angle
-  double mean_abs_error_deg = 0.0;  // the stepped axis, over the whole run
-  double held_excursion_deg = 0.0;  // the held axis: max |angle − 0| after the step
-  double held_final_deg = 0.0;      // the held axis' mean over the settling window
-  double max_abs_voltage = 0.0;     // either motor, over the run
-  bool finite = true;               // every output was finite
+  StepMetrics stepped;                   // the stepped axis, in degrees, on the measured (quantised) angle
+  double mean_abs_error_deg = 0.0;       // the stepped axis, over the whole run
+  double held_excursion_deg = 0.0;       // the held axis: max |angle − 0| after the step
+  double held_excursion_true_deg = 0.0;  // the same on the plant's true (unquantised) angle
+  double held_final_deg = 0.0;           // the held axis' mean over the settling window
+  double max_abs_voltage = 0.0;          // either motor, over the run
+  bool finite = true;                    // every output was finite
 };
 
 struct TwoDofProtocolResult {
   std::vector<TwoDofStepResult> steps;
-  // Per stepped axis: mean Mp, max |e∞|, mean t_r, mean of the runs' mean |error|, max held excursion.
+  // Per stepped axis: mean Mp, max |e∞|, mean t_r, mean of the runs' mean |error|, max held excursion
+  // (measured and true).
   struct Axis {
     double mean_overshoot_pct = 0.0;
     double max_abs_steady_state_error_deg = 0.0;
     double mean_rise_time_s = 0.0;
     double mean_abs_error_deg = 0.0;
     double max_held_excursion_deg = 0.0;
+    double max_held_excursion_true_deg = 0.0;
   };
   Axis pitch;  // over the pitch steps (the held axis is yaw)
   Axis yaw;    // over the yaw steps (the held axis is pitch)
