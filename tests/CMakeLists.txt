@@ -101,7 +101,8 @@ set_tests_properties(package.clean_root PROPERTIES TIMEOUT 600 LABELS package FI
 add_test(NAME docs.command_markers
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_doc_commands.py --list
                  --source ${PROJECT_SOURCE_DIR} --build ${CMAKE_BINARY_DIR})
-foreach(page README.md docs/architecture.md docs/controllers.md docs/daemon.md docs/evaluation.md docs/external.md docs/ppo.md docs/safety.md)
+foreach(page README.md docs/architecture.md docs/controllers.md docs/daemon.md docs/evaluation.md docs/external.md docs/ppo.md docs/safety.md
+             docs/two-dof.md)
   string(REGEX REPLACE "^docs/|\\.md$" "" stem "${page}")
   add_test(NAME docs.commands.${stem}
            COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_doc_commands.py --page ${page}
