@@ -13,7 +13,8 @@ add_library(aero2_rt_watch OBJECT rt_watch.cpp syscall_watch.cpp)
 target_link_libraries(aero2_rt_watch PRIVATE aero2_warnings)
 target_link_libraries(aero2_rt_watch PUBLIC ${CMAKE_DL_LIBS})
 
-add_executable(aero2_rt_contract_tests ${PROJECT_SOURCE_DIR}/tests/test_main.cpp test_rt_contract.cpp)
+add_executable(aero2_rt_contract_tests ${PROJECT_SOURCE_DIR}/tests/test_main.cpp test_rt_contract.cpp
+                                       test_rt_contract_two_dof.cpp)
 target_link_libraries(aero2_rt_contract_tests PRIVATE aero2_rt_watch aero2_daemon aero2_system Catch2::Catch2
                                                       aero2_warnings)
 target_include_directories(aero2_rt_contract_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
