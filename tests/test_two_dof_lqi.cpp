@@ -168,3 +168,16 @@ TEST_CASE("2-DOF LQI keeps the goal on plants whose assumed numbers are off", "[
     CHECK(r.yaw.max_held_excursion_true_deg <= 2.0);
   }
 }
+
+TEST_CASE("2-DOF protocol: an LQI designed without the coupling misses the goal",
+          "[two_dof][lqi][protocol]") {
+  // The protocol's metrics see the coupling: the same weights designed on a model with b_py = b_yp = 0, run
+  // on the coupled plant, leave the held axis far off (measured here: 71° and 62° excursions).
+  ctl::TwoDofLqiParams uncoupled;
+  uncoupled.model.b_py = 0.0;
+  uncoupled.model.b_yp = 0.0;
+  const eval::TwoDofProtocolResult r = eval::run_two_dof_lqi_protocol(sim::TwoDofPlantParams{}, uncoupled);
+  CHECK(r.pitch.max_held_excursion_deg > 2.0);
+  CHECK(r.yaw.max_held_excursion_deg > 2.0);
+  CHECK(std::max(r.pitch.max_abs_steady_state_error_deg, r.yaw.max_abs_steady_state_error_deg) > 0.1);
+}
