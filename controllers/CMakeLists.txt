@@ -6,7 +6,7 @@ find_package(nlohmann_json 3 REQUIRED)
 # identification experiment (identify/).
 add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp
                                      src/lqi_plugin.cpp src/fast_plugin.cpp)
-# The 2-DOF configuration\'s MIMO LQI (docs/two-dof.md).
+# The 2-DOF configuration's MIMO LQI (docs/two-dof.md).
 target_sources(aero2_controllers PRIVATE src/two_dof_lqi.cpp)
 target_include_directories(aero2_controllers PUBLIC include)
 target_link_libraries(aero2_controllers PUBLIC aero2_base aero2_config aero2_sim Eigen3::Eigen
