@@ -147,17 +147,20 @@ TrackingLimit tracking_limit(const sim::PlantParams& plant, double voltage_limit
                              const rt::ReferenceProfile& profile, const LimitOptions& options) {
   TrackingLimit out;
   out.duration_s = profile.duration_s();
-  const auto& segments = profile.segments();
-  if (segments.empty() || !(out.duration_s > 0.0)) throw std::invalid_argument("limit: empty profile");
+  if (profile.segments().empty() || !(out.duration_s > 0.0))
+    throw std::invalid_argument("limit: empty profile");
+  if (!profile.piecewise_constant()) {
+    throw std::invalid_argument("limit: profile '" + profile.name() +
+                                "' is not piecewise constant: the no-preview limit is defined for steps");
+  }
   double error = 0.0;
-  for (std::size_t i = 1; i < segments.size(); ++i) {
-    const double from = segments[i - 1].reference_rad;
-    const double to = segments[i].reference_rad;
-    if (from == to) continue;
-    TransitionBound b = time_optimal_transition(plant, voltage_limit, from, to, options);
-    if (b.duration_s > segments[i].duration_s) {
-      throw std::invalid_argument("limit: segment " + std::to_string(i) + " (" +
-                                  std::to_string(segments[i].duration_s) +
+  const auto changes = profile.set_point_changes();
+  for (std::size_t i = 0; i < changes.size(); ++i) {
+    const auto& c = changes[i];
+    TransitionBound b = time_optimal_transition(plant, voltage_limit, c.from_rad, c.to_rad, options);
+    if (b.duration_s > c.hold_s) {
+      throw std::invalid_argument("limit: set point " + std::to_string(i + 1) + " (" +
+                                  std::to_string(c.hold_s) + " s at " + std::to_string(c.time_s) +
                                   " s) is shorter than the fastest transition into it");
     }
     error += b.abs_error_integral_rad_s;
