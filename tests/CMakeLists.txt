@@ -37,6 +37,11 @@ add_test(NAME check_layers COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/sc
                                    --root ${PROJECT_SOURCE_DIR} --check-doc docs/architecture.md)
 add_test(NAME check_layers_fails_on_bad_edges
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/test_check_layers.py)
+# Issue 29's reference set (configs/references/) is what scripts/make_references.py writes, byte for byte: the
+# script is the record of how the files (the random steps' seeds) were made.
+add_test(NAME references_are_the_script_output
+         COMMAND bash -c "out=$(mktemp -d) && python3 scripts/make_references.py --out \"$out\" && diff -r \"$out\" configs/references; rc=$?; rm -rf \"$out\"; exit $rc"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 
 # The Slurm path of aero2-sweep on the test's own single-node cluster (scripts/slurm-local.sh), compared
 # byte for byte with `aero2-sweep run --jobs 2` (docs/sweeps.md). Needs root, munge and slurm-wlm

@@ -219,6 +219,12 @@ int second_document_line(std::string_view text) {
 }
 
 void walk_unknown(const YAML::Node& node, const std::string& path, const DocumentState& doc) {
+  if (node.IsSequence()) {
+    // A list's mappings are read by ConfigNode::mappings() as key[i]; a list of scalars has no keys.
+    std::size_t i = 0;
+    for (const auto& e : node) walk_unknown(e, path + "[" + std::to_string(i++) + "]", doc);
+    return;
+  }
   if (!node.IsMap()) return;
   for (const auto& kv : node) {
     const std::string key = kv.first.as<std::string>();
@@ -424,6 +430,24 @@ std::vector<std::string> ConfigNode::strings(std::string_view key,
     if (!e.IsScalar()) fail(key, "expected a list of strings, found " + describe(e));
     out.push_back(e.Scalar());
   }
+  return out;
+}
+
+std::vector<ConfigNode> ConfigNode::mappings(std::string_view key) const {
+  auto n = NodeAccess::get(*this, key);
+  if (!n) fail_here("missing required key '" + std::string(key) + "'");
+  if (!n.IsSequence()) fail(key, "expected a list of mappings, got " + describe(n));
+  std::vector<ConfigNode> out;
+  std::size_t i = 0;
+  for (const auto& e : n) {
+    const std::string path = key_path(key) + "[" + std::to_string(i++) + "]";
+    if (!e.IsMap()) {
+      throw ConfigError(NodeAccess::where(*this, e) + ": " + path + ": expected a mapping, got " +
+                        describe(e));
+    }
+    out.push_back(NodeAccess::make(e, doc_, path));
+  }
+  if (out.empty()) fail(key, "expected a non-empty list");
   return out;
 }
 

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "aero2/rt/paper_profiles.hpp"
+#include "aero2/system/profile_file.hpp"
 
 namespace aero2::daemon {
 
@@ -137,12 +138,17 @@ MetricsParams parse_metrics(const config::ConfigNode& node) {
   return p;
 }
 
-StartParams parse_start(const config::ConfigNode& node, double limit_deg, bool physical_backend) {
+StartParams parse_start(const config::ConfigNode& node, double limit_deg, bool physical_backend,
+                        const std::filesystem::path& profile_dir) {
   StartParams p;
   p.arm = node.boolean("arm_at_start", !physical_backend);
   p.profile = node.string("start_profile", "");
   if (!p.profile.empty()) {
-    p.profile = node.choice("start_profile", "", profile_names());
+    std::vector<std::string> names = profile_names();
+    if (!profile_dir.empty()) {
+      for (auto& n : config::profile_file_names(profile_dir)) names.push_back(std::move(n));
+    }
+    p.profile = node.choice("start_profile", "", names);
   }
   p.reference_deg = node.number_in("start_reference_deg", p.reference_deg, -limit_deg, limit_deg);
   return p;
@@ -173,7 +179,15 @@ DaemonParams parse_daemon_params(const config::ConfigNode& root, double pitch_li
   p.record = parse_record(root.child_or_empty("record"));
   p.metrics = parse_metrics(root.child_or_empty("metrics"));
   const config::ConfigNode daemon = root.child_or_empty("daemon");
-  p.start = parse_start(daemon, p.control_socket.max_reference_deg, physical_backend);
+  const std::string profile_dir = daemon.string("profile_dir", "");
+  if (!profile_dir.empty()) {
+    p.profile_dir = profile_dir;
+    if (p.profile_dir.is_relative()) p.profile_dir = daemon.file_path().parent_path() / p.profile_dir;
+    std::error_code ec;
+    if (!std::filesystem::is_directory(p.profile_dir, ec))
+      daemon.fail("profile_dir", "not a folder: " + p.profile_dir.string());
+  }
+  p.start = parse_start(daemon, p.control_socket.max_reference_deg, physical_backend, p.profile_dir);
   const std::string state = daemon.string("state_directory", "");
   p.state_directory = state.empty() ? default_state_directory() : std::filesystem::path(state);
   if (p.state_directory.is_relative())

@@ -66,6 +66,9 @@ class ConfigNode {
   std::vector<double> numbers(std::string_view key, const std::vector<double>& fallback,
                               std::size_t expected_size) const;
   std::vector<std::string> strings(std::string_view key, const std::vector<std::string>& fallback) const;
+  // A non-empty list of mappings (a reference file's segments); element i's keys are named key[i].name, and
+  // reject_unknown_keys() checks them like any other mapping's.
+  std::vector<ConfigNode> mappings(std::string_view key) const;
 
   // A path relative to the configuration file's folder; must_exist checks it is a readable regular file and,
   // when it is not beside the file, looks under the installed share folders (installed_share_folders(),

@@ -84,10 +84,15 @@ struct DaemonParams {
   // /var/lib/aero2. Key daemon.state_directory; relative to the configuration file's folder.
   std::filesystem::path state_directory;
   CommissioningParams commissioning;
+  // daemon.profile_dir: a folder of reference profile files (.yaml, .yml, .csv; docs/evaluation.md) that
+  // `run_profile` and daemon.start_profile may name by their file names without the extension, beside the
+  // built-in ones. Loaded and checked when aero2d starts, before the loop runs; empty: none. Relative to the
+  // configuration file's folder.
+  std::filesystem::path profile_dir;
 };
 
-// Names of the reference profiles the daemon preallocates (run_profile and daemon.start_profile accept
-// these).
+// Names of the built-in reference profiles the daemon preallocates (run_profile and daemon.start_profile
+// accept these, and those of daemon.profile_dir).
 const std::vector<std::string>& profile_names();
 
 // Parses the daemon's sections from the top level of the file. pitch_limit_deg is the loop's soft limit

@@ -1,0 +1,11 @@
+# Issue 29's reference set: written by scripts/make_references.py (do not edit; run it again).
+description: triangle wave between -30 and +30 deg at 5 deg/s
+segments:
+  - {type: hold, duration_s: 2}
+  - {type: ramp, duration_s: 6, to_deg: 30}
+  - {type: ramp, duration_s: 12, to_deg: -30}
+  - {type: ramp, duration_s: 12, to_deg: 30}
+  - {type: ramp, duration_s: 12, to_deg: -30}
+  - {type: ramp, duration_s: 12, to_deg: 30}
+  - {type: ramp, duration_s: 6, to_deg: 0}
+  - {type: hold, duration_s: 2}

@@ -1,0 +1,2 @@
+segments:
+  - {type: step, to_deg: 10}

@@ -1,0 +1,2 @@
+description: a list with nothing in it
+segments: []

@@ -1,0 +1,3 @@
+segments:
+  - {type: hold, duration_s: 2}
+  - 5
