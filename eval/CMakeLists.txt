@@ -3,7 +3,7 @@ pkg_check_modules(PLPLOT_CXX REQUIRED IMPORTED_TARGET plplot-c++)
 add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/plot.cpp
                               src/tracking_limit.cpp src/result_bounds.cpp
                               src/parallel_runs.cpp src/plant_variants.cpp src/robustness.cpp
-                              src/baseline.cpp src/identification_run.cpp)
+                              src/baseline.cpp src/identification_run.cpp src/profile_runs.cpp)
 target_include_directories(aero2_eval PUBLIC include)
 target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PkgConfig::PLPLOT_CXX)
 

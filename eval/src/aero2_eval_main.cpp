@@ -100,6 +100,8 @@ int main(int argc, char** argv) {
       return aero2::eval::run_robustness(config, config_path, names, modes, options, out_dir);
     const auto& variant = aero2::eval::plant_variant(modes.plant_variant);
     const auto config_run = aero2::eval::with_plant_variant(config, variant);
+    if (!modes.profiles.empty())
+      return aero2::eval::run_profiles(config_run, names, modes, options, report, out_dir);
     aero2::eval::use_runs_in(modes, config_path, config_run, names, variant, options);
     const auto start = std::chrono::steady_clock::now();
     const auto results = aero2::eval::evaluate(config_run, names, options);

@@ -14,6 +14,7 @@
 #include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/eval/baseline.hpp"
 #include "aero2/eval/parallel_runs.hpp"
+#include "aero2/eval/profile_runs.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
@@ -81,6 +82,11 @@ void add_mode_options(CLI::App& app, ModeOptions& modes) {
                  "Also evaluate PPO policy FILE as controller NAME (repeatable; a researcher's policy beside "
                  "the shipped ones)")
       ->type_name("NAME=FILE");
+  app.add_option(
+         "--profile", modes.profiles,
+         "Run on this reference instead of the protocol: a profile file (.yaml segments, .csv t_s,r_deg) "
+         "or a built-in profile's name (paper_80s, paper_steps, step_20, ...); repeatable")
+      ->type_name("FILE");
   // Internal: what the parent starts for each run under --runs-in process.
   app.add_option("--worker", modes.worker, "")->group("");
 }
@@ -194,6 +200,44 @@ int run_robustness(const config::SystemConfig& config, const std::string& config
   std::printf("\nrobustness: %zu plant(s) × %zu controller(s); results in %s/robustness.{md,csv,json}\n",
               report.variants.size(), names.size(), out_dir.c_str());
   return 0;
+}
+
+int run_profiles(const config::SystemConfig& config, const std::vector<std::string>& names,
+                 const ModeOptions& modes, const EvaluationOptions& options, const ReportOptions& report,
+                 const std::string& out_dir) {
+  std::vector<ProfileEvaluation> profiles;
+  try {
+    for (const auto& arg : modes.profiles) {
+      ProfileEvaluation p;
+      p.profile = resolve_profile(config, arg, &p.source);
+      for (const auto& q : profiles) {
+        if (q.profile.name() == p.profile.name())
+          throw config::ConfigError("--profile " + arg + ": a second profile named '" + p.profile.name() +
+                                    "'");
+      }
+      profiles.push_back(std::move(p));
+    }
+  } catch (const config::ConfigError& e) {
+    spdlog::error("{}", e.what());
+    return 2;
+  }
+  const auto start = std::chrono::steady_clock::now();
+  const auto results = evaluate_profiles(config, names, std::move(profiles), options);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  write_profile_report(results, config, out_dir, report);
+  std::cout << profiles_markdown(results);
+  std::printf("\nprofiles wall time %.2f s for %zu profile(s) x %zu controller(s); results in %s\n", wall,
+              results.size(), names.size(), out_dir.c_str());
+  int rc = 0;
+  for (const auto& p : results) {
+    for (const auto& r : p.runs) {
+      if (r.faulted) {
+        spdlog::error("{} on {} faulted: {}", r.controller, p.profile.name(), r.fault);
+        rc = 1;
+      }
+    }
+  }
+  return rc;
 }
 
 int gate(const ModeOptions& modes, const std::vector<std::string>& only, const std::string& out_dir) {

@@ -9,6 +9,7 @@
 #include "aero2/cli/cli.hpp"
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/plant_variants.hpp"
+#include "aero2/eval/report.hpp"
 #include "aero2/system/system_config.hpp"
 
 namespace aero2::eval {
@@ -22,6 +23,7 @@ struct ModeOptions {
   std::string tolerance;              // its tolerance file (default: tolerance.json beside the baseline)
   std::string compare;                // a stored summary.json to gate instead of running
   std::vector<std::string> policies;  // --policy NAME=FILE: more PPO policies, evaluated as controller NAME
+  std::vector<std::string> profiles;  // --profile FILE|NAME: run these references instead of the protocol
 };
 
 // Registers each --policy NAME=FILE as a PPO controller NAME (the registry, docs/controllers.md), so that it
@@ -45,6 +47,12 @@ void use_runs_in(const ModeOptions& modes, const std::string& config_path, const
 int run_robustness(const config::SystemConfig& config, const std::string& config_path,
                    const std::vector<std::string>& names, const ModeOptions& modes, EvaluationOptions options,
                    const std::string& out_dir);
+
+// --profile: every controller on every profile (profile_runs.hpp), the table on stdout and profiles.json,
+// profiles.md, the CSVs and figures in out_dir. Exit 0, 1 when a run faulted, 2 for a bad profile file.
+int run_profiles(const config::SystemConfig& config, const std::vector<std::string>& names,
+                 const ModeOptions& modes, const EvaluationOptions& options, const ReportOptions& report,
+                 const std::string& out_dir);
 
 // --baseline after a run: compares out_dir/summary.json, prints the table, writes out_dir/baseline.md.
 // Returns 0, or 3 on a regression. `only`: the controllers asked for (empty: all of the baseline's).

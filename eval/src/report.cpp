@@ -225,6 +225,10 @@ double json_number(double v) {
   return std::isfinite(v) ? v : -1.0;
 }
 
+void write_run_csv(const std::filesystem::path& path, const rt::VirtualRunResult& run) {
+  write_csv(path, run);
+}
+
 void write_text(const std::filesystem::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary);
   if (!out) throw std::runtime_error(path.string() + ": cannot open for writing");

@@ -42,6 +42,9 @@ std::string table_markdown(const std::vector<ControllerEvaluation>& results, con
 
 // summary.json's number: NaN (a rise never reached, no limit) is written as −1.
 double json_number(double v);
+// One run's CSV (t_s, reference_deg, pitch_measured_deg, pitch_true_deg, voltage_v at every base tick), as
+// write_report writes it. Throws std::runtime_error naming the file on failure.
+void write_run_csv(const std::filesystem::path& path, const rt::VirtualRunResult& run);
 // Writes a whole text file. Throws std::runtime_error naming the file on failure.
 void write_text(const std::filesystem::path& path, const std::string& text);
 
