@@ -16,6 +16,7 @@
 #include "aero2/controllers/ppo_policy.hpp"
 #include "aero2/controllers/safetensors.hpp"
 #include "aero2/eval/evaluation.hpp"
+#include "aero2/eval/profile_runs.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/sim/plant_model.hpp"
 #include "aero2/system/system_config.hpp"
@@ -187,6 +188,72 @@ py::tuple evaluate_python(const std::filesystem::path& config_path, const std::s
   return evaluation_result(results, config);
 }
 
+// Runs on reference profiles (evaluate(..., profiles=[...])): (profiles.json's text, {profile: {controller:
+// arrays}}).
+std::vector<aero2::eval::ProfileEvaluation> resolve_profiles(const aero2::config::SystemConfig& config,
+                                                             const std::vector<std::string>& profiles) {
+  std::vector<aero2::eval::ProfileEvaluation> out;
+  for (const auto& arg : profiles) {
+    aero2::eval::ProfileEvaluation p;
+    p.profile = aero2::eval::resolve_profile(config, arg, &p.source);
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+py::tuple profile_result(const std::vector<aero2::eval::ProfileEvaluation>& results,
+                         const aero2::config::SystemConfig& config) {
+  py::dict runs;
+  for (const auto& p : results) {
+    py::dict per;
+    for (const auto& r : p.runs) per[py::str(r.controller)] = run_arrays(r.result);
+    runs[py::str(p.profile.name())] = per;
+  }
+  return py::make_tuple(aero2::eval::profiles_json(results, config), runs);
+}
+
+py::tuple evaluate_profiles_named(const std::filesystem::path& config_path,
+                                  const std::vector<std::string>& names,
+                                  const std::vector<std::string>& profiles, unsigned threads) {
+  const auto config = aero2::config::load_system_config(config_path);
+  for (const auto& n : names) (void)aero2::config::make_controller(config, n);  // a bad name fails here
+  auto todo = resolve_profiles(config, profiles);
+  aero2::eval::EvaluationOptions options;
+  options.threads = threads;
+  std::vector<aero2::eval::ProfileEvaluation> results;
+  {
+    const py::gil_scoped_release release;
+    results = aero2::eval::evaluate_profiles(config, names, std::move(todo), options);
+  }
+  return profile_result(results, config);
+}
+
+py::tuple evaluate_profiles_python(const std::filesystem::path& config_path, const std::string& name,
+                                   py::object callable, double period_s,
+                                   const std::vector<std::string>& profiles) {
+  const auto config = aero2::config::load_system_config(config_path);
+  if (!(period_s > 0.0) || !std::isfinite(period_s)) throw py::value_error("period_s must be > 0");
+  auto todo = resolve_profiles(config, profiles);
+  auto errors = std::make_shared<aero2::python::ErrorSlot>();
+  const py::handle borrowed = callable;  // `callable` (this frame's reference) outlives the evaluation
+  std::vector<aero2::eval::ControllerSource> sources{
+      {name,
+       [borrowed, period_s, name, errors] {
+         return std::make_unique<aero2::python::PythonController>(borrowed, period_s, name, errors);
+       },
+       true}};
+  std::vector<aero2::eval::ProfileEvaluation> results;
+  {
+    const py::gil_scoped_release release;
+    aero2::eval::EvaluationOptions one_thread;
+    one_thread.threads = 1;  // the callable holds the GIL: one run at a time
+    results = aero2::eval::evaluate_profiles(config, sources, std::move(todo), one_thread);
+  }
+  const std::string error = errors->text();
+  if (!error.empty()) throw std::runtime_error("python controller " + error);
+  return profile_result(results, config);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -342,6 +409,10 @@ PYBIND11_MODULE(_core, m) {
       });
 
   m.def("_evaluate_named", &evaluate_named, py::arg("config_path"), py::arg("names"), py::arg("threads"));
+  m.def("_evaluate_profiles_named", &evaluate_profiles_named, py::arg("config_path"), py::arg("names"),
+        py::arg("profiles"), py::arg("threads"));
+  m.def("_evaluate_profiles_python", &evaluate_profiles_python, py::arg("config_path"), py::arg("name"),
+        py::arg("callable"), py::arg("period_s"), py::arg("profiles"));
   m.def("_evaluate_python", &evaluate_python, py::arg("config_path"), py::arg("name"), py::arg("callable"),
         py::arg("period_s"));
   m.def("_controller_names", &aero2::config::controller_names);

@@ -123,5 +123,32 @@ class Evaluate(unittest.TestCase):
         self.assertIn("sim.yaml", str(ctx.exception))
 
 
+    def test_profiles_give_aero2_eval_profile_numbers(self):
+        # evaluate(profiles=[...]) is aero2-eval --profile: the same profiles.json entry, timing aside.
+        sine = os.path.join(SRC, "configs/references/sine_0.25hz.yaml")
+        with tempfile.TemporaryDirectory() as out:
+            subprocess.run([os.path.join(BIN, "aero2-eval"), "--config", SIM, "--controller", "lqi", "--out", out,
+                            "--profile", sine, "--profile", "step_20", "--no-figures", "--no-csv", "--quiet"],
+                           check=True, stdout=subprocess.DEVNULL)
+            with open(os.path.join(out, "profiles.json")) as f:
+                reference = {p["name"]: p for p in json.load(f)["profiles"]}
+        ours = aero2.evaluate(SIM, "lqi", profiles=[sine, "step_20"], samples=True)
+        self.assertEqual(sorted(ours), ["sine_0.25hz", "step_20"])
+        for name, entry in ours.items():
+            run = entry.pop("run")
+            self.assertEqual(entry.pop("limit_mean_abs_error_deg"), reference[name]["limit_mean_abs_error_deg"])
+            self.assertEqual(entry.pop("duration_s"), reference[name]["duration_s"])
+            self.assertEqual(without_timing(entry), without_timing(reference[name]["controllers"]["lqi"]))
+            self.assertEqual(len(run["t_s"]), round(reference[name]["duration_s"] / 0.002) + 1)
+        self.assertEqual(ours["sine_0.25hz"]["limit_ratio"], -1)  # no no-preview limit for a sine
+        self.assertEqual(len(ours["step_20"]["steps"]), 1)
+        self.assertGreater(ours["sine_0.25hz"]["mean_abs_error_deg"], 0.5)
+        with self.assertRaises(aero2.ConfigError) as ctx:
+            aero2.evaluate(SIM, "lqi", profiles=[os.path.join(SRC, "tests/data/profiles/csv_nan.csv")])
+        self.assertIn("csv_nan.csv:3:", str(ctx.exception))
+        with self.assertRaises(TypeError):
+            aero2.evaluate(SIM, "lqi", profiles=sine)  # a string, not a list
+
+
 if __name__ == "__main__":
     unittest.main()
