@@ -449,11 +449,13 @@ int main(int argc, char** argv) {
       ->add_option("DEG", deg, "Degrees (within control_socket.max_reference_deg)")
       ->required();
   std::string name;
-  app.add_subcommand("run-profile", "Play a reference profile (the status lists them)")
+  app.add_subcommand("run-profile", "Play a reference profile: built-in or of daemon.profile_dir")
       ->callback([&] {
         req = {{"cmd", "run_profile"}, {"name", name}};
       })
-      ->add_option("NAME", name, "Profile name")
+      ->add_option("NAME", name,
+                   "Profile name: paper_80s, paper_steps, step_5 ... step_-40, or a file of daemon.profile_dir "
+                   "without its extension (a name, never a path)")
       ->required();
   bool force = false;
   auto* select = app.add_subcommand("select", "Switch controller at the next tick");

@@ -10,6 +10,7 @@
 
 #include "aero2/daemon/control_commands.hpp"
 #include "aero2/daemon/plant_service.hpp"
+#include "aero2/system/profile_file.hpp"
 
 namespace aero2::daemon {
 
@@ -115,6 +116,13 @@ nlohmann::json PlantService::set_reference(double deg) {
 }
 
 nlohmann::json PlantService::run_profile(const std::string& name) {
+  // A client names a preallocated profile, never a file: a path is refused before any lookup.
+  if (!config::valid_profile_name(name)) {
+    return error_reply(
+        "'" + name.substr(0, 80) +
+        "' is not a profile name: a profile is named, never a path (1 to 64 of A-Z a-z 0-9 _ . "
+        "+ -, not starting with '.')");
+  }
   const auto index = reference_->find(name);
   if (!index) {
     std::vector<std::string> names;

@@ -18,6 +18,7 @@
 #include "aero2/base/rt_thread.hpp"
 #include "aero2/daemon/loop_supervisor.hpp"
 #include "aero2/rt/paper_profiles.hpp"
+#include "aero2/system/profile_file.hpp"
 
 namespace aero2::daemon {
 
@@ -84,8 +85,9 @@ void PlantService::build_controllers() {
 }
 
 void PlantService::build_profiles() {
-  reference_ = std::make_unique<rt::ReferencePlayer>(rt::paper_profiles(), config_.loop.base_period_s,
-                                                     params_.start.reference_deg * kDeg);
+  // The built-in profiles and daemon.profile_dir's files, loaded and checked here, before the loop runs.
+  reference_ = std::make_unique<rt::ReferencePlayer>(
+      config::daemon_profiles(config_), config_.loop.base_period_s, params_.start.reference_deg * kDeg);
 }
 
 void PlantService::on_tick(const rt::TickRecord& in) noexcept {
