@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
@@ -122,6 +123,28 @@ bool fill_training(Row& row, const fs::path& task) {
   return true;
 }
 
+// mean |θ − r| of each of the plan's profiles from the task's <controller>/profiles/profiles.json.
+void fill_profiles(Row& row, const Plan& plan, const fs::path& file) {
+  const std::string text = read_text(file);
+  if (base::json_nesting_depth(text) > 16) throw std::runtime_error(file.string() + ": nested too deep");
+  const auto j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.contains("profiles") || !j["profiles"].is_array())
+    throw std::runtime_error(file.string() + ": malformed profiles");
+  for (const auto& entry : plan.profiles) {
+    const std::string name = profile_entry_name(entry);
+    double v = std::numeric_limits<double>::quiet_NaN();
+    for (const auto& p : j["profiles"]) {
+      if (!p.is_object() || !p.contains("name") || p["name"] != name) continue;
+      if (!p.contains("controllers") || !p["controllers"].contains(row.controller))
+        throw std::runtime_error(file.string() + ": no results for " + row.controller + " on " + name);
+      const auto& c = p["controllers"][row.controller];
+      const bool faulted = c.contains("faulted") && c["faulted"].is_boolean() && c["faulted"].get<bool>();
+      v = faulted ? v : number_at(c, "mean_abs_error_deg", file);
+    }
+    row.profile_errors_deg.push_back(v);
+  }
+}
+
 }  // namespace
 
 MergeResult collect(const fs::path& dir, const Plan& plan) {
@@ -141,6 +164,8 @@ MergeResult collect(const fs::path& dir, const Plan& plan) {
         ++result.failed;
       } else {
         fill_row(row, task_dir(dir, t.index) / c / "summary.json");
+        if (!plan.profiles.empty())
+          fill_profiles(row, plan, task_dir(dir, t.index) / c / "profiles" / "profiles.json");
         if (row.status == "FAULTED") ++result.faulted;
       }
       result.rows.push_back(row);
@@ -156,8 +181,10 @@ std::string table_csv(const Plan& plan, const std::vector<Row>& rows) {
       ",controller,status,profile80_mean_abs_error_deg,worst_abs_steady_state_error_deg,"
       "mean_abs_steady_state_error_deg,mean_overshoot_pct,mean_rise_time_s,fallbacks,";
   if (plan.train) out += "train_steps,train_final_episode_reward,train_final_abs_error_deg,";
+  for (const auto& p : plan.profiles) out += csv_field(profile_entry_name(p) + "_mean_abs_error_deg") + ",";
   out += "fault\n";
-  const std::string no_numbers = plan.train ? ",,,,,,,,," : ",,,,,,";
+  const std::string no_numbers =
+      std::string(plan.train ? ",,,,,,,,," : ",,,,,,") + std::string(plan.profiles.size(), ',');
   for (const auto& r : rows) {
     out += std::to_string(r.task);
     for (const auto& v : r.values) {
@@ -176,6 +203,7 @@ std::string table_csv(const Plan& plan, const std::vector<Row>& rows) {
       out += std::to_string(r.train_steps) + "," + fixed(r.train_final_reward, 3) + ",";
       out += fixed(r.train_final_abs_error_deg, 4) + ",";
     }
+    for (const double e : r.profile_errors_deg) out += (std::isfinite(e) ? fixed(e, 4) : "") + ",";
     out += csv_field(r.fault) + "\n";
   }
   return out;
@@ -188,13 +216,20 @@ std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
       " controller | 80-s mean \\|θ − r\\| [°] | worst \\|e∞\\| [°] | mean \\|e∞\\| [°] | mean Mp [%] | "
       "mean t_r [s] | fallbacks |";
   if (plan.train) out += " steps trained | final ep. reward | final training \\|θ − r\\| [°] |";
+  for (const auto& p : plan.profiles) {
+    out += ' ';
+    out += md_cell(profile_entry_name(p));
+    out += " \\|θ − r\\| [°] |";
+  }
   out += "\n|---|";
   for (std::size_t i = 0; i < plan.keys.size(); ++i) out += "---|";
   out += "---|---|---|---|---|---|---|";
   if (plan.train) out += "---|---|---|";
+  for (std::size_t i = 0; i < plan.profiles.size(); ++i) out += "---|";
   out += "\n";
-  const std::string dashes =
-      plan.train ? " – | – | – | – | – | – | – | – | – |\n" : " – | – | – | – | – | – |\n";
+  std::string dashes = plan.train ? " – | – | – | – | – | – | – | – | – |" : " – | – | – | – | – | – |";
+  for (std::size_t i = 0; i < plan.profiles.size(); ++i) dashes += " – |";
+  dashes += "\n";
   std::vector<const Row*> faulted;
   for (const auto& r : rows) {
     out += "| " + std::to_string(r.task) + " |";
@@ -223,6 +258,11 @@ std::string table_markdown(const Plan& plan, const std::vector<Row>& rows) {
     if (plan.train) {
       out += " " + std::to_string(r.train_steps) + " | " + fixed(r.train_final_reward, 2) + " | ";
       out += fixed(r.train_final_abs_error_deg, 3) + " |";
+    }
+    for (const double e : r.profile_errors_deg) {
+      out += ' ';  // appended piecewise: GCC 12 warns (-Wrestrict) on " " + std::string&&
+      out += std::isfinite(e) ? fixed(e, 3) : std::string("–");
+      out += " |";
     }
     out += "\n";
   }

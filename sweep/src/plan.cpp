@@ -15,6 +15,8 @@
 
 #include "aero2/config/config_node.hpp"
 #include "aero2/sweep/runner.hpp"
+#include "aero2/system/daemon_config.hpp"
+#include "aero2/system/profile_file.hpp"
 #include "aero2/system/system_config.hpp"
 
 namespace aero2::sweep {
@@ -356,6 +358,27 @@ SweepSpec load_sweep(const fs::path& file) {
       if (std::find(known.begin(), known.end(), c) == known.end())
         root.fail("controllers", "unknown controller '" + c + "'");
   }
+  // Reference profiles besides the protocol: built-in names, or files relative to the sweep file (each
+  // checked against every variant's pitch bounds in write_plan).
+  {
+    const auto& builtin = daemon::profile_names();
+    for (const auto& p : root.strings("profiles", {})) {
+      std::string entry = p;
+      if (std::find(builtin.begin(), builtin.end(), p) == builtin.end()) {
+        fs::path f(p);
+        if (f.is_relative()) f = file.parent_path() / f;
+        std::error_code ec;
+        if (!fs::is_regular_file(f, ec)) root.fail("profiles", "not a built-in profile nor a file: " + p);
+        entry = fs::weakly_canonical(f).string();
+        if (const auto why = unwritable_reason(entry); !why.empty())
+          root.fail("profiles", "the path " + p + " has " + why);
+      }
+      for (const auto& q : spec.profiles)
+        if (profile_entry_name(q) == profile_entry_name(entry))
+          root.fail("profiles", "two profiles named '" + profile_entry_name(entry) + "'");
+      spec.profiles.push_back(entry);
+    }
+  }
   // In a training sweep `seed` and `steps` are aero2-train's arguments: whole numbers, never drawn at random.
   const auto is_train_argument = [&](const std::string& k) {
     return spec.train && (k == kTrainSeedKey || k == kTrainStepsKey);
@@ -429,6 +452,7 @@ TrainArguments train_arguments(const Plan& plan, const Task& task) {
 Plan expand(const SweepSpec& spec) {
   Plan plan;
   plan.controllers = spec.controllers;
+  plan.profiles = spec.profiles;
   plan.train = spec.train;
   if (!spec.grid.empty()) {
     plan.kind = "grid";
@@ -497,6 +521,7 @@ std::string plan_json(const Plan& plan) {
   j["kind"] = plan.kind;
   j["keys"] = plan.keys;
   j["controllers"] = plan.controllers;
+  if (!plan.profiles.empty()) j["profiles"] = plan.profiles;
   nlohmann::json tasks = nlohmann::json::array();
   for (const auto& t : plan.tasks) tasks.push_back({{"index", t.index}, {"values", t.values}});
   j["tasks"] = tasks;
@@ -518,6 +543,7 @@ Plan read_plan(const fs::path& dir) {
     plan.kind = j.at("kind").get<std::string>();
     plan.keys = j.at("keys").get<std::vector<std::string>>();
     plan.controllers = j.at("controllers").get<std::vector<std::string>>();
+    if (j.contains("profiles")) plan.profiles = j.at("profiles").get<std::vector<std::string>>();
     for (const auto& t : j.at("tasks")) {
       Task task{t.at("index").get<std::size_t>(), t.at("values").get<std::vector<std::string>>()};
       if (task.index != plan.tasks.size() || task.values.size() != plan.keys.size())
@@ -589,8 +615,21 @@ void write_plan(const SweepSpec& spec, const Plan& plan, const fs::path& dir, co
     for (const auto& c : plan.controllers)
       if (!config::controller_configured(system, c))
         throw ConfigError(path.string() + ": controller '" + c + "' is not configured in this variant");
+    for (const auto& p : plan.profiles) {
+      if (profile_entry_name(p) == p) continue;  // a built-in profile
+      try {
+        (void)config::load_profile_file(p, config::profile_bounds(system));
+      } catch (const ConfigError& e) {
+        throw ConfigError(std::string(e.what()) + " (profiles: in " + path.string() + ")");
+      }
+    }
   }
   if (!existing) write_text_atomically(plan_file, json);
+}
+
+std::string profile_entry_name(const std::string& entry) {
+  if (entry.find('/') == std::string::npos) return entry;
+  return fs::path(entry).stem().string();
 }
 
 std::string read_text(const std::filesystem::path& path) {

@@ -200,6 +200,25 @@ int run_task(const fs::path& dir, std::size_t index, const fs::path& eval_progra
       return 1;
     }
     results[c] = {{"exit", rc}, {"faulted", faulted}};
+    if (!plan.profiles.empty()) {
+      // The sweep's reference profiles: a second run, its profiles.json beside the protocol's summary.
+      std::vector<std::string> pargv{
+          eval_program.string(),           "--config", eval_config.string(), "--controller", c,   "--out",
+          (out / c / "profiles").string(), "--no-csv", "--no-figures",       "--threads",    "1", "--quiet"};
+      pargv.insert(pargv.end(), policy_args.begin(), policy_args.end());
+      for (const auto& p : plan.profiles) {
+        pargv.push_back("--profile");
+        pargv.push_back(p);
+      }
+      const fs::path plog = out / (c + ".profiles.log");
+      const int prc = spawn_and_wait(pargv, plog);
+      if (prc != 0 && prc != 1) {  // 1: a run faulted, a result (marked in profiles.json)
+        spdlog::error("{}: {}: aero2-eval --profile exited with {}, see {}", task_name(index), c, prc,
+                      plog.string());
+        return 1;
+      }
+      results[c]["profiles_exit"] = prc;
+    }
   }
   status["controllers"] = results;
   write_atomically(status_path(dir, index), status.dump(1) + "\n");

@@ -30,6 +30,9 @@ struct Row {
   double mean_overshoot_pct = 0.0;
   double mean_rise_time_s = 0.0;  // negative: a rise never reached
   std::uint64_t fallbacks = 0;
+  // mean |θ − r| on each of the plan's profiles (its profiles.json), in the plan's order; NaN: the run
+  // faulted.
+  std::vector<double> profile_errors_deg;
   // A training sweep's training (its train.json): the steps trained, SB3's ep_rew_mean at the end (NaN before
   // an episode ended) and the mean |θ − r| of the last deterministic 80-s episode of the training's curve.
   std::uint64_t train_steps = 0;

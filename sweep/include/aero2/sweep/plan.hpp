@@ -56,7 +56,10 @@ inline constexpr const char* kTrainedPolicyName = "trained";
 struct SweepSpec {
   std::filesystem::path file;  // the sweep file
   std::filesystem::path base;  // the base configuration (absolute): a system or, with `train`, a training one
-  std::vector<std::string> controllers;                  // {kTrainedPolicyName} for a training sweep
+  std::vector<std::string> controllers;  // {kTrainedPolicyName} for a training sweep
+  // `profiles:` reference profiles every task also runs each controller on (aero2-eval --profile): a
+  // built-in name (paper_80s, step_20, ...) or a profile file, absolute; empty: the protocol only.
+  std::vector<std::string> profiles;
   std::optional<TrainingSpec> train;                     // set: a training sweep
   std::vector<std::pair<std::string, std::string>> set;  // fixed values for every variant
   std::vector<GridAxis> grid;                            // the cartesian product, the last key fastest
@@ -81,6 +84,7 @@ struct Plan {
   std::string kind;  // "grid" or "random"
   std::vector<std::string> keys;
   std::vector<std::string> controllers;
+  std::vector<std::string> profiles;  // SweepSpec::profiles; plan.json has the key only when there are any
   std::vector<Task> tasks;
   std::optional<TrainingSpec> train;  // set: every task trains a policy, then evaluates it
 };
@@ -113,6 +117,8 @@ Plan read_plan(const std::filesystem::path& dir);
 std::string plan_json(const Plan& plan);
 
 std::string task_name(std::size_t index);  // "task-0003"
+// A `profiles:` entry's name in the results: a built-in name as it is, a file's name without the extension.
+std::string profile_entry_name(const std::string& entry);
 std::filesystem::path variant_path(const std::filesystem::path& dir, std::size_t index);
 std::filesystem::path task_dir(const std::filesystem::path& dir, std::size_t index);
 
