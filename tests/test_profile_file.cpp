@@ -119,7 +119,7 @@ TEST_CASE("Every malformed profile file is refused with its file and line", "[pr
       {"yaml_negative_duration.yaml", ":3:", "segments[1].duration_s: must be > 0, got -4"},
       {"yaml_chirp_f1_zero.yaml", ":3:", "segments[1].f1_hz: must be > 0, got 0"},
       {"yaml_beyond_envelope.yaml", ":4:", "segments[1]: reaches 60 deg, beyond the pitch bounds"},
-      {"yaml_empty.yaml", ":", "missing required key 'segments'"},
+      {"yaml_empty.yaml", ":1: ", "empty: expected a mapping with 'segments:'"},
       {"yaml_no_segments.yaml", ":2:", "segments: expected a non-empty list"},
       {"yaml_unknown_key.yaml", ":3:", "segments[1].amplitude_deg: unknown key"},
       {"yaml_nan.yaml", ":2:", "segments[0].amplitude_deg: expected a finite number"},

@@ -95,6 +95,15 @@ std::string read_bounded(const std::filesystem::path& file) {
 
 rt::ReferenceProfile parse_yaml(std::string_view text, const std::filesystem::path& file,
                                 const std::string& name, const ProfileBounds& bounds) {
+  // Only blanks and comments: an empty file (the YAML reader would give no line to name).
+  bool content = false;
+  for (std::size_t pos = 0; pos < text.size() && !content;) {
+    const std::size_t nl = std::min(text.find('\n', pos), text.size());
+    const auto first = text.find_first_not_of(" \t\r", pos);
+    content = first != std::string_view::npos && first < nl && text[first] != '#';
+    pos = nl + 1;
+  }
+  if (!content) throw ConfigError(file.string() + ":1: empty: expected a mapping with 'segments:'");
   const ConfigDocument doc = ConfigDocument::load_string(text, file);
   const ConfigNode root = doc.root();
   (void)root.string("description", "");
