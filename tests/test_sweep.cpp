@@ -598,3 +598,48 @@ TEST_CASE("aero2-sweep refuses an --out that holds another sweep or other files,
   CHECK_FALSE(fs::exists(other / "plan.json"));
   CHECK_FALSE(fs::exists(other / "variants"));
 }
+
+TEST_CASE("a sweep's profiles: every task also runs them, the merge has a column each", "[sweep][profile]") {
+  TempDir tmp;
+  const auto file = write(tmp.path() / "s.yaml", "base: " + kSim +
+                                                     "\ncontrollers: [lqi]\n"
+                                                     "profiles: [" AERO2_SOURCE_DIR
+                                                     "/configs/references/sine_0.5hz.yaml, step_20]\n"
+                                                     "grid:\n  plant.imbalance: [0, 0.3]\n");
+  const fs::path out = tmp.path() / "out";
+  const SweepSpec spec = load_sweep(file);
+  REQUIRE(spec.profiles.size() == 2);
+  CHECK(profile_entry_name(spec.profiles[0]) == "sine_0.5hz");
+  CHECK(profile_entry_name(spec.profiles[1]) == "step_20");
+  const Plan plan = expand(spec);
+  write_plan(spec, plan, out);
+  CHECK(read_plan(out).profiles == spec.profiles);
+  LocalOptions o{2, kBin / "aero2-sweep", kBin / "aero2-eval", false, {}};
+  const LocalSummary s = run_local(out, plan, o);
+  CHECK(s.done == 2);
+  const MergeResult m = write_merge(out);
+  REQUIRE(m.rows.size() == 2);
+  for (const auto& r : m.rows) {
+    REQUIRE(r.profile_errors_deg.size() == 2);
+    // LQI on a 0.5-Hz ±10° sine lags far behind (issue 29 measured 8.9°); a 20° step is a few tenths.
+    CHECK(r.profile_errors_deg[0] > 3.0);
+    CHECK(r.profile_errors_deg[0] < 12.0);
+    CHECK(r.profile_errors_deg[1] > 0.05);
+    CHECK(r.profile_errors_deg[1] < 2.0);
+  }
+  const std::string csv = ::read_text(out / "merged.csv");
+  CHECK(line_of(csv, "task,").find("sine_0.5hz_mean_abs_error_deg,step_20_mean_abs_error_deg,fault") !=
+        std::string::npos);
+  // A profile that is no file nor built-in, and a file beyond a variant's pitch bounds, are refused.
+  CHECK(config_error_of(tmp.path(), "base: " + kSim +
+                                        "\ncontrollers: [lqi]\nprofiles: [nosuch]\n"
+                                        "grid:\n  plant.imbalance: [0]\n")
+            .find("profiles: not a built-in profile nor a file: nosuch") != std::string::npos);
+  write(tmp.path() / "far.yaml", "segments:\n  - {type: step, duration_s: 5, to_deg: 50}\n");
+  CHECK(config_error_of(tmp.path(),
+                        "base: " + kSim +
+                            "\ncontrollers: [lqi]\nprofiles: [far.yaml]\n"
+                            "set:\n  control_socket.max_reference_deg: 25\n  safety.enabled: false\n"
+                            "grid:\n  loop.pitch_limit_deg: [45]\n")
+            .find("far.yaml:2:5: segments[0]: reaches 50 deg") != std::string::npos);
+}
