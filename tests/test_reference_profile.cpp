@@ -149,8 +149,8 @@ TEST_CASE("A profile refuses what it cannot hold or evaluate", "[rt][profile]") 
   CHECK_THROWS_AS(rt::ReferenceProfile("e", {}), std::invalid_argument);
   CHECK_THROWS_AS(rt::ReferenceProfile("d", {{0.0, 0.0}}), std::invalid_argument);
   CHECK_THROWS_AS(rt::ReferenceProfile("n", {{1.0, std::nan("")}}), std::invalid_argument);
-  CHECK_THROWS_AS(rt::ReferenceProfile("l", {{rt::ReferenceProfile::kMaxDurationS + 1.0, 0.0}}),
-                  std::invalid_argument);
+  // A profile built in code may last longer than a file may (an hour-long constant: tests/test_aero2_io.cpp).
+  CHECK(rt::ReferenceProfile::constant(0.0, 1000.0).duration_s() == 1000.0);
   CHECK_THROWS_AS(rt::ReferenceProfile("c", {S::chirp(10.0, 0.0, 0.1, 0.05, 0.0)}), std::invalid_argument);
   CHECK_THROWS_AS(rt::ReferenceProfile("c", {S::chirp(10.0, 0.0, 0.1, -1.0, 1.0, true)}),
                   std::invalid_argument);

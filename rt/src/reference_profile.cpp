@@ -143,10 +143,6 @@ ReferenceProfile::ReferenceProfile(std::string name, std::vector<ReferenceSegmen
     total_s_ += s.duration_s;
     ends_.push_back(total_s_);
   }
-  if (total_s_ > kMaxDurationS) {
-    throw std::invalid_argument("reference profile '" + name_ + "' lasts " + std::to_string(total_s_) +
-                                " s, longer than the " + std::to_string(kMaxDurationS) + " s a run holds");
-  }
 }
 
 ReferenceProfile ReferenceProfile::paper_80s() {

@@ -57,13 +57,13 @@ struct SetPointChange {
 
 class ReferenceProfile {
  public:
-  // The preallocated size every profile fits in: a 2-ms sampled file of the longest profile.
+  // Segments a profile holds (a 2-ms CSV of 600 s); a profile file lasts at most kMaxDurationS (loader).
   static constexpr double kMaxDurationS = 600.0;
   static constexpr std::size_t kMaxSegments = 300'000;
 
   ReferenceProfile() = default;
-  // Throws std::invalid_argument: no segments, more than kMaxSegments, a duration that is not > 0 or a total
-  // beyond kMaxDurationS, a non-finite parameter, a chirp frequency that is not > 0.
+  // Throws std::invalid_argument: no segments, more than kMaxSegments, a duration that is not > 0, a
+  // non-finite parameter, a chirp frequency that is not > 0. (Built in code, a profile may last any time.)
   ReferenceProfile(std::string name, std::vector<ReferenceSegment> segments);
 
   // The paper's 80-s run: 0°, 5°, −5°, 20°, −20°, 40°, −40°, 0°, each held 10 s.
