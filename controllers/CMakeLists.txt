@@ -10,6 +10,8 @@ target_include_directories(aero2_controllers PUBLIC include)
 # MPC (paper §III-B) and NMPC on Ipopt: design, the TNLPs, the solver set-up and the controller.
 target_sources(aero2_controllers PRIVATE src/mpc_params.cpp src/mpc_design.cpp src/mpc_problem.cpp
                                          src/mpc_solver.cpp src/mpc_controller.cpp src/dense_kkt_solver.cpp)
+# The preview-optimal trajectory of a known reference (direct transcription on Ipopt, docs/limit.md).
+target_sources(aero2_controllers PRIVATE src/preview_plan.cpp src/preview_tracking_controller.cpp)
 # PUBLIC: mpc_problem.hpp (the TNLPs, used by the tests) includes Ipopt's headers.
 target_link_libraries(aero2_controllers PUBLIC PkgConfig::IPOPT Threads::Threads)
 target_link_libraries(aero2_controllers PUBLIC aero2_base aero2_config aero2_sim Eigen3::Eigen

@@ -1,7 +1,7 @@
 pkg_check_modules(PLPLOT_CXX REQUIRED IMPORTED_TARGET plplot-c++)
 
 add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/plot.cpp
-                              src/tracking_limit.cpp src/result_bounds.cpp
+                              src/tracking_limit.cpp src/preview_limit.cpp src/reference_table.cpp src/result_bounds.cpp
                               src/parallel_runs.cpp src/plant_variants.cpp src/robustness.cpp
                               src/baseline.cpp src/identification_run.cpp)
 target_include_directories(aero2_eval PUBLIC include)

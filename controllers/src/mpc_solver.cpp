@@ -16,6 +16,7 @@
 #include "aero2/controllers/dense_kkt_solver.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_problem.hpp"
+#include "aero2/controllers/mumps_lock.hpp"
 
 // ---------------------------------------------------------------------------------------------------------------
 // Ipopt 3.11 times every internal task with getrusage(RUSAGE_SELF) — CpuTime() and SysTime() at the start and
@@ -60,6 +61,11 @@ extern "C" int getrusage(__rusage_who_t who, struct rusage* usage) noexcept {
 
 namespace aero2::ctl {
 
+std::mutex& mumps_mutex() {
+  static std::mutex m;
+  return m;
+}
+
 namespace {
 
 // Turns the cached answers on for the current thread for the lifetime of a solve.
@@ -81,15 +87,9 @@ class CachedRusage {
   bool enabled_;
 };
 
-// One mutex for every Ipopt call that may reach MUMPS: MUMPS (dmumps_seq) keeps global state and Ipopt 3.11
-// does not serialise it, so two controllers solving on two threads could corrupt each other. Ipopt itself
-// keeps its state per application (its one global, TaggedObject's tag counter, is thread-local in 3.11) and
-// the dense KKT solver is reentrant, so solvers on the dense solver run side by side.
-std::mutex& mumps_mutex() {
-  static std::mutex m;
-  return m;
-}
-
+// Ipopt itself keeps its state per application (its one global, TaggedObject's tag counter, is thread-local
+// in 3.11) and the dense KKT solver is reentrant, so solvers on the dense solver run side by side; MUMPS
+// needs the process-wide mumps_mutex() (mumps_lock.hpp).
 // Held for an Ipopt call of a solver that uses MUMPS; a no-op for one on the dense solver.
 std::unique_lock<std::mutex> lock_if_mumps(KktSolver kkt) {
   if (kkt == KktSolver::mumps) return std::unique_lock<std::mutex>(mumps_mutex());

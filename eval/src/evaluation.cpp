@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "aero2/controllers/reference_preview.hpp"
 #include "aero2/system/controller_registry.hpp"
 
 namespace aero2::eval {
@@ -51,6 +52,12 @@ rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, co
 rt::VirtualRunResult run_protocol_segment(const config::SystemConfig& config, ctl::Controller& controller,
                                           const rt::ReferenceProfile& profile) {
   auto backend = config::make_sim_backend(config);
+  // The whole reference is known before the run: a controller that plans ahead gets it (preview.md).
+  ctl::ReferencePreview preview;
+  preview.step_s = config.loop.base_period_s;
+  preview.reference_rad.resize(static_cast<std::size_t>(std::llround(profile.duration_s() / preview.step_s)) + 1);
+  profile.sample(0.0, preview.step_s, preview.reference_rad);
+  (void)ctl::give_preview(controller, preview);
   controller.prepare(ctl::ExecutionMode::virtual_clock);
   ctl::Controller* slots[] = {&controller};
   rt::ControlLoop loop(config.loop, *backend, slots, 0);
