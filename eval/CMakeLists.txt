@@ -1,13 +1,14 @@
 pkg_check_modules(PLPLOT_CXX REQUIRED IMPORTED_TARGET plplot-c++)
 
 add_library(aero2_eval STATIC src/metrics.cpp src/evaluation.cpp src/report.cpp src/plot.cpp
-                              src/tracking_limit.cpp src/preview_limit.cpp src/reference_table.cpp src/result_bounds.cpp
+                              src/tracking_limit.cpp src/preview_limit.cpp src/reference_table.cpp src/preview_registration.cpp
+                              src/result_bounds.cpp
                               src/parallel_runs.cpp src/plant_variants.cpp src/robustness.cpp
                               src/baseline.cpp src/identification_run.cpp src/profile_runs.cpp)
 target_include_directories(aero2_eval PUBLIC include)
 target_link_libraries(aero2_eval PUBLIC aero2_system aero2_rt PRIVATE aero2_warnings PkgConfig::PLPLOT_CXX)
 
-add_executable(aero2-eval src/aero2_eval_main.cpp src/eval_modes.cpp)
+add_executable(aero2-eval src/aero2_eval_main.cpp src/eval_modes.cpp src/reference_mode.cpp)
 target_link_libraries(aero2-eval PRIVATE aero2_eval aero2_cli aero2_warnings)
 install(TARGETS aero2-eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 

@@ -16,6 +16,7 @@
 #include "aero2/eval/evaluation.hpp"
 #include "aero2/eval/parallel_runs.hpp"
 #include "aero2/eval/plant_variants.hpp"
+#include "aero2/eval/preview_registration.hpp"
 #include "aero2/eval/report.hpp"
 #include "aero2/eval/result_bounds.hpp"
 #include "aero2/eval/robustness.hpp"
@@ -71,6 +72,10 @@ int main(int argc, char** argv) {
     spdlog::error("{}", e.what());
     return 2;
   }
+  // `preview` is opt-in (eval/preview_registration.hpp): the limits table and asking for it by name.
+  if (!modes.references.empty() || controller == "preview" || modes.worker.rfind("preview:", 0) == 0) {
+    aero2::eval::register_preview_controller();
+  }
   if (!modes.worker.empty()) return aero2::eval::run_worker(config_path, modes);
   if (!quiet) {
     options.progress = [](const aero2::eval::RunProgress& p) {
@@ -100,6 +105,7 @@ int main(int argc, char** argv) {
       return aero2::eval::run_robustness(config, config_path, names, modes, options, out_dir);
     const auto& variant = aero2::eval::plant_variant(modes.plant_variant);
     const auto config_run = aero2::eval::with_plant_variant(config, variant);
+    if (!modes.references.empty()) return aero2::eval::run_references(config_run, names, modes, out_dir);
     if (!modes.profiles.empty())
       return aero2::eval::run_profiles(config_run, names, modes, options, report, out_dir);
     aero2::eval::use_runs_in(modes, config_path, config_run, names, variant, options);

@@ -87,6 +87,12 @@ void add_mode_options(CLI::App& app, ModeOptions& modes) {
          "Run on this reference instead of the protocol: a profile file (.yaml segments, .csv t_s,r_deg) "
          "or a built-in profile's name (paper_80s, paper_steps, step_20, ...); repeatable")
       ->type_name("FILE");
+  app.add_option("--references", modes.references,
+                 "The limits table instead of the protocol: every controller and `preview` on the paper's 80-s "
+                 "profile and each profile file of DIR, beside its preview and no-preview limits")
+      ->type_name("DIR");
+  app.add_flag("--reference-variants", modes.reference_variants,
+               "With --references: also on inertia ±25 % and imbalance ±0.3 rad/s²");
   // Internal: what the parent starts for each run under --runs-in process.
   app.add_option("--worker", modes.worker, "")->group("");
 }

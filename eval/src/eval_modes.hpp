@@ -24,6 +24,8 @@ struct ModeOptions {
   std::string compare;                // a stored summary.json to gate instead of running
   std::vector<std::string> policies;  // --policy NAME=FILE: more PPO policies, evaluated as controller NAME
   std::vector<std::string> profiles;  // --profile FILE|NAME: run these references instead of the protocol
+  std::string references;             // --references DIR: the limits table (reference_table.hpp)
+  bool reference_variants = false;    // --reference-variants: that table also on inertia ±25 %, imbalance ±0.3
 };
 
 // Registers each --policy NAME=FILE as a PPO controller NAME (the registry, docs/controllers.md), so that it
@@ -47,6 +49,12 @@ void use_runs_in(const ModeOptions& modes, const std::string& config_path, const
 int run_robustness(const config::SystemConfig& config, const std::string& config_path,
                    const std::vector<std::string>& names, const ModeOptions& modes, EvaluationOptions options,
                    const std::string& out_dir);
+
+// --references DIR: every controller (and `preview`) on the paper's 80-s profile and every profile file of
+// DIR, beside each reference's preview and no-preview limits (reference_table.hpp); the table on stdout and
+// references.md / references.json in out_dir. Exit 0, 1 when a run faulted, 2 for a bad profile file.
+int run_references(const config::SystemConfig& config, const std::vector<std::string>& names,
+                   const ModeOptions& modes, const std::string& out_dir);
 
 // --profile: every controller on every profile (profile_runs.hpp), the table on stdout and profiles.json,
 // profiles.md, the CSVs and figures in out_dir. Exit 0, 1 when a run faulted, 2 for a bad profile file.

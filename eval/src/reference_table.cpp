@@ -30,6 +30,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kGoalRatio = 1.15;
 constexpr double kGoalSmallLimitDeg = 0.5;
 constexpr double kGoalMarginDeg = 0.1;
+constexpr double kMinOvershootStepRad = 2.0 / kDeg;
 
 bool meets_goal(double error_deg, double limit_deg) {
   if (limit_deg < kGoalSmallLimitDeg) return error_deg <= limit_deg + kGoalMarginDeg;
@@ -92,6 +93,9 @@ StepQuality step_quality(const rt::ReferenceProfile& profile, const std::vector<
   for (std::size_t k = 0; k < changes.size(); ++k) {
     const auto& c = changes[k];
     const double step = c.to_rad - c.from_rad;
+    // Overshoot in % of a step of a few encoder counts (0.18° each) is quantisation, not overshoot: steps
+    // below 2° (random_steps_seed3 has one of 0.3°) count for the steady state only.
+    const bool small = std::abs(step) < kMinOvershootStepRad;
     if (step == 0.0) continue;
     const double dir = step > 0.0 ? 1.0 : -1.0;
     // A controller with preview leaves a hold before the next change (by up to half the transition, < 1 s
@@ -109,7 +113,7 @@ StepQuality step_quality(const rt::ReferenceProfile& profile, const std::vector<
         ++tail_n;
       }
     }
-    q.overshoot_pct = std::max(q.overshoot_pct, 100.0 * peak / std::abs(step));
+    if (!small) q.overshoot_pct = std::max(q.overshoot_pct, 100.0 * peak / std::abs(step));
     if (tail_n > 0) q.steady_error_deg = std::max(q.steady_error_deg, std::abs(tail_sum / tail_n) * kDeg);
   }
   return q;

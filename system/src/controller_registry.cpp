@@ -8,7 +8,6 @@
 #include "aero2/controllers/identification_controller.hpp"
 #include "aero2/controllers/linear_design.hpp"
 #include "aero2/controllers/mpc_controller.hpp"
-#include "aero2/controllers/preview_tracking_controller.hpp"
 #include "aero2/system/system_config.hpp"
 
 namespace aero2::config {
@@ -57,20 +56,6 @@ std::vector<ControllerEntry> builtin_controllers() {
        {},
        {},
        false},
-      {"preview",
-       "plans the preview-optimal trajectory of a known reference and follows it; `fast` otherwise "
-       "(docs/preview.md)",
-       [](const SystemConfig& c) -> std::unique_ptr<Controller> {
-         // No section of its own yet: the feedback and the fallback are controllers.fast's, the plan's
-         // voltage fraction and step the defaults of preview_tracking_controller.hpp.
-         ctl::PreviewTrackingParams p;
-         p.fast = c.fast;
-         return std::make_unique<ctl::PreviewTrackingController>(p);
-       },
-       {},
-       // Its plan is an Ipopt solve on MUMPS, serialised process-wide (mumps_lock.hpp) and seconds long.
-       [](const SystemConfig&) { return true; },
-       true},
       // external: one socket path per configuration, so one instance at a time on the machine (a second
       // would replace the first one's socket): one_instance, which separate processes do not lift.
       {"external",

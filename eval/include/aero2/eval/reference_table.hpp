@@ -26,8 +26,9 @@ struct ReferenceCase {
 struct ControllerOnReference {
   std::string controller;
   double mean_abs_error_deg = 0.0;  // measured pitch against r, every tick, as the paper's 80-s metric
-  // Step profiles only (NaN otherwise): the largest overshoot past a new set-point as % of that step, and
-  // the largest |r − θ| averaged over the last second of a hold.
+  // Step profiles only (NaN otherwise): the largest overshoot past a new set-point as % of that step (steps
+  // of 2° and more: smaller ones are a few encoder counts), and the largest |r − θ| averaged over the last
+  // second of a hold that ends 1 s before the next change (a controller with preview leaves a hold early).
   double overshoot_pct = 0.0;
   double steady_error_deg = 0.0;
   double update_p99_us = 0.0;  // the controller's compute per update, this run
