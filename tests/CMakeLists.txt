@@ -80,6 +80,13 @@ add_test(NAME examples.policy_beside_the_shipped_ones
          COMMAND bash -c "$<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller mine --policy mine=policies/ppo_integral.safetensors --out ${CMAKE_BINARY_DIR}/example-policy --no-figures --quiet && grep -q '\"mine\"' ${CMAKE_BINARY_DIR}/example-policy/summary.json"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 
+# aero2-eval --references (docs/results.md, docs/evaluation.md) on a 20-s sine beside the paper's profile, with
+# `fast` and `preview` only: the table is written, each row has its preview limit, and `preview` meets issue
+# 29's goal on both (within 1.15x, or 0.1 deg where the limit is below 0.5 deg).
+add_test(NAME eval.references_small
+         COMMAND bash -c "rm -rf ${CMAKE_BINARY_DIR}/references-small && $<TARGET_FILE:aero2-eval> --config configs/sim.yaml --controller fast --references tests/data/references_small --out ${CMAKE_BINARY_DIR}/references-small --quiet > /dev/null && python3 tests/check_references_small.py ${CMAKE_BINARY_DIR}/references-small/references.json"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+
 # The scrape-latency measurement of docs/metrics.md ("Under abuse"), short (2 samples per row, no
 # cyclictest), so that the script cannot rot; its numbers are not judged here (tests/test_metrics_endpoint.cpp
 # holds the bounds).
