@@ -33,6 +33,7 @@
 #include <string>
 #include <thread>
 
+#include "aero2/controllers/preview_tracking_controller.hpp"
 #include "aero2/daemon/observed_backend.hpp"
 #include "aero2/daemon/sample_recorder.hpp"
 #include "aero2/daemon/telemetry_sender.hpp"
@@ -607,6 +608,42 @@ TEST_CASE(
     check_syscalls(run, {});
   }
   std::filesystem::remove(socket);
+}
+
+TEST_CASE("RT contract: preview on its plan and past it, 10,000 ticks on the sim backend", "[rt_contract]") {
+  // `preview` is registered by aero2-eval only (eval/preview_registration.hpp), so the registry case does not
+  // see it: here it runs with the contract profile previewed (planned before activation, not watched), so
+  // that the watched ticks follow the plan; then without a plan, where it is `fast`.
+  const auto config = contract_config(socket_path("preview"));
+  for (const bool with_plan : {true, false}) {
+    ctl::PreviewTrackingParams params;
+    params.fast = config.fast;
+    auto controller = std::make_unique<ctl::PreviewTrackingController>(params);
+    if (with_plan) {
+      const rt::ReferenceProfile profile = contract_profile();
+      ctl::ReferencePreview preview;
+      preview.step_s = config.loop.base_period_s;
+      preview.reference_rad.resize(
+          static_cast<std::size_t>(std::llround(profile.duration_s() / preview.step_s)) + 1);
+      profile.sample(0.0, preview.step_s, preview.reference_rad);
+      controller->set_preview(preview);
+      REQUIRE(controller->has_plan());
+    }
+    controller->prepare(ctl::ExecutionMode::real_time);
+    config::ControllerSet set;
+    set.names.emplace_back("preview");
+    set.slots.push_back(controller.get());
+    set.controllers.push_back(std::move(controller));
+    const TickRun run = run_contract(config, set, 0, config::make_sim_backend(config));
+    print_run(with_plan ? "preview on its plan (sim backend)" : "preview without a plan (sim backend)", run,
+              set.slots[0]);
+    INFO("preview " << (with_plan ? "on its plan" : "without a plan") << ": " << run.report.describe());
+    check_ran_to_the_stop(run);
+    CHECK(run.report.total() == 0);
+    check_syscalls(run, {});
+    const auto* p = dynamic_cast<const ctl::PreviewTrackingController*>(set.slots[0]);
+    CHECK(p->following_plan() == with_plan);  // the watched ticks were the plan's, to the last one
+  }
 }
 
 TEST_CASE("RT contract: the selected controller of each shipped simulated configuration, 10,000 ticks",
