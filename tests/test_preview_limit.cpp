@@ -82,9 +82,10 @@ TEST_CASE("The preview limit of the paper's profile is below today's step limit"
   const auto lim = eval::preview_limit(plant, 24.0, profile);
   REQUIRE(lim.converged);
   std::printf(
-      "paper 80 s: no preview %.4f°, preview %.4f° (transcription) %.4f° (replay); %d iterations, %.2f s\n",
+      "paper 80 s: no preview %.4f°, preview %.4f° (transcription) %.4f° (replay); %d iterations, %.2f s "
+      "CPU\n",
       no_preview.mean_abs_error_rad / kDeg, lim.mean_abs_error_rad / kDeg,
-      lim.replay_mean_abs_error_rad / kDeg, lim.iterations, lim.solve_s);
+      lim.replay_mean_abs_error_rad / kDeg, lim.iterations, lim.solve_cpu_s);
   CHECK(no_preview.mean_abs_error_rad / kDeg == Approx(2.198).epsilon(0.02));  // unchanged (docs/limit.md)
   CHECK(lim.replay_mean_abs_error_rad < no_preview.mean_abs_error_rad);
   CHECK(lim.mean_abs_error_rad < no_preview.mean_abs_error_rad);

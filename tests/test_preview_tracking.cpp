@@ -25,6 +25,21 @@ double mean_abs_error_deg(const rt::VirtualRunResult& run) {
   return eval::mean_abs_error(y, r);
 }
 
+// A run as run_protocol_segment makes it, but without handing the played profile over as a preview.
+rt::VirtualRunResult run_without_preview(const config::SystemConfig& config, ctl::Controller& controller,
+                                         const rt::ReferenceProfile& profile) {
+  controller.prepare(ctl::ExecutionMode::virtual_clock);
+  auto backend = config::make_sim_backend(config);
+  ctl::Controller* slots[] = {&controller};
+  rt::ControlLoop loop(config.loop, *backend, slots, 0);
+  backend->configure();
+  backend->activate();
+  auto run = rt::run_virtual(loop, profile);
+  backend->deactivate();
+  backend->cleanup();
+  return run;
+}
+
 ctl::PreviewTrackingParams params(const config::SystemConfig& c) {
   ctl::PreviewTrackingParams p;
   p.fast = c.fast;
@@ -46,7 +61,7 @@ TEST_CASE("preview: on the paper's profile within 1.2x of the preview limit, far
   const double e = mean_abs_error_deg(run);
   const double e_fast = mean_abs_error_deg(fast_run);
   std::printf(
-      "paper 80 s: preview %.3f°, fast %.3f°, preview limit %.3f° (plan at 93 %%: %.3f°, %.1f s CPU)\n", e,
+      "paper 80 s: preview %.3f°, fast %.3f°, preview limit %.3f° (plan at 93 %%: %.3f°, %.1f s wall)\n", e,
       e_fast, limit.replay_mean_abs_error_rad / kDeg, preview.plan_mean_abs_error_rad() / kDeg,
       preview.plan_solve_s());
   // Measured 0.823° against 0.730°: 1.13×; fast 2.33°.
@@ -60,9 +75,8 @@ TEST_CASE("preview: without a preview, or off it, it is fast", "[preview]") {
   // No preview given (a set-point by hand): the same voltages as fast, tick for tick.
   ctl::PreviewTrackingController alone(params(config));
   ctl::FastTrackingController fast(config.fast);
-  const auto a = eval::run_protocol_segment(config, alone, steps);
-  config::SystemConfig cfg = config;
-  const auto b = eval::run_protocol_segment(cfg, fast, steps);
+  const auto a = run_without_preview(config, alone, steps);
+  const auto b = run_without_preview(config, fast, steps);
   REQUIRE(a.samples.size() == b.samples.size());
   double worst = 0.0;
   for (std::size_t i = 0; i < a.samples.size(); ++i) {
@@ -78,16 +92,7 @@ TEST_CASE("preview: without a preview, or off it, it is fast", "[preview]") {
   for (int k = 0; k <= 1100; ++k) preview.reference_rad.push_back(k * 0.01 < 3.0 ? 0.0 : -30.0 * kDeg);
   misled.set_preview(preview);
   REQUIRE(misled.has_plan());
-  misled.prepare(ctl::ExecutionMode::virtual_clock);
-  // run_protocol_segment would hand over the played profile's own preview: drive the loop directly.
-  auto backend = config::make_sim_backend(config);
-  ctl::Controller* slots[] = {&misled};
-  rt::ControlLoop loop(config.loop, *backend, slots, 0);
-  backend->configure();
-  backend->activate();
-  const auto run = rt::run_virtual(loop, steps);
-  backend->deactivate();
-  backend->cleanup();
+  const auto run = run_without_preview(config, misled, steps);
   REQUIRE_FALSE(run.faulted);
   CHECK_FALSE(misled.following_plan());
   const auto& last = run.samples.back();
