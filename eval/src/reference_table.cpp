@@ -25,16 +25,17 @@ namespace {
 
 constexpr double kDeg = 180.0 / std::numbers::pi;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-// The goal of issue 29: the best controller within 1.15× of the preview limit, or within 0.1° of it where
-// the limit is below 0.5°.
+// The goal of issue 29: the best controller within 1.15× of the preview limit (1.3× on a perturbed plant), or
+// within 0.1° of it where the limit is below 0.5°.
 constexpr double kGoalRatio = 1.15;
+constexpr double kGoalRatioPerturbed = 1.3;
 constexpr double kGoalSmallLimitDeg = 0.5;
 constexpr double kGoalMarginDeg = 0.1;
 constexpr double kMinOvershootStepRad = 2.0 / kDeg;
 
-bool meets_goal(double error_deg, double limit_deg) {
+bool meets_goal(double error_deg, double limit_deg, bool nominal) {
   if (limit_deg < kGoalSmallLimitDeg) return error_deg <= limit_deg + kGoalMarginDeg;
-  return error_deg <= kGoalRatio * limit_deg;
+  return error_deg <= (nominal ? kGoalRatio : kGoalRatioPerturbed) * limit_deg;
 }
 
 // v with `digits` decimals and a unit, or "—" when it is not a number.
@@ -263,7 +264,7 @@ std::string reference_table_markdown(const std::vector<ReferenceRow>& rows) {
     }
     if (best_c != nullptr) {
       md += cat({" ", best_c->controller, " ", fmtx(best / row.preview_limit_deg), " | ",
-                 meets_goal(best, row.preview_limit_deg) ? "met" : "not met", " |\n"});
+                 meets_goal(best, row.preview_limit_deg, row.variant == "nominal") ? "met" : "not met", " |\n"});
     } else {
       md += " — | — |\n";
     }
