@@ -79,7 +79,7 @@ TEST_CASE("out-of-range values are errors", "[config]") {
   CHECK(error_for("plant:\n  stops_deg: [-30, 62]\n")
             .find("plant.stops_deg: the mechanical stops must lie outside") != std::string::npos);
   CHECK(error_for("backend: usb\n") == "test.yaml:1:10: backend: must be one of sim, aero2, can, got 'usb'");
-  CHECK(error_for("controller: pid\n").find("test.yaml:1:13: controller: must be one of lqi") == 0);
+  CHECK(error_for("controller: pd\n").find("test.yaml:1:13: controller: must be one of lqi") == 0);
   CHECK(error_for("plant:\n  voltage_limit: 12\n")
             .find("plant.voltage_limit: the amplifier's limit must not be below") != std::string::npos);
 }
