@@ -9,6 +9,8 @@
 #include <string>
 
 #include "aero2/config/config_node.hpp"
+#include "aero2/controllers/lqi_controller.hpp"
+#include "aero2/controllers/ppo_controller.hpp"
 #include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
 
@@ -36,13 +38,13 @@ TEST_CASE("the shipped default configuration loads", "[config]") {
   CHECK(c.controller == "lqi");
   CHECK(c.loop.base_period_s == Approx(0.002));
   CHECK(c.sim.plant.encoder_counts_per_rev == 2048);
-  CHECK(c.lqi.r == Approx(0.001));
+  CHECK(c.section<aero2::ctl::LqiParams>("lqi").r == Approx(0.001));
 }
 
 TEST_CASE("an empty file means all defaults", "[config]") {
   const auto c = load_system_config_string("", "empty.yaml");
   CHECK(c.model.gravity == Approx(0.8185));
-  CHECK(c.lqi.q[2] == Approx(100.0));
+  CHECK(c.section<aero2::ctl::LqiParams>("lqi").q[2] == Approx(100.0));
 }
 
 TEST_CASE("unknown keys are errors with file, line and key", "[config]") {
@@ -77,7 +79,7 @@ TEST_CASE("out-of-range values are errors", "[config]") {
   CHECK(error_for("plant:\n  stops_deg: [-30, 62]\n")
             .find("plant.stops_deg: the mechanical stops must lie outside") != std::string::npos);
   CHECK(error_for("backend: usb\n") == "test.yaml:1:10: backend: must be one of sim, aero2, can, got 'usb'");
-  CHECK(error_for("controller: pid\n").find("test.yaml:1:13: controller: must be one of lqi") == 0);
+  CHECK(error_for("controller: pd\n").find("test.yaml:1:13: controller: must be one of lqi") == 0);
   CHECK(error_for("plant:\n  voltage_limit: 12\n")
             .find("plant.voltage_limit: the amplifier's limit must not be below") != std::string::npos);
 }
@@ -152,10 +154,12 @@ TEST_CASE("a copied configuration runs the controllers whose files it does not n
   std::filesystem::copy_file(AERO2_SOURCE_DIR "/configs/sim.yaml", copy,
                              std::filesystem::copy_options::overwrite_existing);
   const auto config = load_system_config(copy);
-  CHECK(config.ppo.policy == nullptr);
-  CHECK(config.ppo.load_error.find(copy.string() + ":") == 0);
-  CHECK(config.ppo.load_error.find("controllers.ppo.policy: file not found") != std::string::npos);
-  CHECK(config.ppo.load_error.find("give an absolute path") != std::string::npos);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").policy == nullptr);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find(copy.string() + ":") == 0);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find(
+            "controllers.ppo.policy: file not found") != std::string::npos);
+  CHECK(config.section<aero2::ctl::PpoParams>("ppo").load_error.find("give an absolute path") !=
+        std::string::npos);
   CHECK(aero2::config::make_controller(config, "lqi") != nullptr);
   using aero2::config::ControllerChoice;
   CHECK_THROWS_WITH(aero2::config::make_controller(config, "ppo"), Catch::Contains("file not found"));

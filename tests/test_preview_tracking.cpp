@@ -55,7 +55,7 @@ TEST_CASE("preview: on the paper's profile within 1.2x of the preview limit, far
   const auto run = eval::run_protocol_segment(config, preview, profile);
   REQUIRE_FALSE(run.faulted);
   REQUIRE(preview.has_plan());
-  ctl::FastTrackingController fast(config.fast);
+  ctl::FastTrackingController fast(config.section<ctl::FastTrackingParams>("fast"));
   const auto fast_run = eval::run_protocol_segment(config, fast, profile);
   const auto limit = eval::preview_limit(config.sim.plant, config.loop.voltage_limit, profile);
   const double e = mean_abs_error_deg(run);
@@ -74,7 +74,7 @@ TEST_CASE("preview: without a preview, or off it, it is fast", "[preview]") {
   const rt::ReferenceProfile steps("steps", {{3.0, 0.0}, {4.0, 20.0 * kDeg}, {4.0, -10.0 * kDeg}});
   // No preview given (a set-point by hand): the same voltages as fast, tick for tick.
   ctl::PreviewTrackingController alone(params(config));
-  ctl::FastTrackingController fast(config.fast);
+  ctl::FastTrackingController fast(config.section<ctl::FastTrackingParams>("fast"));
   const auto a = run_without_preview(config, alone, steps);
   const auto b = run_without_preview(config, fast, steps);
   REQUIRE(a.samples.size() == b.samples.size());

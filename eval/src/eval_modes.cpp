@@ -87,9 +87,10 @@ void add_mode_options(CLI::App& app, ModeOptions& modes) {
          "Run on this reference instead of the protocol: a profile file (.yaml segments, .csv t_s,r_deg) "
          "or a built-in profile's name (paper_80s, paper_steps, step_20, ...); repeatable")
       ->type_name("FILE");
-  app.add_option("--references", modes.references,
-                 "The limits table instead of the protocol: every controller and `preview` on the paper's 80-s "
-                 "profile and each profile file of DIR, beside its preview and no-preview limits")
+  app.add_option(
+         "--references", modes.references,
+         "The limits table instead of the protocol: every controller and `preview` on the paper's 80-s "
+         "profile and each profile file of DIR, beside its preview and no-preview limits")
       ->type_name("DIR");
   app.add_flag("--reference-variants", modes.reference_variants,
                "With --references: also on inertia ±25 % and imbalance ±0.3 rad/s²");
@@ -114,14 +115,14 @@ void register_policies(const ModeOptions& modes) {
       throw config::ConfigError("--policy " + spec + ": " + e.what());
     }
     params.period_s = params.policy->metadata().period_s;  // the rate it was trained at
-    config::register_controller({name,
-                                 "PPO policy " + file + " (--policy)",
-                                 [params](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
-                                   return std::make_unique<ctl::PpoController>(params);
-                                 },
-                                 {},
-                                 {},
-                                 false});
+    ctl::ControllerPlugin plugin;  // no section of its own: the file named on the command line
+    plugin.name = name;
+    plugin.description = "PPO policy " + file + " (--policy)";
+    plugin.make = [params](const ctl::ControllerSettings*,
+                           const ctl::LoopFacts&) -> std::unique_ptr<ctl::Controller> {
+      return std::make_unique<ctl::PpoController>(params);
+    };
+    config::register_controller(std::move(plugin));
   }
 }
 

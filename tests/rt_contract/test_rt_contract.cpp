@@ -85,10 +85,22 @@ config::SystemConfig contract_config(const std::filesystem::path& socket) {
   const std::string key = "\ncontrollers:\n";
   const auto at = text.find(key);
   REQUIRE(at != std::string::npos);
-  text.insert(at + key.size(), "  external:\n    socket: " + socket.string() +
-                                   "\n    period_ms: 10\n    deadline_fraction: 0.5\n    on_miss: lqi\n"
-                                   "    command: [python3, " AERO2_SOURCE_DIR
-                                   "/examples/external/pd.py, --kp, \"200\", --kd, \"60\"]\n");
+  std::string sections = "  external:\n    socket: " + socket.string() +
+                         "\n    period_ms: 10\n    deadline_fraction: 0.5\n    on_miss: lqi\n"
+                         "    command: [python3, " AERO2_SOURCE_DIR
+                         "/examples/external/pd.py, --kp, \"200\", --kd, \"60\"]\n";
+  // A registered controller that sim.yaml does not configure and whose every key has a default (an example
+  // controller, configured by its section alone) gets an empty section: every registered controller runs.
+  const auto plain = config::load_system_config(file);
+  for (const auto& p : config::registered_controllers()) {
+    const bool required_key = std::any_of(p.schema.begin(), p.schema.end(), [](const ctl::SchemaKey& k) {
+      return k.default_value.rfind("—", 0) == 0;
+    });
+    if (p.name != "external" && !required_key && p.section_path() == "controllers." + p.name &&
+        !config::controller_configured(plain, p.name))
+      sections += "  " + p.name + ": {}\n";
+  }
+  text.insert(at + key.size(), sections);
   return config::load_system_config_string(text, file);
 }
 
@@ -396,13 +408,13 @@ ctl::ControlOutput LockingController::update(const ctl::ControlInput& input) noe
   return {0.0, ctl::UpdateStatus::ok};
 }
 
-// A registry entry that makes a T (which needs nothing from the configuration), configured always.
+// A plug-in that makes a T (which needs nothing from the configuration): no section, configured always.
 template <class T>
-config::ControllerEntry test_entry(const std::string& name, const std::string& description) {
-  config::ControllerEntry e;
+ctl::ControllerPlugin test_entry(const std::string& name, const std::string& description) {
+  ctl::ControllerPlugin e;
   e.name = name;
   e.description = description;
-  e.make = [](const config::SystemConfig&) -> std::unique_ptr<ctl::Controller> {
+  e.make = [](const ctl::ControllerSettings*, const ctl::LoopFacts&) -> std::unique_ptr<ctl::Controller> {
     return std::make_unique<T>();
   };
   return e;
@@ -611,13 +623,13 @@ TEST_CASE(
 }
 
 TEST_CASE("RT contract: preview on its plan and past it, 10,000 ticks on the sim backend", "[rt_contract]") {
-  // `preview` is registered by aero2-eval only (eval/preview_registration.hpp), so the registry case does not
-  // see it: here it runs with the contract profile previewed (planned before activation, not watched), so
-  // that the watched ticks follow the plan; then without a plan, where it is `fast`.
+  // `preview` is opt-in (left out of "all", which the registry case runs): here it runs with the contract
+  // profile previewed (planned before activation, not watched), so that the watched ticks follow the plan;
+  // then without a plan, where it is `fast`.
   const auto config = contract_config(socket_path("preview"));
   for (const bool with_plan : {true, false}) {
     ctl::PreviewTrackingParams params;
-    params.fast = config.fast;
+    params.fast = config.section<ctl::FastTrackingParams>("fast");
     auto controller = std::make_unique<ctl::PreviewTrackingController>(params);
     if (with_plan) {
       const rt::ReferenceProfile profile = contract_profile();
