@@ -42,7 +42,7 @@ rt::VirtualRunResult run_without_preview(const config::SystemConfig& config, ctl
 
 ctl::PreviewTrackingParams params(const config::SystemConfig& c) {
   ctl::PreviewTrackingParams p;
-  p.fast = c.fast;
+  p.fast = c.section<ctl::FastTrackingParams>("fast");
   return p;
 }
 
