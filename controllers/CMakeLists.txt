@@ -2,10 +2,10 @@ find_package(nlohmann_json 3 REQUIRED)
 
 # The controllers' core (docs/controllers.md): the controller interface and the plug-in type (plugin.hpp,
 # loop_facts.hpp), the linear design, LQI and fast tracking. The leaves below link down to it and sit side by
-# side: the MPC on Ipopt (mpc/), the PPO runtime (ppo/), a controller in another process (external/) and the
-# identification experiment (identify/).
+# side: the MPC on Ipopt (mpc/), the PPO runtime (ppo/), a controller in another process (external/), the
+# identification experiment (identify/) and the preview tracker (preview/, Ipopt for its plan).
 add_library(aero2_controllers STATIC src/linear_design.cpp src/lqi_controller.cpp src/fast_tracking_controller.cpp
-                                     src/lqi_plugin.cpp src/fast_plugin.cpp)
+                                     src/lqi_plugin.cpp src/fast_plugin.cpp src/mumps_lock.cpp)
 # The 2-DOF configuration's MIMO LQI (docs/two-dof.md).
 target_sources(aero2_controllers PRIVATE src/two_dof_lqi.cpp)
 target_include_directories(aero2_controllers PUBLIC include)
@@ -41,6 +41,7 @@ aero2_controller(lqi)
 aero2_controller(mpc FOLDER mpc)
 aero2_controller(ppo FOLDER ppo)
 aero2_controller(fast)
+aero2_controller(preview FOLDER preview)
 aero2_controller(external FOLDER external)
 aero2_controller(identify FOLDER identify)
 aero2_controller(pid FOLDER pid EXAMPLE)

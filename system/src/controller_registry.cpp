@@ -137,6 +137,7 @@ ControllerSet build_controller_set(const SystemConfig& config, const ControllerC
   for (const auto& e : registered_controllers()) {
     // An experiment is no tracking controller: not "left out" of a set that has no place for it.
     if (e.experiment && !choice.experiments) continue;
+    if (e.opt_in && e.name != choice.required) continue;  // by name only (plugin.hpp)
     if (e.name != choice.required && !is_configured(e, config)) {
       set.left_out.push_back({e.name, "not configured", false});
       continue;

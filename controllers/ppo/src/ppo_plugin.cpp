@@ -16,8 +16,8 @@ ControllerPlugin ppo_plugin() {
   p.doc_file = "docs/ppo.md";
   p.doc_heading = "## The controller (`ppo` in YAML)";
   p.schema = {
-      {"policy", "file", "— (required)", "safetensors policy, relative to the configuration file (required)", true,
-       "../policies/ppo_paper.safetensors"},
+      {"policy", "file", "— (required)", "safetensors policy, relative to the configuration file (required)",
+       true, "../policies/ppo_paper.safetensors"},
       {"period_ms", "number [0.1, 10000]", "the policy's", "must equal the policy's period", true, "100"},
       {"allow_clamping", "boolean", "false", "run a policy whose voltage range exceeds loop.voltage_limit"},
   };

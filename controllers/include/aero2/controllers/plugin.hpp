@@ -95,7 +95,7 @@ struct SchemaKey {
         example(std::move(example_)) {}
 
   std::string key;
-  std::string type;           // and range: "number [0.1, 1000]", "3 numbers", "observer | filtered_derivative"
+  std::string type;  // and range: "number [0.1, 1000]", "3 numbers", "observer | filtered_derivative"
   std::string default_value;  // as the docs write it: "2", "[10, 1, 100]", "observer"; "—" for required
   std::string meaning;        // one line
   // The default is not a YAML value but a description ("loop.voltage_limit", "off", "—"): writing it in a
@@ -129,6 +129,10 @@ struct ControllerPlugin {
   // An experiment, not a tracking controller (identify): left out of controller_names() (so `controller:`
   // cannot name it), of aero2-eval's "all" and of every set that does not ask for experiments.
   bool experiment = false;
+  // Built only when asked for by name (aero2-eval --controller NAME, its --references table, `controller:`):
+  // left out of "all", so that the paper's set and its numbers stay what they are (preview: it plans an
+  // optimal-control problem before every run, seconds of CPU).
+  bool opt_in = false;
 
   // Reads the section strictly (ConfigNode: file:line:key errors); `parsed` holds the sections of the
   // controllers registered before this one (external and identify take controllers.lqi's design as their

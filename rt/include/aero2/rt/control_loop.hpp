@@ -24,7 +24,7 @@ namespace aero2::rt {
 struct LoopConfig {
   // The defaults are the loop facts' (controllers/include/aero2/controllers/loop_facts.hpp), written once.
   double base_period_s = ctl::LoopFacts{}.base_period_s;
-  double voltage_limit = ctl::LoopFacts{}.voltage_limit;      // safety clamp on |u| (≤ the amplifier's limit)
+  double voltage_limit = ctl::LoopFacts{}.voltage_limit;  // safety clamp on |u| (≤ the amplifier's limit)
   double pitch_limit_rad = ctl::LoopFacts{}.pitch_limit_rad;  // |θ| beyond this → 0 V and fault (soft limit)
   // After a switch into a controller that is not bumpless (Controller::bumpless()) the commanded voltage
   // moves towards its output by at most this rate until it has caught up (then the limit is released).
