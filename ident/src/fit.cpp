@@ -415,6 +415,8 @@ Eigen::VectorXd equation_error_start(const std::vector<Prepared>& data, const Ex
   return q;
 }
 
+}  // namespace
+
 // Integrated autocorrelation time of a residual (1 for white noise): how many samples carry one sample's
 // worth of independent information. Summed until the autocorrelation first drops below 0.05.
 double correlation_time(const std::vector<double>& r) {
@@ -437,8 +439,6 @@ double correlation_time(const std::vector<double>& r) {
   }
   return tau;
 }
-
-}  // namespace
 
 const char* param_name(int p) {
   static const char* names[] = {"gravity",     "damping",          "input_gain",    "imbalance",

@@ -116,6 +116,10 @@ FitResult fit(const std::vector<Series>& data, const FitOptions& options);
 
 // The non-causal rate estimate: the slope of a least-squares line through the samples within ±half_width
 // (one-sided at the ends). Zero phase, so ω_meas and θ_meas are compared at the same instant.
+// Integrated autocorrelation time of a residual (1 for white noise): how many samples carry one sample's
+// worth of independent information; the covariance of a least-squares fit scales with it.
+double correlation_time(const std::vector<double>& residual);
+
 std::vector<double> rate_estimate(const std::vector<double>& pitch, double period_s, double half_width_s);
 
 // The identified model as sim::PitchModel, and a simulated bench with the fitted extras.
