@@ -12,7 +12,7 @@ ControllerPlugin ppo_plugin() {
   p.name = "ppo";
   p.description = "PPO policy network, 100 ms; needs controllers.ppo.policy (docs/ppo.md)";
   p.optional_section = true;  // without a policy file there is nothing to run
-  p.needs = "policy: FILE";
+  p.needs = "controllers.ppo.policy, a policy file";
   p.doc_file = "docs/ppo.md";
   p.doc_heading = "## The controller (`ppo` in YAML)";
   p.schema = {
