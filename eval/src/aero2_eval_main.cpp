@@ -86,9 +86,10 @@ int main(int argc, char** argv) {
     aero2::log::set_level(aero2::log::pick_level(log_level, config.log_level));
     if (list) {
       for (const auto& p : aero2::config::registered_controllers()) {
-        const char* state = p.experiment                                           ? "experiment"
-                            : aero2::config::controller_configured(config, p.name) ? "configured"
-                                                                                   : "not configured";
+        const char* state = p.experiment                                            ? "experiment"
+                            : !aero2::config::controller_configured(config, p.name) ? "not configured"
+                            : p.opt_in ? "by name only"  // left out of "all" (plugin.hpp)
+                                       : "configured";
         std::printf("%-10s %-15s %s\n", p.name.c_str(), state, p.description.c_str());
       }
       return 0;
