@@ -144,9 +144,10 @@ TEST_CASE("the controller-set builder: 'all' leaves unconfigured controllers out
   CHECK_THROWS_WITH(
       config::build_controller_set(config, {"all", "ppo", true}, ctl::ExecutionMode::virtual_clock),
       Catch::Contains("not configured"));
-  CHECK_THROWS_WITH(config::build_controller_set(config, config::ControllerChoice::named("pd"),
-                                                 ctl::ExecutionMode::virtual_clock),
-                    Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast, external"));
+  CHECK_THROWS_WITH(
+      config::build_controller_set(config, config::ControllerChoice::named("pd"),
+                                   ctl::ExecutionMode::virtual_clock),
+      Catch::Contains("unknown controller 'pd' (registered: lqi, mpc, ppo, fast, preview, external"));
 
   const auto before = config::controller_names();
   ctl::ControllerPlugin again;
