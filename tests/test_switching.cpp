@@ -20,6 +20,7 @@
 
 #include "aero2/controllers/mpc_controller.hpp"
 #include "aero2/rt/control_loop.hpp"
+#include "aero2/system/controller_registry.hpp"
 #include "aero2/system/system_config.hpp"
 
 using namespace aero2;
@@ -35,7 +36,9 @@ struct SwitchBench {
       : config(config::load_system_config(file)) {
     if (slew_v_per_s >= 0.0) config.loop.switch_slew_v_per_s = slew_v_per_s;
     for (const auto& name : config::controller_names()) {
-      if (!config::controller_configured(config, name)) continue;
+      // The daemon's set: "all" leaves the opt-in controllers (preview) out.
+      const auto entry = config::find_controller(name);
+      if (!config::controller_configured(config, name) || (entry && entry->opt_in)) continue;
       owned.push_back(config::make_controller(config, name));
       owned.back()->prepare(ctl::ExecutionMode::virtual_clock);
       ptrs.push_back(owned.back().get());

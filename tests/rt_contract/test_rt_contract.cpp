@@ -609,15 +609,25 @@ TEST_CASE(
                            "(tests/rt_contract/test_rt_contract.cpp, contract_config): add its section");
     REQUIRE(config::controller_configured(config, e.name));
   }
-  auto set = daemon_controller_set(config, "all");
-  REQUIRE(set.names.size() == registered.size());
-  for (std::size_t slot = 0; slot < set.slots.size(); ++slot) {
-    const TickRun run = run_contract(config, set, slot, config::make_sim_backend(config));
-    print_run(set.names[slot] + " (sim backend)", run, set.slots[slot]);
-    INFO(set.names[slot] << " on the sim backend: " << run.report.describe());
-    check_ran_to_the_stop(run);
-    CHECK(run.report.total() == 0);
-    check_syscalls(run, {});
+  // "all" is the daemon's set; an opt-in controller (plugin.hpp: by name only) runs in a set of its own.
+  std::vector<config::ControllerSet> sets;
+  sets.push_back(daemon_controller_set(config, "all"));
+  std::size_t opt_in = 0;
+  for (const auto& e : registered) {
+    if (!e.opt_in) continue;
+    ++opt_in;
+    sets.push_back(daemon_controller_set(config, e.name));
+  }
+  REQUIRE(sets.front().names.size() + opt_in == registered.size());
+  for (auto& set : sets) {
+    for (std::size_t slot = 0; slot < set.slots.size(); ++slot) {
+      const TickRun run = run_contract(config, set, slot, config::make_sim_backend(config));
+      print_run(set.names[slot] + " (sim backend)", run, set.slots[slot]);
+      INFO(set.names[slot] << " on the sim backend: " << run.report.describe());
+      check_ran_to_the_stop(run);
+      CHECK(run.report.total() == 0);
+      check_syscalls(run, {});
+    }
   }
   std::filesystem::remove(socket);
 }
