@@ -453,9 +453,10 @@ int main(int argc, char** argv) {
       ->callback([&] {
         req = {{"cmd", "run_profile"}, {"name", name}};
       })
-      ->add_option("NAME", name,
-                   "Profile name: paper_80s, paper_steps, step_5 ... step_-40, or a file of daemon.profile_dir "
-                   "without its extension (a name, never a path)")
+      ->add_option(
+          "NAME", name,
+          "Profile name: paper_80s, paper_steps, step_5 ... step_-40, or a file of daemon.profile_dir "
+          "without its extension (a name, never a path)")
       ->required();
   bool force = false;
   auto* select = app.add_subcommand("select", "Switch controller at the next tick");

@@ -25,7 +25,7 @@ struct ModeOptions {
   std::vector<std::string> policies;  // --policy NAME=FILE: more PPO policies, evaluated as controller NAME
   std::vector<std::string> profiles;  // --profile FILE|NAME: run these references instead of the protocol
   std::string references;             // --references DIR: the limits table (reference_table.hpp)
-  bool reference_variants = false;    // --reference-variants: that table also on inertia ±25 %, imbalance ±0.3
+  bool reference_variants = false;  // --reference-variants: that table also on inertia ±25 %, imbalance ±0.3
 };
 
 // Registers each --policy NAME=FILE as a PPO controller NAME (the registry, docs/controllers.md), so that it

@@ -264,7 +264,8 @@ std::string reference_table_markdown(const std::vector<ReferenceRow>& rows) {
     }
     if (best_c != nullptr) {
       md += cat({" ", best_c->controller, " ", fmtx(best / row.preview_limit_deg), " | ",
-                 meets_goal(best, row.preview_limit_deg, row.variant == "nominal") ? "met" : "not met", " |\n"});
+                 meets_goal(best, row.preview_limit_deg, row.variant == "nominal") ? "met" : "not met",
+                 " |\n"});
     } else {
       md += " — | — |\n";
     }

@@ -97,8 +97,8 @@ inline KktSolver kkt_solver_for(const MpcParams& p) {
 }
 
 // Reads controllers.mpc against the loop's facts: the input bound may not exceed the loop's safety clamp, the
-// pitch range may not reach the loop's soft pitch limit (beyond which the loop faults), and a SCHED_FIFO solver
-// thread must stay below the loop thread's priority.
+// pitch range may not reach the loop's soft pitch limit (beyond which the loop faults), and a SCHED_FIFO
+// solver thread must stay below the loop thread's priority.
 MpcParams parse_mpc(const config::ConfigNode& node, const LoopFacts& facts);
 
 }  // namespace aero2::ctl
